@@ -1,0 +1,22 @@
+# bumpbake: build, test, benchmark, lint. `make test` is the command CI and the README use.
+CARGO ?= cargo
+
+.PHONY: build test bench lint demo fixtures
+
+build:
+	$(CARGO) build --release
+
+test:
+	$(CARGO) test --all-targets
+
+bench:
+	$(CARGO) bench --bench bench
+
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --all-targets -- -D warnings
+
+# The README's first set-up command: build, then bake a bundled fixture.
+demo: build
+	mkdir -p out
+	./target/release/bumpbake height2normal fixtures/sine-16bit.png -o out/sine-normal.png --strength 8 --json

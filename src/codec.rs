@@ -1,0 +1,238 @@
+//! Normals as colours: the lecture's `c = (n + 1) / 2` and `n = normalize(2c - 1)`, quantised to
+//! unsigned integers with round to nearest (conventions.md, "Colour encoding").
+//!
+//! This is the only implementation of each encoding; `height2normal`, `encode`, `decode`,
+//! `convert` and `preview` all call it.
+
+use std::fmt;
+use std::str::FromStr;
+
+use glam::Vec3;
+
+/// Which way +Y of the tangent space points in the picture (conventions.md, "Axes and signs").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Convention {
+    /// +Y up the picture (glTF 2.0, Blender, Unity, three.js, Godot).
+    #[default]
+    OpenGl,
+    /// +Y down the picture (Unreal, 3ds Max, Substance's default export).
+    DirectX,
+}
+
+impl Convention {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Convention::OpenGl => "opengl",
+            Convention::DirectX => "directx",
+        }
+    }
+}
+
+impl fmt::Display for Convention {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Convention {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "opengl" | "gl" => Ok(Convention::OpenGl),
+            "directx" | "dx" => Ok(Convention::DirectX),
+            _ => Err(format!("unknown convention '{s}' (opengl or directx)")),
+        }
+    }
+}
+
+/// Bits per stored channel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Bits {
+    /// 8-bit unorm, codes 0..=255.
+    #[default]
+    Eight,
+    /// 16-bit unorm, codes 0..=65535.
+    Sixteen,
+}
+
+impl Bits {
+    /// The largest code, 2^bits - 1.
+    pub fn max_code(self) -> u32 {
+        match self {
+            Bits::Eight => 255,
+            Bits::Sixteen => 65535,
+        }
+    }
+}
+
+/// Which components are stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Channels {
+    /// x, y and z.
+    #[default]
+    Rgb,
+    /// x and y only (BC5-style); z is reconstructed as sqrt(max(0, 1 - x^2 - y^2)).
+    Rg,
+}
+
+impl FromStr for Channels {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "rgb" => Ok(Channels::Rgb),
+            "rg" => Ok(Channels::Rg),
+            _ => Err(format!("unknown channel layout '{s}' (rgb or rg)")),
+        }
+    }
+}
+
+/// One component in [-1, 1] to an unorm code with round to nearest: `round((v + 1) / 2 * max)`.
+/// Out-of-range and NaN inputs saturate (NaN to 0), so the result is always a valid code.
+#[inline]
+pub fn component_to_code(v: f32, max_code: f32) -> u32 {
+    // floor(x + 0.5) rounds half up; x >= 0 after the clamp so the cast truncates toward zero.
+    let x = ((v + 1.0) * 0.5 * max_code).clamp(0.0, max_code);
+    (x + 0.5) as u32
+}
+
+/// An unorm code back to a component in [-1, 1]: `2 q / max - 1`.
+#[inline]
+pub fn code_to_component(q: u32, max_code: f32) -> f32 {
+    // Written as (2q - max) / max so that the flat code 128 of 255 is exact.
+    (2.0 * q as f32 - max_code) / max_code
+}
+
+/// Encodes a unit normal as 8-bit RGB with round to nearest. The flat normal gives (128, 128, 255).
+#[inline]
+pub fn encode_rgb8(n: Vec3) -> [u8; 3] {
+    [
+        component_to_code(n.x, 255.0) as u8,
+        component_to_code(n.y, 255.0) as u8,
+        component_to_code(n.z, 255.0) as u8,
+    ]
+}
+
+/// Encodes a unit normal as 16-bit RGB with round to nearest.
+#[inline]
+pub fn encode_rgb16(n: Vec3) -> [u16; 3] {
+    [
+        component_to_code(n.x, 65535.0) as u16,
+        component_to_code(n.y, 65535.0) as u16,
+        component_to_code(n.z, 65535.0) as u16,
+    ]
+}
+
+/// Encodes the x and y of a unit normal as 8-bit RG (z is dropped; reconstruct with [`reconstruct_z`]).
+#[inline]
+pub fn encode_rg8(n: Vec3) -> [u8; 2] {
+    [
+        component_to_code(n.x, 255.0) as u8,
+        component_to_code(n.y, 255.0) as u8,
+    ]
+}
+
+/// Encodes the x and y of a unit normal as 16-bit RG.
+#[inline]
+pub fn encode_rg16(n: Vec3) -> [u16; 2] {
+    [
+        component_to_code(n.x, 65535.0) as u16,
+        component_to_code(n.y, 65535.0) as u16,
+    ]
+}
+
+/// `2c - 1` of an integer colour, not normalised.
+#[inline]
+pub fn unorm_to_vector(codes: [u32; 3], bits: Bits) -> Vec3 {
+    let m = bits.max_code() as f32;
+    Vec3::new(
+        code_to_component(codes[0], m),
+        code_to_component(codes[1], m),
+        code_to_component(codes[2], m),
+    )
+}
+
+/// The z of a two-channel normal: `sqrt(max(0, 1 - x^2 - y^2))`, in [0, 1] (conventions.md:
+/// reconstructed in [-1, 1] space, never in [0, 1] colour space).
+#[inline]
+pub fn reconstruct_z(x: f32, y: f32) -> f32 {
+    (1.0 - x * x - y * y).max(0.0).sqrt()
+}
+
+/// `normalize(v)`, or `None` when `v` has no direction (zero or not finite).
+#[inline]
+pub fn direction(v: Vec3) -> Option<Vec3> {
+    if !v.is_finite() {
+        return None;
+    }
+    let len2 = v.length_squared();
+    if len2 > 0.0 && len2.is_finite() {
+        Some(v / len2.sqrt())
+    } else if v != Vec3::ZERO {
+        // Tiny vectors whose square underflows: rescale first.
+        let scaled = v / v.abs().max_element();
+        Some(scaled.normalize())
+    } else {
+        None
+    }
+}
+
+/// How normals are stored in an output file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Storage {
+    /// Unsigned normalised integers, round to nearest.
+    Unorm(Bits),
+    /// 32-bit floats in [-1, 1] (OpenEXR).
+    #[default]
+    Float,
+}
+
+/// Anything that can produce a normal map through a per-texel encoder: the height-to-normal
+/// kernel, a procedural pattern, a decoded map. The encoder is a type parameter so each storage
+/// format gets its own monomorphised, fused loop.
+pub trait NormalSource {
+    /// Produces the map, passing each unit normal through `encode`.
+    fn produce<T, E>(&self, encode: E) -> crate::Result<crate::Grid<T>>
+    where
+        T: Copy + Default + Send,
+        E: Fn(Vec3) -> T + Sync;
+}
+
+/// Produces `source` in the given storage and channel layout, ready to write.
+pub fn encode_normal_image(
+    source: &impl NormalSource,
+    storage: Storage,
+    channels: Channels,
+) -> crate::Result<crate::io::OutputImage> {
+    use crate::io::{OutputImage, Samples};
+    fn wrap<const N: usize, T>(
+        grid: crate::Grid<[T; N]>,
+        wrap: impl FnOnce(Vec<T>) -> Samples,
+    ) -> OutputImage {
+        let (width, height) = (grid.width(), grid.height());
+        OutputImage {
+            width,
+            height,
+            channels: N,
+            samples: wrap(grid.into_vec().into_flattened()),
+        }
+    }
+    Ok(match (storage, channels) {
+        (Storage::Unorm(Bits::Eight), Channels::Rgb) => {
+            wrap(source.produce(encode_rgb8)?, Samples::U8)
+        }
+        (Storage::Unorm(Bits::Eight), Channels::Rg) => {
+            wrap(source.produce(encode_rg8)?, Samples::U8)
+        }
+        (Storage::Unorm(Bits::Sixteen), Channels::Rgb) => {
+            wrap(source.produce(encode_rgb16)?, Samples::U16)
+        }
+        (Storage::Unorm(Bits::Sixteen), Channels::Rg) => {
+            wrap(source.produce(encode_rg16)?, Samples::U16)
+        }
+        (Storage::Float, Channels::Rgb) => {
+            wrap(source.produce(|n: Vec3| n.to_array())?, Samples::F32)
+        }
+        (Storage::Float, Channels::Rg) => wrap(source.produce(|n: Vec3| [n.x, n.y])?, Samples::F32),
+    })
+}

@@ -1,0 +1,105 @@
+//! The one error type of the library.
+//!
+//! Errors carry their context as data (the path, the limit, the counts) so the
+//! binary can print a chain and choose an exit code; nothing here prints.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in bumpbake's library.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An I/O error on a named file.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file that could not be decoded as an image.
+    #[error("{}: cannot decode image: {source}", path.display())]
+    Decode {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+    /// A file that could not be decoded as OpenEXR.
+    #[error("{}: cannot decode OpenEXR: {source}", path.display())]
+    Exr {
+        path: PathBuf,
+        #[source]
+        source: exr::error::Error,
+    },
+    /// A file that could not be encoded.
+    #[error("{}: cannot encode image: {source}", path.display())]
+    Encode {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+    /// An image larger than the decode limit; refused before any pixel buffer is allocated.
+    #[error(
+        "{}: image is {width} x {height} = {} pixels, above the limit of {limit} pixels (raise it with --max-pixels)",
+        path.display(), *width as u64 * *height as u64
+    )]
+    TooLarge {
+        path: PathBuf,
+        width: u64,
+        height: u64,
+        limit: u64,
+    },
+    /// A file whose content bumpbake understands but cannot use (wrong channels, empty image, ...).
+    #[error("{}: {reason}", path.display())]
+    Unsupported { path: PathBuf, reason: String },
+    /// An output extension bumpbake does not write.
+    #[error("{}: unsupported output format (use .png, .tif/.tiff or .exr)", path.display())]
+    UnsupportedOutput { path: PathBuf },
+    /// The output path names the input file.
+    #[error("{}: output would overwrite the input", path.display())]
+    OutputIsInput { path: PathBuf },
+    /// An invalid option value or combination.
+    #[error("invalid option: {0}")]
+    InvalidOption(String),
+    /// Texels without a direction (zero or non-finite vectors) found while decoding a normal map.
+    #[error(
+        "{}: {count} texel(s) have no direction (zero or non-finite vector), first at {}; \
+         use --on-degenerate flat to replace them with +Z",
+        path.display(), format_coords(first)
+    )]
+    Degenerate {
+        path: PathBuf,
+        count: u64,
+        first: Vec<(usize, usize)>,
+    },
+    /// Any library error, attributed to a file it concerns.
+    #[error("{}: {source}", path.display())]
+    WithPath {
+        path: PathBuf,
+        #[source]
+        source: Box<Error>,
+    },
+}
+
+fn format_coords(coords: &[(usize, usize)]) -> String {
+    coords
+        .iter()
+        .map(|(x, y)| format!("(x {x}, y {y})"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl Error {
+    /// Attributes an error that does not name a file to `path`.
+    pub fn with_path(self, path: impl Into<PathBuf>) -> Error {
+        match self {
+            Error::InvalidOption(_) => Error::WithPath {
+                path: path.into(),
+                source: Box::new(self),
+            },
+            other => other,
+        }
+    }
+}
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

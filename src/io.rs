@@ -1,0 +1,816 @@
+//! Reading and writing maps: PNG, TIFF, TGA, JPEG and OpenEXR, with decode limits and atomic writes.
+//!
+//! Decoders work on bytes in memory ([`decode_image`]); [`read_image`] is the thin path wrapper.
+//! Sizes are checked against [`Limits`] from the file's header, before any pixel buffer is
+//! allocated, so a forged header cannot exhaust memory. Outputs go to a temporary file in the
+//! target directory that is renamed over the target only when complete.
+
+use std::fs;
+use std::io::{BufWriter, Cursor, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::grid::HeightMap;
+
+/// Decode limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// The largest width x height accepted. Default 2^28 (16384 x 16384).
+    pub max_pixels: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_pixels: 1 << 28,
+        }
+    }
+}
+
+/// Sample storage of a decoded or to-be-encoded image, interleaved by channel.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Samples {
+    /// 8-bit unsigned integers.
+    U8(Vec<u8>),
+    /// 16-bit unsigned integers.
+    U16(Vec<u16>),
+    /// 32-bit floats.
+    F32(Vec<f32>),
+}
+
+impl Samples {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        match self {
+            Samples::U8(v) => v.len(),
+            Samples::U16(v) => v.len(),
+            Samples::F32(v) => v.len(),
+        }
+    }
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Bits per sample: 8, 16 or 32 (float).
+    pub fn bits(&self) -> u32 {
+        match self {
+            Samples::U8(_) => 8,
+            Samples::U16(_) => 16,
+            Samples::F32(_) => 32,
+        }
+    }
+    /// Sample `i` as a float: integers map to [0, 1] (value / (2^bits - 1)), floats are as stored.
+    #[inline]
+    pub fn unit(&self, i: usize) -> f32 {
+        match self {
+            Samples::U8(v) => f32::from(v[i]) / 255.0,
+            Samples::U16(v) => f32::from(v[i]) / 65535.0,
+            Samples::F32(v) => v[i],
+        }
+    }
+}
+
+/// The file formats bumpbake reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// Portable Network Graphics.
+    Png,
+    /// TIFF.
+    Tiff,
+    /// Truevision TGA.
+    Tga,
+    /// JPEG (lossy: poor for heights, accepted).
+    Jpeg,
+    /// OpenEXR.
+    Exr,
+}
+
+impl Format {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Png => "png",
+            Format::Tiff => "tiff",
+            Format::Tga => "tga",
+            Format::Jpeg => "jpeg",
+            Format::Exr => "exr",
+        }
+    }
+
+    /// The format named by a path's extension.
+    pub fn from_extension(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "png" => Some(Format::Png),
+            "tif" | "tiff" => Some(Format::Tiff),
+            "tga" => Some(Format::Tga),
+            "jpg" | "jpeg" => Some(Format::Jpeg),
+            "exr" => Some(Format::Exr),
+            _ => None,
+        }
+    }
+
+    /// The format of `bytes` from their signature, falling back on the path's extension (TGA has
+    /// no signature).
+    fn detect(bytes: &[u8], path: &Path) -> Option<Format> {
+        if bytes.starts_with(&[0x76, 0x2f, 0x31, 0x01]) {
+            return Some(Format::Exr);
+        }
+        match image::guess_format(bytes) {
+            Ok(image::ImageFormat::Png) => Some(Format::Png),
+            Ok(image::ImageFormat::Tiff) => Some(Format::Tiff),
+            Ok(image::ImageFormat::Jpeg) => Some(Format::Jpeg),
+            _ => Format::from_extension(path),
+        }
+    }
+}
+
+/// Colour-space tags found in a file. Normal and height maps are linear data, so bumpbake never
+/// applies them; `check` reports them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ColorTags {
+    /// A PNG sRGB chunk.
+    pub srgb: bool,
+    /// A PNG gAMA chunk's gamma (e.g. 0.45455).
+    pub gamma: Option<f32>,
+    /// An embedded ICC profile.
+    pub icc: bool,
+}
+
+impl ColorTags {
+    /// True when any tag is present.
+    pub fn any(&self) -> bool {
+        self.srgb || self.gamma.is_some() || self.icc
+    }
+}
+
+/// A decoded image: `channels` interleaved samples per texel, row 0 at the top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RawImage {
+    /// Width in texels.
+    pub width: usize,
+    /// Height in texels.
+    pub height: usize,
+    /// Samples per texel: 1 (grey), 2 (grey + alpha, or x + y), 3 (RGB) or 4 (RGBA).
+    pub channels: usize,
+    /// The samples.
+    pub samples: Samples,
+    /// Format it was read from.
+    pub format: Format,
+    /// Colour-space tags of the file.
+    pub tags: ColorTags,
+}
+
+impl RawImage {
+    /// Sample of channel `c` at texel index `i`, as [`Samples::unit`].
+    #[inline]
+    pub fn unit(&self, i: usize, c: usize) -> f32 {
+        self.samples.unit(i * self.channels + c)
+    }
+}
+
+/// Which channel of a colour image holds the height.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum HeightChannel {
+    /// Rec. 709 luma of the stored values, 0.2126 R + 0.7152 G + 0.0722 B (no transfer curve is
+    /// undone: heights are linear data). The grey channel of a grey image.
+    #[default]
+    Luma,
+    /// Red.
+    R,
+    /// Green.
+    G,
+    /// Blue.
+    B,
+    /// Alpha.
+    A,
+    /// (R + G + B) / 3, as NVIDIA Texture Tools does.
+    Avg,
+}
+
+impl std::str::FromStr for HeightChannel {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Ok(match s {
+            "luma" => HeightChannel::Luma,
+            "r" => HeightChannel::R,
+            "g" => HeightChannel::G,
+            "b" => HeightChannel::B,
+            "a" => HeightChannel::A,
+            "avg" => HeightChannel::Avg,
+            _ => return Err(format!("unknown channel '{s}' (luma, r, g, b, a or avg)")),
+        })
+    }
+}
+
+/// Reads and decodes the image at `path`.
+pub fn read_image(path: &Path, limits: &Limits) -> Result<RawImage> {
+    let bytes = fs::read(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    decode_image(&bytes, path, limits)
+}
+
+/// Decodes an image held in memory; `path` names it in errors and gives the format of files
+/// without a signature (TGA).
+pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+    if bytes.is_empty() {
+        return Err(unsupported(path, "file is empty"));
+    }
+    match Format::detect(bytes, path) {
+        Some(Format::Exr) => decode_exr(bytes, path, limits),
+        Some(Format::Png) => decode_png(bytes, path, limits),
+        Some(format) => decode_with_image_crate(bytes, path, format, limits),
+        None => Err(unsupported(
+            path,
+            "not a recognised image (PNG, TIFF, TGA, JPEG or OpenEXR)",
+        )),
+    }
+}
+
+fn unsupported(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Unsupported {
+        path: path.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+fn check_size(path: &Path, width: u64, height: u64, limits: &Limits) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(unsupported(
+            path,
+            format!("image has no pixels ({width} x {height})"),
+        ));
+    }
+    if width.saturating_mul(height) > limits.max_pixels {
+        return Err(Error::TooLarge {
+            path: path.to_owned(),
+            width,
+            height,
+            limit: limits.max_pixels,
+        });
+    }
+    Ok(())
+}
+
+fn png_error(path: &Path, err: png::DecodingError) -> Error {
+    Error::Decode {
+        path: path.to_owned(),
+        source: image::ImageError::Decoding(image::error::DecodingError::new(
+            image::error::ImageFormatHint::Exact(image::ImageFormat::Png),
+            err,
+        )),
+    }
+}
+
+fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+    let mut decoder = png::Decoder::new_with_limits(
+        Cursor::new(bytes),
+        png::Limits {
+            bytes: usize::try_from(limits.max_pixels.saturating_mul(8)).unwrap_or(usize::MAX),
+        },
+    );
+    // Palettes and low bit depths expand to 8 bits; 16-bit samples stay 16-bit.
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| png_error(path, e))?;
+    let info = reader.info();
+    check_size(path, info.width.into(), info.height.into(), limits)?;
+    let tags = ColorTags {
+        srgb: info.srgb.is_some(),
+        gamma: info.gama_chunk.map(|g| g.into_value()),
+        icc: info.icc_profile.is_some(),
+    };
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| unsupported(path, "image too large for this machine's address space"))?;
+    let mut buf = vec![0u8; size];
+    let frame = reader
+        .next_frame(&mut buf)
+        .map_err(|e| png_error(path, e))?;
+    buf.truncate(frame.buffer_size());
+    let channels = frame.color_type.samples();
+    let samples = match frame.bit_depth {
+        png::BitDepth::Sixteen => Samples::U16(
+            buf.chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]))
+                .collect(),
+        ),
+        png::BitDepth::Eight => Samples::U8(buf),
+        other => {
+            return Err(unsupported(
+                path,
+                format!("unexpected PNG bit depth {other:?}"),
+            ))
+        }
+    };
+    Ok(RawImage {
+        width: frame.width as usize,
+        height: frame.height as usize,
+        channels,
+        samples,
+        format: Format::Png,
+        tags,
+    })
+}
+
+fn decode_with_image_crate(
+    bytes: &[u8],
+    path: &Path,
+    format: Format,
+    limits: &Limits,
+) -> Result<RawImage> {
+    use image::{DynamicImage, ImageDecoder};
+    let image_format = match format {
+        Format::Tiff => image::ImageFormat::Tiff,
+        Format::Tga => image::ImageFormat::Tga,
+        Format::Jpeg => image::ImageFormat::Jpeg,
+        Format::Png => image::ImageFormat::Png,
+        Format::Exr => unreachable!("EXR is decoded by decode_exr"),
+    };
+    let decode_err = |source| Error::Decode {
+        path: path.to_owned(),
+        source,
+    };
+    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), image_format);
+    let mut image_limits = image::Limits::default();
+    image_limits.max_alloc = Some(limits.max_pixels.saturating_mul(16));
+    reader.limits(image_limits);
+    let mut decoder = reader.into_decoder().map_err(decode_err)?;
+    let (w, h) = decoder.dimensions();
+    check_size(path, w.into(), h.into(), limits)?;
+    let icc = decoder.icc_profile().ok().flatten().is_some();
+    let image = DynamicImage::from_decoder(decoder).map_err(decode_err)?;
+    let (width, height) = (image.width() as usize, image.height() as usize);
+    let (channels, samples) = match image {
+        DynamicImage::ImageLuma8(b) => (1, Samples::U8(b.into_raw())),
+        DynamicImage::ImageLumaA8(b) => (2, Samples::U8(b.into_raw())),
+        DynamicImage::ImageRgb8(b) => (3, Samples::U8(b.into_raw())),
+        DynamicImage::ImageRgba8(b) => (4, Samples::U8(b.into_raw())),
+        DynamicImage::ImageLuma16(b) => (1, Samples::U16(b.into_raw())),
+        DynamicImage::ImageLumaA16(b) => (2, Samples::U16(b.into_raw())),
+        DynamicImage::ImageRgb16(b) => (3, Samples::U16(b.into_raw())),
+        DynamicImage::ImageRgba16(b) => (4, Samples::U16(b.into_raw())),
+        DynamicImage::ImageRgb32F(b) => (3, Samples::F32(b.into_raw())),
+        other => (4, Samples::F32(other.into_rgba32f().into_raw())),
+    };
+    Ok(RawImage {
+        width,
+        height,
+        channels,
+        samples,
+        format,
+        tags: ColorTags {
+            icc,
+            ..ColorTags::default()
+        },
+    })
+}
+
+fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+    use exr::prelude::*;
+    let exr_err = |source| crate::error::Error::Exr {
+        path: path.to_owned(),
+        source,
+    };
+    // Headers first: refuse forged sizes before the decoder allocates anything for pixels.
+    let meta =
+        exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false).map_err(exr_err)?;
+    let header = meta
+        .headers
+        .first()
+        .ok_or_else(|| unsupported(path, "OpenEXR file has no layer"))?;
+    let size = header.layer_size;
+    check_size(path, size.0 as u64, size.1 as u64, limits)?;
+
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .non_parallel()
+        .from_buffered(Cursor::new(bytes))
+        .map_err(exr_err)?;
+    let layer = image.layer_data;
+    let (width, height) = (layer.size.0, layer.size.1);
+    let list = &layer.channel_data.list;
+    let find = |name: &str| list.iter().find(|c| c.name.eq_case_insensitive(name));
+    let picked: Vec<_> = if let (Some(r), Some(g), Some(b)) = (find("R"), find("G"), find("B")) {
+        let mut v = vec![r, g, b];
+        v.extend(find("A"));
+        v
+    } else if let Some(y) = find("Y") {
+        vec![y]
+    } else if let (Some(r), Some(g)) = (find("R"), find("G")) {
+        vec![r, g]
+    } else if list.len() == 1 {
+        vec![&list[0]]
+    } else {
+        let names: Vec<String> = list.iter().map(|c| c.name.to_string()).collect();
+        return Err(unsupported(
+            path,
+            format!(
+                "OpenEXR channels [{}]: expected Y, or R G B (A), or R G",
+                names.join(", ")
+            ),
+        ));
+    };
+    let channels = picked.len();
+    let mut samples = vec![0.0f32; width * height * channels];
+    for (c, channel) in picked.iter().enumerate() {
+        let values: Vec<f32> = match &channel.sample_data {
+            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+            FlatSamples::F32(v) => v.clone(),
+            FlatSamples::U32(v) => v.iter().map(|&s| s as f32).collect(),
+        };
+        if values.len() != width * height {
+            return Err(unsupported(
+                path,
+                "OpenEXR channel is subsampled; not supported",
+            ));
+        }
+        for (i, value) in values.into_iter().enumerate() {
+            samples[i * channels + c] = value;
+        }
+    }
+    Ok(RawImage {
+        width,
+        height,
+        channels,
+        samples: Samples::F32(samples),
+        format: Format::Exr,
+        tags: ColorTags::default(),
+    })
+}
+
+/// Extracts the height channel of a decoded image. Integer samples map to [0, 1]; float samples
+/// are taken as they are and must be finite.
+pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<HeightMap> {
+    let c = image.channels;
+    let grey = c <= 2;
+    let pick = |ch: usize| -> Result<Vec<f32>> {
+        Ok((0..image.width * image.height)
+            .map(|i| image.unit(i, ch))
+            .collect())
+    };
+    let data = match channel {
+        HeightChannel::A => {
+            if c == 2 || c == 4 {
+                pick(c - 1)?
+            } else {
+                return Err(Error::InvalidOption(
+                    "--channel a: the image has no alpha channel".into(),
+                ));
+            }
+        }
+        _ if grey => pick(0)?,
+        HeightChannel::R => pick(0)?,
+        HeightChannel::G => pick(1)?,
+        HeightChannel::B => pick(2)?,
+        HeightChannel::Luma => (0..image.width * image.height)
+            .map(|i| {
+                0.2126 * image.unit(i, 0) + 0.7152 * image.unit(i, 1) + 0.0722 * image.unit(i, 2)
+            })
+            .collect(),
+        HeightChannel::Avg => (0..image.width * image.height)
+            .map(|i| (image.unit(i, 0) + image.unit(i, 1) + image.unit(i, 2)) / 3.0)
+            .collect(),
+    };
+    let map = HeightMap::from_vec(image.width, image.height, data)?;
+    crate::normals::check_finite_heights(&map)?;
+    Ok(map)
+}
+
+/// What a decoded file was, kept after its samples are dropped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SourceInfo {
+    /// The file format.
+    pub format: Format,
+    /// Bits per sample: 8, 16 or 32 (float).
+    pub bits: u32,
+    /// Samples per texel.
+    pub channels: usize,
+    /// Colour-space tags.
+    pub tags: ColorTags,
+}
+
+impl RawImage {
+    /// What this image was, without its samples.
+    pub fn info(&self) -> SourceInfo {
+        SourceInfo {
+            format: self.format,
+            bits: self.samples.bits(),
+            channels: self.channels,
+            tags: self.tags.clone(),
+        }
+    }
+}
+
+/// Reads the height map at `path`. The decoded samples are dropped as soon as the heights are
+/// extracted, so only one copy of the map is alive.
+pub fn read_height(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+) -> Result<(HeightMap, SourceInfo)> {
+    let image = read_image(path, limits)?;
+    let heights = height_from_image(&image, channel).map_err(|e| e.with_path(path))?;
+    Ok((heights, image.info()))
+}
+
+/// The formats bumpbake writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// PNG, 8 or 16 bits.
+    Png,
+    /// TIFF, 8 or 16 bits.
+    Tiff,
+    /// OpenEXR, 32-bit float, ZIP compressed, scan lines in increasing order (reproducible bytes).
+    Exr,
+}
+
+impl OutputFormat {
+    /// The output format named by `path`'s extension.
+    pub fn from_path(path: &Path) -> Result<OutputFormat> {
+        match Format::from_extension(path) {
+            Some(Format::Png) => Ok(OutputFormat::Png),
+            Some(Format::Tiff) => Ok(OutputFormat::Tiff),
+            Some(Format::Exr) => Ok(OutputFormat::Exr),
+            _ => Err(Error::UnsupportedOutput {
+                path: path.to_owned(),
+            }),
+        }
+    }
+}
+
+/// An image to write: `channels` interleaved samples per texel (1, 2, 3 or 4).
+///
+/// PNG and TIFF have no two-channel colour type for x + y, so a two-channel image is written to
+/// them as RGB with blue = 0 (what BC5 compressors read); OpenEXR stores it as R and G.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputImage {
+    /// Width in texels.
+    pub width: usize,
+    /// Height in texels.
+    pub height: usize,
+    /// Samples per texel.
+    pub channels: usize,
+    /// The samples.
+    pub samples: Samples,
+}
+
+/// Fails when `output` names the same file as `input` (also through links).
+pub fn ensure_distinct(input: &Path, output: &Path) -> Result<()> {
+    let same = match (fs::canonicalize(input), fs::canonicalize(output)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    #[cfg(unix)]
+    let same = same || {
+        use std::os::unix::fs::MetadataExt;
+        match (fs::metadata(input), fs::metadata(output)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    };
+    if same {
+        return Err(Error::OutputIsInput {
+            path: output.to_owned(),
+        });
+    }
+    Ok(())
+}
+
+/// Encodes `image` in the format of `path`'s extension into memory.
+pub fn encode_image(image: &OutputImage, path: &Path) -> Result<Vec<u8>> {
+    let format = OutputFormat::from_path(path)?;
+    let mut bytes = Cursor::new(Vec::new());
+    encode_into(image, format, path, &mut bytes)?;
+    Ok(bytes.into_inner())
+}
+
+/// Writes `image` to `path` atomically: to a temporary file beside it, renamed when complete.
+/// A failed write leaves no file behind.
+pub fn write_image(image: &OutputImage, path: &Path) -> Result<()> {
+    let format = OutputFormat::from_path(path)?;
+    write_atomically(path, |file| encode_into(image, format, path, file))
+}
+
+/// Runs `write` on a temporary file in `path`'s directory and renames it to `path` on success.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<fs::File>) -> Result<()>,
+) -> Result<()> {
+    let io_err = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    };
+    let temp = tempfile::Builder::new()
+        .prefix(".bumpbake-")
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(io_err)?;
+    let (file, temp_path) = temp.into_parts();
+    let mut writer = BufWriter::new(file);
+    // On any error `temp_path` is dropped here, which deletes the partial file.
+    write(&mut writer)?;
+    let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
+    file.sync_all().map_err(io_err)?;
+    drop(file);
+    temp_path.persist(path).map_err(|e| io_err(e.error))?;
+    Ok(())
+}
+
+fn encode_into<W: Write + std::io::Seek>(
+    image: &OutputImage,
+    format: OutputFormat,
+    path: &Path,
+    out: &mut W,
+) -> Result<()> {
+    let expected = image.width * image.height * image.channels;
+    if image.samples.len() != expected || !(1..=4).contains(&image.channels) {
+        return Err(Error::InvalidOption(format!(
+            "internal: {} samples for a {} x {} x {} image",
+            image.samples.len(),
+            image.width,
+            image.height,
+            image.channels
+        )));
+    }
+    match format {
+        OutputFormat::Png => encode_png(image, path, out),
+        OutputFormat::Tiff => encode_tiff(image, path, out),
+        OutputFormat::Exr => encode_exr(image, path, out),
+    }
+}
+
+/// Two-channel images become RGB with blue 0 for formats without a two-channel colour type.
+fn expand_rg<T: Copy + Default>(samples: &[T]) -> Vec<T> {
+    samples
+        .chunks_exact(2)
+        .flat_map(|p| [p[0], p[1], T::default()])
+        .collect()
+}
+
+fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result<()> {
+    let encode_err = |e: png::EncodingError| Error::Encode {
+        path: path.to_owned(),
+        source: image::ImageError::Encoding(image::error::EncodingError::new(
+            image::error::ImageFormatHint::Exact(image::ImageFormat::Png),
+            e,
+        )),
+    };
+    let (color, channels) = match image.channels {
+        1 => (png::ColorType::Grayscale, 1),
+        2 | 3 => (png::ColorType::Rgb, 3),
+        _ => (png::ColorType::Rgba, 4),
+    };
+    let (depth, bytes) = match &image.samples {
+        Samples::U8(v) => (
+            png::BitDepth::Eight,
+            if image.channels == 2 {
+                expand_rg(v)
+            } else {
+                v.clone()
+            },
+        ),
+        Samples::U16(v) => {
+            let v = if image.channels == 2 {
+                expand_rg(v)
+            } else {
+                v.clone()
+            };
+            (
+                png::BitDepth::Sixteen,
+                v.iter().flat_map(|s| s.to_be_bytes()).collect(),
+            )
+        }
+        Samples::F32(_) => {
+            return Err(Error::InvalidOption(format!(
+                "{}: PNG stores integers; write float data to .exr",
+                path.display()
+            )))
+        }
+    };
+    debug_assert_eq!(
+        bytes.len(),
+        image.width * image.height * channels * (depth as usize / 8)
+    );
+    let mut encoder = png::Encoder::new(out, image.width as u32, image.height as u32);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    // fdeflate-based: several times faster than zlib's default level for a few percent of size.
+    encoder.set_compression(png::Compression::Fast);
+    let mut writer = encoder.write_header().map_err(encode_err)?;
+    writer.write_image_data(&bytes).map_err(encode_err)?;
+    writer.finish().map_err(encode_err)?;
+    Ok(())
+}
+
+fn encode_tiff<W: Write + std::io::Seek>(
+    image: &OutputImage,
+    path: &Path,
+    out: &mut W,
+) -> Result<()> {
+    use image::ImageEncoder;
+    let encode_err = |source| Error::Encode {
+        path: path.to_owned(),
+        source,
+    };
+    let channels = if image.channels == 2 {
+        3
+    } else {
+        image.channels
+    };
+    let (color, bytes): (image::ExtendedColorType, Vec<u8>) = match &image.samples {
+        Samples::U8(v) => (
+            [
+                image::ExtendedColorType::L8,
+                image::ExtendedColorType::La8,
+                image::ExtendedColorType::Rgb8,
+                image::ExtendedColorType::Rgba8,
+            ][channels - 1],
+            if image.channels == 2 {
+                expand_rg(v)
+            } else {
+                v.clone()
+            },
+        ),
+        Samples::U16(v) => {
+            let v = if image.channels == 2 {
+                expand_rg(v)
+            } else {
+                v.clone()
+            };
+            (
+                [
+                    image::ExtendedColorType::L16,
+                    image::ExtendedColorType::La16,
+                    image::ExtendedColorType::Rgb16,
+                    image::ExtendedColorType::Rgba16,
+                ][channels - 1],
+                v.iter().flat_map(|s| s.to_ne_bytes()).collect(),
+            )
+        }
+        Samples::F32(_) => {
+            return Err(Error::InvalidOption(format!(
+                "{}: write float data to .exr",
+                path.display()
+            )))
+        }
+    };
+    image::codecs::tiff::TiffEncoder::new(out)
+        .write_image(&bytes, image.width as u32, image.height as u32, color)
+        .map_err(encode_err)
+}
+
+fn encode_exr<W: Write + std::io::Seek>(
+    image: &OutputImage,
+    path: &Path,
+    out: &mut W,
+) -> Result<()> {
+    use exr::prelude::*;
+    let names: &[&str] = match image.channels {
+        1 => &["Y"],
+        2 => &["R", "G"],
+        3 => &["R", "G", "B"],
+        _ => &["R", "G", "B", "A"],
+    };
+    let n = image.width * image.height;
+    let values: Vec<f32> = match &image.samples {
+        Samples::F32(v) => v.clone(),
+        other => (0..other.len()).map(|i| other.unit(i)).collect(),
+    };
+    let channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = names
+        .iter()
+        .enumerate()
+        .map(|(c, name)| {
+            let plane: Vec<f32> = (0..n).map(|i| values[i * image.channels + c]).collect();
+            AnyChannel::new(*name, FlatSamples::F32(plane))
+        })
+        .collect();
+    let encoding = Encoding {
+        compression: Compression::ZIP16,
+        blocks: Blocks::ScanLines,
+        // Increasing order makes the bytes reproducible; the default order is not.
+        line_order: LineOrder::Increasing,
+    };
+    let layer = Layer::new(
+        (image.width, image.height),
+        LayerAttributes::default(),
+        encoding,
+        AnyChannels::sort(channels),
+    );
+    Image::from_layer(layer)
+        .write()
+        .to_buffered(out)
+        .map_err(|source| crate::error::Error::Exr {
+            path: path.to_owned(),
+            source,
+        })
+}

@@ -1,0 +1,26 @@
+//! bumpbake: bakes textures for bump mapping.
+//!
+//! The kernel library behind the `bumpbake` command. Kernels are pure functions over in-memory
+//! grids; file I/O lives in [`io`]; the command-line tool only parses options and calls these.
+//!
+//! - [`height_to_normals`]: height map to normal map by finite differences ([`Filter`]).
+//! - [`codec`]: normals as colours, `c = (n + 1) / 2` and back.
+//!
+//! Conventions (axes, signs, units) are documented in the README and pinned by tests.
+
+mod error;
+mod grid;
+mod normals;
+mod stencil;
+
+pub mod codec;
+pub mod io;
+
+pub use codec::{encode_normal_image, Bits, Channels, Convention, NormalSource, Storage};
+pub use error::{Error, Result};
+pub use glam::Vec3;
+pub use grid::{Grid, HeightMap};
+pub use normals::{
+    check_finite_heights, height_to_normals, normal_from_slopes, HeightToNormals, NormalOptions,
+};
+pub use stencil::{EdgeMode, Filter, Pair, Stencil};

@@ -1,0 +1,263 @@
+//! Height map to tangent-space normal map: the kernel behind `bumpbake height2normal`.
+//!
+//! For a height field f = S * h in texel units (conventions.md, "Units") the normal is
+//! `n = normalize(-df/dx, -df/dy_up, 1)`, where `dy_up` is the upward axis of the chosen convention.
+//! The lecture computes the same thing with a one-sided difference (`Filter::Forward`):
+//! `dFx = (F(x + dx, y) - F(x, y)) / dx`, `Normal = normalize(vec3(-dFx, -dFy, 1.0))`.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::codec::Convention;
+use crate::error::{Error, Result};
+use crate::grid::{Grid, HeightMap};
+use crate::stencil::{gradient_row, EdgeMode, Filter, RowScratch};
+
+/// Options of the height-to-normal kernel. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NormalOptions {
+    /// Derivative stencil. Default: [`Filter::Central4`] (chosen by measurement; see the README).
+    pub filter: Filter,
+    /// S: the rise, in texels of the output map, of the full [0, 1] height range. Default 1.
+    pub strength: f32,
+    /// D, the lecture's BumpDensity: texture coordinates are multiplied by D, so the map repeats D
+    /// times per axis and every slope is multiplied by D. Default 1 (the identity).
+    pub density: f64,
+    /// What lies beyond the map's border. Default [`EdgeMode::Wrap`].
+    pub edge: EdgeMode,
+    /// Direction of +Y in the output. Default [`Convention::OpenGl`].
+    pub convention: Convention,
+    /// Negate X (NVIDIA Texture Tools 2.0.8 style maps). Default false.
+    pub invert_x: bool,
+    /// The input is a depth map (h = 1 - input). Default false.
+    pub depth: bool,
+}
+
+impl Default for NormalOptions {
+    fn default() -> Self {
+        NormalOptions {
+            filter: Filter::Central4,
+            strength: 1.0,
+            density: 1.0,
+            edge: EdgeMode::Wrap,
+            convention: Convention::OpenGl,
+            invert_x: false,
+            depth: false,
+        }
+    }
+}
+
+impl NormalOptions {
+    /// Strength from physical units: a surface `world_width` wide whose height range is
+    /// `world_height`, covered by a map `pixels` texels wide, has S = H * N / W.
+    pub fn strength_from_world(world_height: f64, world_width: f64, pixels: usize) -> Result<f32> {
+        if !(world_width.is_finite() && world_width > 0.0) {
+            return Err(Error::InvalidOption(format!(
+                "--world-width must be a positive number, got {world_width}"
+            )));
+        }
+        if !(world_height.is_finite() && world_height >= 0.0) {
+            return Err(Error::InvalidOption(format!(
+                "--world-height must be zero or positive, got {world_height}"
+            )));
+        }
+        Ok((world_height * pixels as f64 / world_width) as f32)
+    }
+
+    /// Checks that every option is usable.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.strength.is_finite() && self.strength >= 0.0) {
+            return Err(Error::InvalidOption(format!(
+                "strength must be a finite number >= 0, got {} (use --depth to invert heights)",
+                self.strength
+            )));
+        }
+        if !(self.density.is_finite() && self.density > 0.0) {
+            return Err(Error::InvalidOption(format!(
+                "density must be a finite number > 0, got {}",
+                self.density
+            )));
+        }
+        Ok(())
+    }
+
+    /// The factors that turn (dh/dx, dh/dy_up) of the input into the normal's (x, y) before
+    /// normalisation: `-S * D`, with the signs of the convention, `invert_x` and `depth` folded in.
+    fn slope_factors(&self) -> (f64, f64) {
+        let base = -f64::from(self.strength) * self.density * if self.depth { -1.0 } else { 1.0 };
+        let kx = if self.invert_x { -base } else { base };
+        let ky = match self.convention {
+            Convention::OpenGl => base,
+            Convention::DirectX => -base,
+        };
+        (kx, ky)
+    }
+}
+
+/// `normalize(a, b, 1)`, exact for every finite or infinite `a`, `b`: squares that overflow f32
+/// (strength up to 1e30, numerics.md) are redone in f64, infinities keep their direction.
+#[inline]
+pub fn normal_from_slopes(a: f32, b: f32) -> Vec3 {
+    let len2 = a * a + b * b + 1.0;
+    if len2.is_finite() {
+        let inv = 1.0 / len2.sqrt();
+        return Vec3::new(a * inv, b * inv, inv);
+    }
+    normal_from_slopes_wide(f64::from(a), f64::from(b))
+}
+
+#[cold]
+fn normal_from_slopes_wide(a: f64, b: f64) -> Vec3 {
+    if a.is_finite() && b.is_finite() {
+        let len = a.hypot(b).hypot(1.0);
+        return Vec3::new((a / len) as f32, (b / len) as f32, (1.0 / len) as f32);
+    }
+    // An infinite slope: the normal lies in the plane, along the infinite components.
+    let unit = |v: f64| if v.is_infinite() { v.signum() } else { 0.0 };
+    let (x, y) = (unit(a), unit(b));
+    let len = x.hypot(y);
+    Vec3::new((x / len) as f32, (y / len) as f32, 0.0)
+}
+
+/// Computes the normal map of `heights` and encodes each texel with `encode`.
+///
+/// The output has the input's size. With density D != 1, the output texel at column x samples the
+/// input at texel coordinate D (x + 0.5) - 0.5 (repeating), where the gradient field is
+/// interpolated bilinearly; bilinear interpolation commutes with integer shifts, so this is the
+/// stencil applied to the bilinearly interpolated height map, as the lecture's `texture2D` does.
+/// D > 1 minifies without a prefilter: above about D = 2 fine detail aliases.
+///
+/// Every texel is a pure function of the input, so the result does not depend on the thread count.
+pub fn height_to_normals<T, E>(
+    heights: &HeightMap,
+    options: &NormalOptions,
+    encode: E,
+) -> Result<Grid<T>>
+where
+    T: Copy + Default + Send,
+    E: Fn(Vec3) -> T + Sync,
+{
+    options.validate()?;
+    let (width, height) = (heights.width(), heights.height());
+    let stencil = options.filter.stencil();
+    let (kx, ky) = options.slope_factors();
+    let mut out = vec![T::default(); width * height];
+
+    if options.density == 1.0 {
+        let (kx, ky) = (kx as f32, ky as f32);
+        out.par_chunks_mut(width).enumerate().for_each_init(
+            || {
+                (
+                    vec![0.0f32; width],
+                    vec![0.0f32; width],
+                    RowScratch::default(),
+                )
+            },
+            |(gx, gy, scratch), (y, out_row)| {
+                gradient_row(
+                    heights.data(),
+                    width,
+                    height,
+                    y,
+                    &stencil,
+                    options.edge,
+                    gx,
+                    gy,
+                    scratch,
+                );
+                for ((o, &dx), &dy) in out_row.iter_mut().zip(gx.iter()).zip(gy.iter()) {
+                    *o = encode(normal_from_slopes(kx * dx, ky * dy));
+                }
+            },
+        );
+    } else {
+        // The gradient at input resolution, then sampled at the scaled coordinates.
+        let mut gx = vec![0.0f32; width * height];
+        let mut gy = vec![0.0f32; width * height];
+        gx.par_chunks_mut(width)
+            .zip(gy.par_chunks_mut(width))
+            .enumerate()
+            .for_each_init(RowScratch::default, |scratch, (y, (gx, gy))| {
+                gradient_row(
+                    heights.data(),
+                    width,
+                    height,
+                    y,
+                    &stencil,
+                    options.edge,
+                    gx,
+                    gy,
+                    scratch,
+                );
+            });
+        let density = options.density;
+        out.par_chunks_mut(width)
+            .enumerate()
+            .for_each(|(y, out_row)| {
+                let (y0, y1, ty) = bilinear_taps(density * (y as f64 + 0.5) - 0.5, height);
+                for (x, o) in out_row.iter_mut().enumerate() {
+                    let (x0, x1, tx) = bilinear_taps(density * (x as f64 + 0.5) - 0.5, width);
+                    let sample = |g: &[f32]| {
+                        let top = lerp(g[y0 * width + x0], g[y0 * width + x1], tx);
+                        let bottom = lerp(g[y1 * width + x0], g[y1 * width + x1], tx);
+                        lerp(top, bottom, ty)
+                    };
+                    let (dx, dy) = (f64::from(sample(&gx)), f64::from(sample(&gy)));
+                    *o = encode(normal_from_slopes((kx * dx) as f32, (ky * dy) as f32));
+                }
+            });
+    }
+    Grid::from_vec(width, height, out)
+}
+
+/// The two texels (repeating) and the weight of the second for linear interpolation at texel
+/// coordinate `p` along an axis of `n` texels.
+#[inline]
+fn bilinear_taps(p: f64, n: usize) -> (usize, usize, f32) {
+    let p = p.rem_euclid(n as f64);
+    let i0 = p.floor();
+    let t = (p - i0) as f32;
+    let i0 = (i0 as usize).min(n - 1);
+    (i0, (i0 + 1) % n, t)
+}
+
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + t * (b - a)
+}
+
+/// Fails when a height map holds a value that is not finite, naming the count and the first texel.
+pub fn check_finite_heights(heights: &HeightMap) -> Result<()> {
+    let bad = heights.data().iter().filter(|h| !h.is_finite()).count();
+    if bad == 0 {
+        return Ok(());
+    }
+    let first = heights
+        .data()
+        .iter()
+        .position(|h| !h.is_finite())
+        .unwrap_or(0);
+    Err(Error::InvalidOption(format!(
+        "{bad} height value(s) are not finite (NaN or infinity), the first at (x {}, y {})",
+        first % heights.width(),
+        first / heights.width()
+    )))
+}
+
+/// A height map with its kernel options, as a [`NormalSource`] for [`crate::codec::encode_normal_image`].
+pub struct HeightToNormals<'a> {
+    /// The heights.
+    pub heights: &'a HeightMap,
+    /// The kernel options.
+    pub options: &'a NormalOptions,
+}
+
+impl crate::codec::NormalSource for HeightToNormals<'_> {
+    fn produce<T, E>(&self, encode: E) -> Result<Grid<T>>
+    where
+        T: Copy + Default + Send,
+        E: Fn(Vec3) -> T + Sync,
+    {
+        height_to_normals(self.heights, self.options, encode)
+    }
+}
