@@ -1,1 +1,16 @@
-fn main() {}
+//! `make bench`: speed (and, beside it, accuracy) of every bumpbake kernel, printed as tables.
+//!
+//! Each area has its own module with a `run()` that prints its tables.
+//! `BUMPBAKE_BENCH_SIZE` overrides the default 4096 x 4096 map size (for a quick look).
+
+mod harness;
+
+mod height2normal;
+
+fn main() {
+    println!(
+        "bumpbake benchmark: {} threads",
+        rayon::current_num_threads()
+    );
+    height2normal::run();
+}

@@ -1,0 +1,3 @@
+//! height2normal throughput.
+
+pub fn run() {}

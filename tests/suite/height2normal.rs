@@ -1,0 +1,1 @@
+//! height2normal: stencils, signs, conventions, analytic accuracy, tiling, determinism, CLI.
