@@ -3,4 +3,5 @@
 
 mod util;
 
+mod cli_height2normal;
 mod height2normal;
