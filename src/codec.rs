@@ -87,13 +87,38 @@ impl FromStr for Channels {
     }
 }
 
-/// One component in [-1, 1] to an unorm code with round to nearest: `round((v + 1) / 2 * max)`.
-/// Out-of-range and NaN inputs saturate (NaN to 0), so the result is always a valid code.
+/// One component in [-1, 1] to an 8-bit code with round to nearest: `floor((v + 1) / 2 * 255 + 1/2)`,
+/// computed as `v * 127.5 + 128`. Rust's float-to-integer casts saturate, so out-of-range inputs
+/// clamp to 0 or 255 and NaN gives 0: the result is always a valid code.
+///
+/// A decoded code q gives v = (2q - 255) / 255 and v * 127.5 + 128 = q + 1/2 up to float rounding,
+/// which floors back to q: round trips are idempotent.
 #[inline]
-pub fn component_to_code(v: f32, max_code: f32) -> u32 {
-    // floor(x + 0.5) rounds half up; x >= 0 after the clamp so the cast truncates toward zero.
-    let x = ((v + 1.0) * 0.5 * max_code).clamp(0.0, max_code);
-    (x + 0.5) as u32
+#[allow(clippy::manual_clamp)] // clamp would keep NaN; max/min map it to 0
+pub fn quantize8(v: f32) -> u8 {
+    // max/min drop NaN (to 0), so t is in [0, 255]; the saturating `as` casts would be correct
+    // too but keep LLVM from vectorising this over a row (a third of the kernel's time).
+    let t = (v * 127.5 + 128.0).max(0.0).min(255.0);
+    // SAFETY: t is finite and in [0, 255], representable in i32.
+    unsafe { t.to_int_unchecked::<i32>() as u8 }
+}
+
+/// One component in [-1, 1] to a 16-bit code with round to nearest (as [`quantize8`], max 65535).
+#[inline]
+#[allow(clippy::manual_clamp)] // clamp would keep NaN; max/min map it to 0
+pub fn quantize16(v: f32) -> u16 {
+    let t = (v * 32767.5 + 32768.0).max(0.0).min(65535.0);
+    // SAFETY: t is finite and in [0, 65535], representable in i32.
+    unsafe { t.to_int_unchecked::<i32>() as u16 }
+}
+
+/// One component in [-1, 1] to an unorm code of `bits` with round to nearest.
+#[inline]
+pub fn component_to_code(v: f32, bits: Bits) -> u32 {
+    match bits {
+        Bits::Eight => u32::from(quantize8(v)),
+        Bits::Sixteen => u32::from(quantize16(v)),
+    }
 }
 
 /// An unorm code back to a component in [-1, 1]: `2 q / max - 1`.
@@ -106,39 +131,25 @@ pub fn code_to_component(q: u32, max_code: f32) -> f32 {
 /// Encodes a unit normal as 8-bit RGB with round to nearest. The flat normal gives (128, 128, 255).
 #[inline]
 pub fn encode_rgb8(n: Vec3) -> [u8; 3] {
-    [
-        component_to_code(n.x, 255.0) as u8,
-        component_to_code(n.y, 255.0) as u8,
-        component_to_code(n.z, 255.0) as u8,
-    ]
+    [quantize8(n.x), quantize8(n.y), quantize8(n.z)]
 }
 
 /// Encodes a unit normal as 16-bit RGB with round to nearest.
 #[inline]
 pub fn encode_rgb16(n: Vec3) -> [u16; 3] {
-    [
-        component_to_code(n.x, 65535.0) as u16,
-        component_to_code(n.y, 65535.0) as u16,
-        component_to_code(n.z, 65535.0) as u16,
-    ]
+    [quantize16(n.x), quantize16(n.y), quantize16(n.z)]
 }
 
 /// Encodes the x and y of a unit normal as 8-bit RG (z is dropped; reconstruct with [`reconstruct_z`]).
 #[inline]
 pub fn encode_rg8(n: Vec3) -> [u8; 2] {
-    [
-        component_to_code(n.x, 255.0) as u8,
-        component_to_code(n.y, 255.0) as u8,
-    ]
+    [quantize8(n.x), quantize8(n.y)]
 }
 
 /// Encodes the x and y of a unit normal as 16-bit RG.
 #[inline]
 pub fn encode_rg16(n: Vec3) -> [u16; 2] {
-    [
-        component_to_code(n.x, 65535.0) as u16,
-        component_to_code(n.y, 65535.0) as u16,
-    ]
+    [quantize16(n.x), quantize16(n.y)]
 }
 
 /// `2c - 1` of an integer colour, not normalised.
@@ -196,6 +207,12 @@ pub trait NormalSource {
     where
         T: Copy + Default + Send,
         E: Fn(Vec3) -> T + Sync;
+
+    /// Produces the map as 8-bit RGB with [`encode_rgb8`]. Sources with a faster path for this,
+    /// the most common output, override it; the codes must be the same.
+    fn produce_rgb8(&self) -> crate::Result<crate::Grid<[u8; 3]>> {
+        self.produce(encode_rgb8)
+    }
 }
 
 /// Produces `source` in the given storage and channel layout, ready to write.

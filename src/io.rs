@@ -291,11 +291,13 @@ fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
     buf.truncate(frame.buffer_size());
     let channels = frame.color_type.samples();
     let samples = match frame.bit_depth {
-        png::BitDepth::Sixteen => Samples::U16(
-            buf.chunks_exact(2)
-                .map(|b| u16::from_be_bytes([b[0], b[1]]))
-                .collect(),
-        ),
+        png::BitDepth::Sixteen => {
+            let mut samples = vec![0u16; buf.len() / 2];
+            for (s, b) in samples.iter_mut().zip(buf.chunks_exact(2)) {
+                *s = u16::from_be_bytes([b[0], b[1]]);
+            }
+            Samples::U16(samples)
+        }
         png::BitDepth::Eight => Samples::U8(buf),
         other => {
             return Err(unsupported(
@@ -448,34 +450,47 @@ fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
 /// are taken as they are and must be finite.
 pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<HeightMap> {
     let c = image.channels;
-    let grey = c <= 2;
-    let pick = |ch: usize| -> Result<Vec<f32>> {
-        Ok((0..image.width * image.height)
-            .map(|i| image.unit(i, ch))
-            .collect())
-    };
-    let data = match channel {
-        HeightChannel::A => {
-            if c == 2 || c == 4 {
-                pick(c - 1)?
-            } else {
-                return Err(Error::InvalidOption(
-                    "--channel a: the image has no alpha channel".into(),
-                ));
-            }
+    let weights: [f32; 4] = match channel {
+        HeightChannel::A if c == 2 || c == 4 => {
+            let mut w = [0.0; 4];
+            w[c - 1] = 1.0;
+            w
         }
-        _ if grey => pick(0)?,
-        HeightChannel::R => pick(0)?,
-        HeightChannel::G => pick(1)?,
-        HeightChannel::B => pick(2)?,
-        HeightChannel::Luma => (0..image.width * image.height)
-            .map(|i| {
-                0.2126 * image.unit(i, 0) + 0.7152 * image.unit(i, 1) + 0.0722 * image.unit(i, 2)
-            })
-            .collect(),
-        HeightChannel::Avg => (0..image.width * image.height)
-            .map(|i| (image.unit(i, 0) + image.unit(i, 1) + image.unit(i, 2)) / 3.0)
-            .collect(),
+        HeightChannel::A => {
+            return Err(Error::InvalidOption(
+                "--channel a: the image has no alpha channel".into(),
+            ))
+        }
+        // Grey images: every colour channel is the grey one.
+        _ if c <= 2 => [1.0, 0.0, 0.0, 0.0],
+        HeightChannel::R => [1.0, 0.0, 0.0, 0.0],
+        HeightChannel::G => [0.0, 1.0, 0.0, 0.0],
+        HeightChannel::B => [0.0, 0.0, 1.0, 0.0],
+        HeightChannel::Luma => [0.2126, 0.7152, 0.0722, 0.0],
+        HeightChannel::Avg => [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
+    };
+    // A single channel is copied exactly; mixes are weighted sums in channel order.
+    let single = weights.iter().position(|&w| w == 1.0);
+    fn extract<S: Copy>(
+        samples: &[S],
+        c: usize,
+        single: Option<usize>,
+        weights: &[f32; 4],
+        unit: impl Fn(S) -> f32,
+    ) -> Vec<f32> {
+        match single {
+            Some(0) if c == 1 => samples.iter().map(|&s| unit(s)).collect(),
+            Some(k) => samples.chunks_exact(c).map(|t| unit(t[k])).collect(),
+            None => samples
+                .chunks_exact(c)
+                .map(|t| t.iter().zip(weights).map(|(&s, &w)| w * unit(s)).sum())
+                .collect(),
+        }
+    }
+    let data = match &image.samples {
+        Samples::U8(v) => extract(v, c, single, &weights, |s| f32::from(s) / 255.0),
+        Samples::U16(v) => extract(v, c, single, &weights, |s| f32::from(s) / 65535.0),
+        Samples::F32(v) => extract(v, c, single, &weights, |s| s),
     };
     let map = HeightMap::from_vec(image.width, image.height, data)?;
     crate::normals::check_finite_heights(&map)?;

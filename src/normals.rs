@@ -8,7 +8,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::codec::Convention;
+use crate::codec::{quantize8, Convention};
 use crate::error::{Error, Result};
 use crate::grid::{Grid, HeightMap};
 use crate::stencil::{gradient_row, EdgeMode, Filter, RowScratch};
@@ -137,37 +137,44 @@ where
     T: Copy + Default + Send,
     E: Fn(Vec3) -> T + Sync,
 {
+    run_kernel(heights, options, &PerTexel(encode))
+}
+
+/// [`height_to_normals`] with [`crate::codec::encode_rgb8`], through a row encoder that quantises
+/// whole planes at once (vector code) before interleaving: the common case, markedly faster.
+/// The codes are identical.
+pub fn height_to_normals_rgb8(
+    heights: &HeightMap,
+    options: &NormalOptions,
+) -> Result<Grid<[u8; 3]>> {
+    run_kernel(heights, options, &PlanarRgb8)
+}
+
+fn run_kernel<T, R>(heights: &HeightMap, options: &NormalOptions, encoder: &R) -> Result<Grid<T>>
+where
+    T: Copy + Default + Send,
+    R: RowEncoder<T>,
+{
     options.validate()?;
     let (width, height) = (heights.width(), heights.height());
     let stencil = options.filter.stencil();
     let (kx, ky) = options.slope_factors();
+    let (kx, ky) = (kx as f32, ky as f32);
     let mut out = vec![T::default(); width * height];
 
     if options.density == 1.0 {
-        let (kx, ky) = (kx as f32, ky as f32);
         out.par_chunks_mut(width).enumerate().for_each_init(
-            || {
-                (
-                    vec![0.0f32; width],
-                    vec![0.0f32; width],
-                    RowScratch::default(),
-                )
-            },
-            |(gx, gy, scratch), (y, out_row)| {
-                gradient_row(
-                    heights.data(),
-                    width,
-                    height,
-                    y,
-                    &stencil,
-                    options.edge,
+            || RowBuffers::new(width),
+            |buffers, (y, out_row)| {
+                let RowBuffers {
                     gx,
                     gy,
                     scratch,
-                );
-                for ((o, &dx), &dy) in out_row.iter_mut().zip(gx.iter()).zip(gy.iter()) {
-                    *o = encode(normal_from_slopes(kx * dx, ky * dy));
-                }
+                    normal,
+                } = buffers;
+                gradient_row(heights, y, &stencil, options.edge, gx, gy, scratch);
+                normal.set_from_slopes(kx, ky, gx, gy);
+                encoder.encode_row(normal, out_row);
             },
         );
     } else {
@@ -178,36 +185,153 @@ where
             .zip(gy.par_chunks_mut(width))
             .enumerate()
             .for_each_init(RowScratch::default, |scratch, (y, (gx, gy))| {
-                gradient_row(
-                    heights.data(),
-                    width,
-                    height,
-                    y,
-                    &stencil,
-                    options.edge,
-                    gx,
-                    gy,
-                    scratch,
-                );
+                gradient_row(heights, y, &stencil, options.edge, gx, gy, scratch);
             });
         let density = options.density;
-        out.par_chunks_mut(width)
-            .enumerate()
-            .for_each(|(y, out_row)| {
+        // Column taps are the same for every row.
+        let columns: Vec<(usize, usize, f32)> = (0..width)
+            .map(|x| bilinear_taps(density * (x as f64 + 0.5) - 0.5, width))
+            .collect();
+        out.par_chunks_mut(width).enumerate().for_each_init(
+            || RowBuffers::new(width),
+            |buffers, (y, out_row)| {
                 let (y0, y1, ty) = bilinear_taps(density * (y as f64 + 0.5) - 0.5, height);
-                for (x, o) in out_row.iter_mut().enumerate() {
-                    let (x0, x1, tx) = bilinear_taps(density * (x as f64 + 0.5) - 0.5, width);
-                    let sample = |g: &[f32]| {
-                        let top = lerp(g[y0 * width + x0], g[y0 * width + x1], tx);
-                        let bottom = lerp(g[y1 * width + x0], g[y1 * width + x1], tx);
-                        lerp(top, bottom, ty)
-                    };
-                    let (dx, dy) = (f64::from(sample(&gx)), f64::from(sample(&gy)));
-                    *o = encode(normal_from_slopes((kx * dx) as f32, (ky * dy) as f32));
-                }
-            });
+                let sample_row = |g: &[f32], dst: &mut [f32]| {
+                    let (top, bottom) = (
+                        &g[y0 * width..(y0 + 1) * width],
+                        &g[y1 * width..(y1 + 1) * width],
+                    );
+                    for (d, &(x0, x1, tx)) in dst.iter_mut().zip(&columns) {
+                        let a = lerp(top[x0], top[x1], tx);
+                        let b = lerp(bottom[x0], bottom[x1], tx);
+                        *d = lerp(a, b, ty);
+                    }
+                };
+                let RowBuffers {
+                    gx: sx,
+                    gy: sy,
+                    normal,
+                    ..
+                } = buffers;
+                sample_row(&gx, sx);
+                sample_row(&gy, sy);
+                normal.set_from_slopes(kx, ky, sx, sy);
+                encoder.encode_row(normal, out_row);
+            },
+        );
     }
     Grid::from_vec(width, height, out)
+}
+
+/// Per-worker row buffers of the kernel.
+struct RowBuffers {
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    scratch: RowScratch,
+    normal: NormalRow,
+}
+
+impl RowBuffers {
+    fn new(width: usize) -> RowBuffers {
+        RowBuffers {
+            gx: vec![0.0; width],
+            gy: vec![0.0; width],
+            scratch: RowScratch::default(),
+            normal: NormalRow {
+                x: vec![0.0; width],
+                y: vec![0.0; width],
+                z: vec![0.0; width],
+                fix: Vec::new(),
+            },
+        }
+    }
+}
+
+/// One row of normals as three planes, so normalisation runs as straight-line vector code.
+struct NormalRow {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    /// Texels whose z is being redone by the exact path.
+    fix: Vec<(usize, f32)>,
+}
+
+impl NormalRow {
+    /// `normalize(kx gx, ky gy, 1)` for the whole row, exact for every slope.
+    #[inline]
+    fn set_from_slopes(&mut self, kx: f32, ky: f32, gx: &[f32], gy: &[f32]) {
+        // Straight-line code over equal-length planes, so it vectorises.
+        let n = gx.len();
+        let (xs, ys, zs, gy) = (
+            &mut self.x[..n],
+            &mut self.y[..n],
+            &mut self.z[..n],
+            &gy[..n],
+        );
+        for i in 0..n {
+            let (a, b) = (kx * gx[i], ky * gy[i]);
+            let inv = 1.0 / (a * a + b * b + 1.0).sqrt();
+            xs[i] = a * inv;
+            ys[i] = b * inv;
+            zs[i] = inv;
+        }
+        // Where the squared length overflowed f32, z came out 0 (or NaN): redo those exactly.
+        // The count is a cheap vector pass; the scan runs only at extreme strengths.
+        if zs.iter().filter(|&&z| z.is_nan() || z <= 0.0).count() == 0 {
+            return;
+        }
+        for (i, z) in self.z.iter().enumerate() {
+            if z.is_nan() || *z <= 0.0 {
+                let n = normal_from_slopes(kx * gx[i], ky * gy[i]);
+                (self.x[i], self.y[i]) = (n.x, n.y);
+                self.fix.push((i, n.z));
+            }
+        }
+        for (i, z) in self.fix.drain(..) {
+            self.z[i] = z;
+        }
+    }
+}
+
+/// Turns a row of normals (as planes) into output texels.
+trait RowEncoder<T>: Sync {
+    fn encode_row(&self, row: &NormalRow, out: &mut [T]);
+}
+
+/// Any per-texel encoder closure.
+struct PerTexel<E>(E);
+
+impl<T, E: Fn(Vec3) -> T + Sync> RowEncoder<T> for PerTexel<E> {
+    #[inline]
+    fn encode_row(&self, row: &NormalRow, out: &mut [T]) {
+        for (o, ((&x, &y), &z)) in out.iter_mut().zip(row.x.iter().zip(&row.y).zip(&row.z)) {
+            *o = (self.0)(Vec3::new(x, y, z));
+        }
+    }
+}
+
+/// 8-bit RGB by planes: quantise blocks of each plane with [`quantize8`] (vector code), then
+/// interleave.
+struct PlanarRgb8;
+
+impl RowEncoder<[u8; 3]> for PlanarRgb8 {
+    #[inline]
+    fn encode_row(&self, row: &NormalRow, out: &mut [[u8; 3]]) {
+        const BLOCK: usize = 64;
+        let mut q = [[0u8; BLOCK]; 3];
+        for (start, out) in (0..out.len()).step_by(BLOCK).zip(out.chunks_mut(BLOCK)) {
+            let n = out.len();
+            for (plane, src) in q.iter_mut().zip([&row.x, &row.y, &row.z]) {
+                let (plane, src) = (&mut plane[..n], &src[start..start + n]);
+                for i in 0..n {
+                    plane[i] = quantize8(src[i]);
+                }
+            }
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = [q[0][i], q[1][i], q[2][i]];
+            }
+        }
+    }
 }
 
 /// The two texels (repeating) and the weight of the second for linear interpolation at texel
@@ -259,5 +383,9 @@ impl crate::codec::NormalSource for HeightToNormals<'_> {
         E: Fn(Vec3) -> T + Sync,
     {
         height_to_normals(self.heights, self.options, encode)
+    }
+
+    fn produce_rgb8(&self) -> Result<Grid<[u8; 3]>> {
+        height_to_normals_rgb8(self.heights, self.options)
     }
 }

@@ -231,13 +231,11 @@ pub(crate) struct RowScratch {
     dy: Vec<f32>,
 }
 
-/// Computes one row of the gradient of `heights` (a `width` x `height` map): `gx` is dh/dx toward
+/// Computes one row of the gradient of `heights`: `gx` is dh/dx toward
 /// increasing column, `gy_up` is dh/dy toward *decreasing* row (up the picture), both in height units
 /// per texel. The derivative taps are applied in pairs, the smoothing afterwards.
 pub(crate) fn gradient_row(
-    heights: &[f32],
-    width: usize,
-    height: usize,
+    heights: &crate::grid::HeightMap,
     y: usize,
     stencil: &Stencil,
     edge: EdgeMode,
@@ -245,10 +243,8 @@ pub(crate) fn gradient_row(
     gy_up: &mut [f32],
     scratch: &mut RowScratch,
 ) {
-    let row = |r: isize| {
-        let r = edge.resolve(r, height);
-        &heights[r * width..(r + 1) * width]
-    };
+    let (width, height) = (heights.width(), heights.height());
+    let row = |r: isize| heights.row(edge.resolve(r, height));
     let y = y as isize;
     let radius = stencil.smooth_radius() as isize;
 

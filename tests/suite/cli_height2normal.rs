@@ -231,7 +231,7 @@ fn every_output_format_and_layout() {
         // Every storage holds the same unit normal, within its quantisation.
         let f = [exr.unit(i, 0), exr.unit(i, 1), exr.unit(i, 2)];
         assert!(((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - 1.0).abs() < 1e-5);
-        for c in 0..3 {
+        for (c, &fc) in f.iter().enumerate() {
             let from8 = png8.unit(i, c) * 2.0 - 1.0;
             let from16 = png16.unit(i, c) * 2.0 - 1.0;
             assert!(

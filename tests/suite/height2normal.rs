@@ -323,7 +323,7 @@ fn sinusoid_errors_stay_under_taylor_bounds_from_float_and_16_bit_heights() {
         Vec3::new(-gx as f32, -gy as f32, 1.0)
     };
     let float_map = field(n, n, |x, y| 0.5 + a * (k * x).sin() * (k * y).sin());
-    let sixteen = float_map.map(|&h| ((h * 65535.0).round() / 65535.0) as f32);
+    let sixteen = float_map.map(|&h| (h * 65535.0).round() / 65535.0);
     // Taylor remainders on S a sin(k x): max |d^(m) / dx^m| = S a k^m.
     // forward: f'' / 2; central: f''' / 6; central4: f^(5) / 30; central6: f^(7) / 140.
     let cases = [
