@@ -235,11 +235,11 @@ fn every_output_format_and_layout() {
             let from8 = png8.unit(i, c) * 2.0 - 1.0;
             let from16 = png16.unit(i, c) * 2.0 - 1.0;
             assert!(
-                (from8 - f[c]).abs() <= 1.0 / 255.0 + 1e-6,
+                (from8 - fc).abs() <= 1.0 / 255.0 + 1e-6,
                 "8-bit texel {i} channel {c}"
             );
             assert!(
-                (from16 - f[c]).abs() <= 1.0 / 65535.0 + 1e-6,
+                (from16 - fc).abs() <= 1.0 / 65535.0 + 1e-6,
                 "16-bit texel {i} channel {c}"
             );
         }
