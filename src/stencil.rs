@@ -43,6 +43,20 @@ impl Filter {
         Filter::Farid5,
     ];
 
+    /// The filter bumpbake uses when none is named, by the precision of the heights (bits per
+    /// sample: 8, 16, or 32 for float). Measured (README, "Choosing a filter"; `make bench`):
+    /// on smooth 16-bit or float heights `central4` is 30 to 100 times more accurate than any
+    /// 3-tap stencil at the same speed; on 8-bit heights quantisation noise dominates and the
+    /// cross-smoothing of `sobel` halves the worst error of `central4` (Gaussian bump, S = 32:
+    /// 3.4 against 6.2 degrees) while staying the peers' familiar choice.
+    pub fn recommended(bits: u32) -> Filter {
+        if bits <= 8 {
+            Filter::Sobel
+        } else {
+            Filter::Central4
+        }
+    }
+
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
         match self {
@@ -318,5 +332,45 @@ fn shifted_accumulate(src: &[f32], offset: isize, scale: f32, edge: EdgeMode, ou
     }
     for x in (0..lo).chain(hi..n) {
         out[x as usize] += scale * src[edge.resolve(x + offset, n as usize)];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edge_modes_resolve_like_texture_addressing() {
+        // n = 4: texels 0 1 2 3.
+        let resolve = |e: EdgeMode| (-5..9).map(|i| e.resolve(i, 4)).collect::<Vec<_>>();
+        // GL_REPEAT: i mod 4.
+        assert_eq!(
+            resolve(EdgeMode::Wrap),
+            [3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0]
+        );
+        // GL_CLAMP_TO_EDGE.
+        assert_eq!(
+            resolve(EdgeMode::Clamp),
+            [0, 0, 0, 0, 0, 0, 1, 2, 3, 3, 3, 3, 3, 3]
+        );
+        // GL_MIRRORED_REPEAT: ... 1 0 | 0 1 2 3 | 3 2 1 0 | 0 1 ...
+        assert_eq!(
+            resolve(EdgeMode::Mirror),
+            [3, 3, 2, 1, 0, 0, 1, 2, 3, 3, 2, 1, 0, 0]
+        );
+        for e in EdgeMode::ALL {
+            assert!((-7..7).all(|i| e.resolve(i, 1) == 0));
+        }
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for f in Filter::ALL {
+            assert_eq!(f.name().parse::<Filter>(), Ok(f));
+        }
+        for e in EdgeMode::ALL {
+            assert_eq!(e.name().parse::<EdgeMode>(), Ok(e));
+        }
+        assert!("nope".parse::<Filter>().is_err());
     }
 }

@@ -522,3 +522,39 @@ fn forged_exr(dir: &Path) -> Vec<u8> {
     bytes[at + 12..at + 16].copy_from_slice(&99_999i32.to_le_bytes());
     bytes
 }
+
+#[test]
+fn auto_filter_follows_the_input_precision() {
+    let dir = temp_dir();
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
+    for (input, expected) in [
+        ("gaussian-8bit.png", "sobel"),
+        ("sine-16bit.png", "central4"),
+    ] {
+        let input = format!("{fixtures}/{input}");
+        let auto = dir.path().join("auto.png");
+        let named = dir.path().join("named.png");
+        let stdout = run_ok(&[
+            "height2normal",
+            &input,
+            "-o",
+            s(&auto),
+            "--strength",
+            "8",
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        assert_eq!(v["options"]["filter"], expected);
+        run_ok(&[
+            "height2normal",
+            &input,
+            "-o",
+            s(&named),
+            "--strength",
+            "8",
+            "--filter",
+            expected,
+        ]);
+        assert_eq!(rgb8(&auto), rgb8(&named));
+    }
+}

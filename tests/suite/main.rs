@@ -5,3 +5,4 @@ mod util;
 
 mod cli_height2normal;
 mod height2normal;
+mod robustness;

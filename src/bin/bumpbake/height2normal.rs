@@ -16,9 +16,11 @@ pub struct Args {
     /// Normal map to write: .png, .tif/.tiff or .exr (float).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Derivative stencil; every one has unit ramp gain, so --strength means the same under each.
-    #[arg(long, default_value = "central4", value_parser = parse_filter)]
-    pub filter: Filter,
+    /// Derivative stencil: forward, central, sobel, prewitt, scharr, central4, central6, farid5, or
+    /// auto (central4 for 16-bit and float heights, sobel for 8-bit; see the README). Every one has
+    /// unit ramp gain, so --strength means the same under each.
+    #[arg(long, default_value = "auto", value_parser = parse_filter)]
+    pub filter: FilterChoice,
     /// Rise of the full [0, 1] height range, in texels of the output.
     #[arg(long, default_value_t = 1.0, conflicts_with_all = ["world_height", "world_width"])]
     pub strength: f32,
@@ -52,8 +54,19 @@ pub struct Args {
     pub run: RunArgs,
 }
 
-fn parse_filter(s: &str) -> Result<Filter, String> {
-    s.parse()
+/// A named filter, or `auto`: chosen from the input's precision once it is decoded.
+#[derive(Clone, Copy, Debug)]
+pub enum FilterChoice {
+    Auto,
+    Named(Filter),
+}
+
+fn parse_filter(s: &str) -> Result<FilterChoice, String> {
+    if s == "auto" {
+        Ok(FilterChoice::Auto)
+    } else {
+        s.parse().map(FilterChoice::Named)
+    }
 }
 fn parse_edge(s: &str) -> Result<EdgeMode, String> {
     s.parse()
@@ -75,7 +88,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         _ => args.strength,
     };
     let options = NormalOptions {
-        filter: args.filter,
+        filter: match args.filter {
+            FilterChoice::Auto => Filter::recommended(source.bits),
+            FilterChoice::Named(filter) => filter,
+        },
         strength,
         density: args.density,
         edge: args.edge,
