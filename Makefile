@@ -7,7 +7,7 @@ build:
 	$(CARGO) build --release
 
 test:
-	$(CARGO) test --all-targets
+	$(CARGO) test
 
 bench:
 	$(CARGO) bench --bench bench
