@@ -5,6 +5,7 @@
 //!
 //! - [`height_to_normals`]: height map to normal map by finite differences ([`Filter`]).
 //! - [`codec`]: normals as colours, `c = (n + 1) / 2` and back.
+//! - [`procedural`]: analytic bump patterns with exact gradients (`bumpbake procedural`).
 //!
 //! Conventions (axes, signs, units) are documented in the README and pinned by tests.
 
@@ -15,6 +16,7 @@ mod stencil;
 
 pub mod codec;
 pub mod io;
+pub mod procedural;
 
 pub use codec::{encode_normal_image, Bits, Channels, Convention, NormalSource, Storage};
 pub use error::{Error, Result};
@@ -23,4 +25,5 @@ pub use grid::{Grid, HeightMap};
 pub use normals::{
     check_finite_heights, height_to_normals, normal_from_slopes, HeightToNormals, NormalOptions,
 };
+pub use procedural::{Pattern, PatternNormals, PatternOptions};
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};

@@ -5,6 +5,7 @@
 
 mod common;
 mod height2normal;
+mod procedural;
 
 use std::process::ExitCode;
 
@@ -23,6 +24,8 @@ struct Cli {
 enum Command {
     /// Compute a tangent-space normal map from a height map by finite differences.
     Height2normal(height2normal::Args),
+    /// Write an analytic pattern's exact normal map (bumps, sine, domes, dimples, bricks, noise).
+    Procedural(procedural::Args),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Height2normal(args) => height2normal::run(args),
+        Command::Procedural(args) => procedural::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
