@@ -37,7 +37,10 @@ fn d6(f: impl Fn(f64) -> f64, x: f64, s: f64) -> f64 {
 
 /// Every pattern at parameters that exercise it, with a test-side predicate "is (u, v) at least
 /// `m` (uv units) away from every slope discontinuity", derived from each documented formula.
-fn patterns() -> Vec<(Pattern, Box<dyn Fn(f64, f64, f64) -> bool>)> {
+/// `away(u, v, m)`: (u, v) is at least m (uv units) from every slope discontinuity.
+type Away = Box<dyn Fn(f64, f64, f64) -> bool>;
+
+fn patterns() -> Vec<(Pattern, Away)> {
     let bumps = Bumps::default();
     let (bd, bb) = (bumps.density, bumps.bump_size);
     let domes = Domes::default();
@@ -394,7 +397,7 @@ fn height2normal_on_domes_and_bricks_reports_the_disagreement() {
             Box::new(move |u: f64, v: f64, m: f64| {
                 let (px, py) = (fract(d.density * u) - 0.5, fract(d.density * v) - 0.5);
                 ((px * px + py * py).sqrt() - d.radius).abs() <= m * d.density
-            }) as Box<dyn Fn(f64, f64, f64) -> bool>
+            }) as Away
         }),
         (Pattern::Bricks(Bricks::default()), {
             let b = Bricks::default();
