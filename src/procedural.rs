@@ -655,6 +655,11 @@ fn check_size(width: usize, height: usize) -> Result<()> {
             "a map must have at least one texel, got {width} x {height}"
         )));
     }
+    if width.checked_mul(height).is_none() {
+        return Err(Error::InvalidOption(format!(
+            "map size {width} x {height} overflows"
+        )));
+    }
     Ok(())
 }
 
@@ -678,7 +683,7 @@ where
     let strength = options.strength_for(pattern, width, height);
     let scale = NormalScale::new(strength, width, height, options.convention);
     let k = options.supersample as usize;
-    let mut out = vec![T::default(); width.checked_mul(height).unwrap_or(0)];
+    let mut out = vec![T::default(); width * height];
     out.par_chunks_mut(width)
         .enumerate()
         .for_each(|(row, out_row)| {
@@ -715,7 +720,7 @@ where
 pub fn sample_heights(pattern: &Pattern, width: usize, height: usize) -> Result<HeightMap> {
     pattern.validate()?;
     check_size(width, height)?;
-    let mut out = vec![0.0f32; width.checked_mul(height).unwrap_or(0)];
+    let mut out = vec![0.0f32; width * height];
     out.par_chunks_mut(width)
         .enumerate()
         .for_each(|(row, out_row)| {

@@ -294,7 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut fields = serde_json::Map::new();
         fields.insert("command".into(), json!("procedural"));
         fields.insert("pattern".into(), json!(pattern.name()));
-        fields.insert("parameters".into(), json!(format!("{pattern:?}")));
+        fields.insert("parameters".into(), parameters(&pattern));
         fields.insert("output".into(), json!(common.output));
         fields.insert("height_out".into(), json!(common.height_out));
         fields.insert("width".into(), json!(width));
@@ -312,4 +312,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.print(fields);
     }
     Ok(())
+}
+
+/// The pattern's parameters as a JSON object, named as on the command line.
+fn parameters(pattern: &Pattern) -> serde_json::Value {
+    match pattern {
+        Pattern::Bumps(b) => json!({"density": b.density, "bump_size": b.bump_size}),
+        Pattern::Sine(s) => json!({"fx": s.fx, "fy": s.fy}),
+        Pattern::Domes(d) => json!({
+            "density": d.density,
+            "radius": d.radius,
+            "sphere_radius": d.sphere_radius,
+        }),
+        Pattern::Bricks(b) => json!({
+            "columns": b.columns,
+            "rows": b.rows,
+            "mortar": b.mortar,
+            "bevel": b.bevel,
+        }),
+        Pattern::Noise(n) => json!({
+            "frequency": n.frequency,
+            "octaves": n.octaves,
+            "gain": n.gain,
+            "seed": n.seed,
+        }),
+    }
 }
