@@ -530,7 +530,9 @@ impl Noise {
     /// one of 256 directions `2 pi k / 256`, k from a hash of the point, the octave and the seed.
     #[inline]
     fn lattice_gradient(&self, i: u64, j: u64, octave: u32) -> (f64, f64) {
-        let key = mix64(self.seed ^ mix64(u64::from(octave) ^ mix64(i ^ mix64(j))));
+        // i, j < 2^24 and octave < 16 (validated), so the packed word is unique per corner.
+        let corner = (u64::from(octave) << 48) | (i << 24) | j;
+        let key = mix64(mix64(self.seed) ^ corner);
         gradient_table()[(key >> 56) as usize]
     }
 

@@ -793,3 +793,37 @@ fn cli_refuses_bad_arguments() {
     }
     assert!(crate::util::files_in(dir.path()).is_empty());
 }
+
+#[test]
+fn texel_coordinates_and_axes_follow_the_conventions_on_non_square_maps() {
+    // conventions.md: u = (col + 0.5) / W, v = 1 - (row + 0.5) / H, f = S h in texels with
+    // x = u W and y_up = v H, n = normalize(-df/dx, -df/dy_up, 1). The sine's derivative is written
+    // here from its formula h = (1 + sin(2 pi fx u) sin(2 pi fy v)) / 2.
+    let (w, h, fx, fy) = (48usize, 20usize, 3u32, 1u32);
+    let p = Pattern::Sine(Sine { fx, fy });
+    let strength = 5.0;
+    let options = PatternOptions {
+        strength: Some(strength),
+        ..PatternOptions::default()
+    };
+    let out = sample_normals(&p, w, h, &options, |n| n).unwrap();
+    let tau = std::f64::consts::TAU;
+    let (ax, ay) = (tau * f64::from(fx), tau * f64::from(fy));
+    for row in 0..h {
+        for col in 0..w {
+            let (u, v) = (
+                (col as f64 + 0.5) / w as f64,
+                1.0 - (row as f64 + 0.5) / h as f64,
+            );
+            let dfdx = strength * 0.5 * ax * (ax * u).cos() * (ay * v).sin() / w as f64;
+            let dfdy = strength * 0.5 * ay * (ax * u).sin() * (ay * v).cos() / h as f64;
+            let n = glam::DVec3::new(-dfdx, -dfdy, 1.0).normalize();
+            let got = out.get(col, row).as_dvec3();
+            assert!((got - n).length() < 1e-6, "({col}, {row}): {got} vs {n}");
+        }
+    }
+    // A surface rising toward the top of the picture has green below 128 in opengl: at column 1
+    // (u = 0.031, sin(2 pi 3 u) > 0) and row H - 2 (v = 0.075, in (0, 1/4)) the sine rises with v.
+    let (col, row) = (1, h - 2);
+    assert!(out.get(col, row).y < 0.0);
+}

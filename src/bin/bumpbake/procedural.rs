@@ -11,6 +11,10 @@ use serde_json::json;
 use crate::common::{NormalOutputArgs, RunArgs, Summary};
 
 #[derive(ClapArgs, Debug)]
+#[command(
+    subcommand_value_name = "PATTERN",
+    subcommand_help_heading = "Patterns"
+)]
 pub struct Args {
     #[command(subcommand)]
     pub pattern: PatternCmd,
