@@ -5,4 +5,5 @@ mod util;
 
 mod cli_height2normal;
 mod height2normal;
+mod procedural;
 mod robustness;
