@@ -71,6 +71,18 @@ pub enum Error {
         count: u64,
         first: Vec<(usize, usize)>,
     },
+    /// Float texels with a component outside [-1, 1] (beyond rounding), found while reading a
+    /// normal map.
+    #[error(
+        "{}: {count} texel(s) have a component outside [-1, 1], first at {}; \
+         use --renormalize to accept them and store their directions",
+        path.display(), format_coords(first)
+    )]
+    OutOfRange {
+        path: PathBuf,
+        count: u64,
+        first: Vec<(usize, usize)>,
+    },
     /// Any library error, attributed to a file it concerns.
     #[error("{}: {source}", path.display())]
     WithPath {

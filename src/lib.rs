@@ -4,10 +4,12 @@
 //! grids; file I/O lives in [`io`]; the command-line tool only parses options and calls these.
 //!
 //! - [`height_to_normals`]: height map to normal map by finite differences ([`Filter`]).
-//! - [`codec`]: normals as colours, `c = (n + 1) / 2` and back.
+//! - [`codec`]: normals as colours, `c = (n + 1) / 2` and back; [`Quantize`] round or best fit.
+//! - [`check_map`]: validates a stored normal map ([`CheckReport`]).
 //!
 //! Conventions (axes, signs, units) are documented in the README and pinned by tests.
 
+mod check;
 mod error;
 mod grid;
 mod normals;
@@ -16,7 +18,11 @@ mod stencil;
 pub mod codec;
 pub mod io;
 
-pub use codec::{encode_normal_image, Bits, Channels, Convention, NormalSource, Storage};
+pub use check::{check_map, Check, CheckOptions, CheckReport, FlatColour};
+pub use codec::{
+    encode_normal_image, encode_normal_image_with, Bits, Channels, Convention, Defects, MapOptions,
+    MapReader, NormalSource, OnDegenerate, Quantize, Storage,
+};
 pub use error::{Error, Result};
 pub use glam::Vec3;
 pub use grid::{Grid, HeightMap};

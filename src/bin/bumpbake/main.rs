@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 a failed run (the message names the file and the problem), 2 a usage
 //! error (from clap).
 
+mod codec_cmds;
 mod common;
 mod height2normal;
 
@@ -23,6 +24,14 @@ struct Cli {
 enum Command {
     /// Compute a tangent-space normal map from a height map by finite differences.
     Height2normal(height2normal::Args),
+    /// Float normals (OpenEXR) to a colour map, with round or best-fit quantization.
+    Encode(codec_cmds::EncodeArgs),
+    /// A colour map to unit float normals (OpenEXR): n = normalize(2c - 1).
+    Decode(codec_cmds::DecodeArgs),
+    /// A colour map to another: convention, x inversion, renormalisation, rgb/rg, 8/16 bits.
+    Convert(codec_cmds::ConvertArgs),
+    /// Validate a normal map and report; exit 1 when a --strict check fails.
+    Check(codec_cmds::CheckArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +45,10 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Height2normal(args) => height2normal::run(args),
+        Command::Encode(args) => codec_cmds::encode(args),
+        Command::Decode(args) => codec_cmds::decode(args),
+        Command::Convert(args) => codec_cmds::convert(args),
+        Command::Check(args) => codec_cmds::check(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,298 @@
+//! Validation of a stored normal map: what `bumpbake check` reports and gates CI on.
+//!
+//! One pass over the texels (row-parallel, rows merged in order) decodes each with the codec's
+//! [`texel_vector`] and records the length distribution and the texels failing each test. The
+//! report is plain data; the command line formats it as text or JSON.
+
+use rayon::prelude::*;
+
+use crate::codec::{direction, out_of_range, reads_xy, texel_vector, Defects};
+use crate::io::{ColorTags, Format, RawImage, Samples};
+
+/// The tests `check` can gate on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Check {
+    /// Every decoded length within the tolerance of 1.
+    Unit,
+    /// No texel without a direction (zero or non-finite vector).
+    Degenerate,
+    /// No texel pointing below the surface (z < 0).
+    BelowSurface,
+    /// No float component outside [-1, 1].
+    Range,
+    /// No sRGB, gamma or ICC tag (normal maps are linear data; conventions.md).
+    ColorTag,
+}
+
+impl Check {
+    /// Every check, in report order.
+    pub const ALL: [Check; 5] = [
+        Check::Unit,
+        Check::Degenerate,
+        Check::BelowSurface,
+        Check::Range,
+        Check::ColorTag,
+    ];
+
+    /// The name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Check::Unit => "unit",
+            Check::Degenerate => "degenerate",
+            Check::BelowSurface => "below-surface",
+            Check::Range => "range",
+            Check::ColorTag => "color-tag",
+        }
+    }
+}
+
+impl std::str::FromStr for Check {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Check::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| {
+                format!("unknown check '{s}' (unit, degenerate, below-surface, range, color-tag)")
+            })
+    }
+}
+
+/// Options of [`check_map`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct CheckOptions {
+    /// Read x and y only and reconstruct z (two-channel maps stored as RGB). Default off; always
+    /// on for two-channel images.
+    pub reconstruct_z: bool,
+    /// Largest accepted | |v| - 1 |. Default `None`: [`default_unit_tolerance`].
+    pub unit_tolerance: Option<f64>,
+}
+
+/// The default length tolerance for samples of `bits` bits: round to nearest moves each component
+/// of a unit vector by at most 1 / (2^bits - 1) in [-1, 1] space, so the length by at most
+/// sqrt(3) / (2^bits - 1) (0.0068 at 8 bits), plus 1e-5 of f32 slack. Float maps: 1e-3 (half
+/// floats hold 11 significant bits).
+pub fn default_unit_tolerance(bits: u32) -> f64 {
+    match bits {
+        8 => 3f64.sqrt() / 255.0 + 1e-5,
+        16 => 3f64.sqrt() / 65535.0 + 1e-5,
+        _ => 1e-3,
+    }
+}
+
+/// How the flat normal (0, 0, 1) is stored: 127.5 / 255 is not a code, so tools differ.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FlatColour {
+    /// The most frequent flat code (ties: the lowest), as stored (z is 0 in RG maps).
+    pub code: [u32; 3],
+    /// How many texels hold it.
+    pub count: u64,
+    /// "round" (bumpbake, 128 128 255), "truncate" (GIMP, NVTT, normal-heights: 127 127 255) or
+    /// "mixed" (one axis each way).
+    pub kind: &'static str,
+}
+
+/// What [`check_map`] found. All lists are the first texels in raster order, as (x, y).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckReport {
+    /// Width in texels.
+    pub width: usize,
+    /// Height in texels.
+    pub height: usize,
+    /// Bits per sample (8, 16 or 32 for float).
+    pub bits: u32,
+    /// Samples per texel in the file.
+    pub channels: usize,
+    /// File format.
+    pub format: Format,
+    /// Whether z was reconstructed from x and y.
+    pub reconstructed_z: bool,
+    /// Smallest decoded length |2c - 1| over texels with a direction (NaN if there are none).
+    pub length_min: f64,
+    /// Mean decoded length (summed per row, rows in order).
+    pub length_mean: f64,
+    /// Largest decoded length.
+    pub length_max: f64,
+    /// The tolerance the unit test used.
+    pub unit_tolerance: f64,
+    /// Texels whose length differs from 1 by more than the tolerance.
+    pub non_unit: Defects,
+    /// Texels without a direction.
+    pub degenerate: Defects,
+    /// Texels with z < 0 (among those with a direction).
+    pub below_surface: Defects,
+    /// Float texels with a component outside [-1, 1] beyond rounding.
+    pub out_of_range: Defects,
+    /// Colour-space tags of the file.
+    pub tags: ColorTags,
+    /// The flat colour in use (integer maps holding one of the four codes nearest +Z).
+    pub flat: Option<FlatColour>,
+}
+
+impl CheckReport {
+    /// The checks among `selected` that this map fails, in [`Check::ALL`] order.
+    pub fn failures(&self, selected: &[Check]) -> Vec<Check> {
+        Check::ALL
+            .into_iter()
+            .filter(|c| selected.contains(c))
+            .filter(|c| match c {
+                Check::Unit => !self.non_unit.is_empty(),
+                Check::Degenerate => !self.degenerate.is_empty(),
+                Check::BelowSurface => !self.below_surface.is_empty(),
+                Check::Range => !self.out_of_range.is_empty(),
+                Check::ColorTag => self.tags.any(),
+            })
+            .collect()
+    }
+}
+
+#[derive(Default)]
+struct RowStats {
+    min: f64,
+    max: f64,
+    sum: f64,
+    with_direction: u64,
+    non_unit: Defects,
+    degenerate: Defects,
+    below: Defects,
+    range: Defects,
+    // Counts of (x, y) flat codes floor/ceil(max / 2): index 2 * (x is ceil) + (y is ceil).
+    flat: [u64; 4],
+}
+
+/// Checks a decoded normal map. Pure: the same report whatever the thread count.
+pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<CheckReport> {
+    crate::codec::check_normal_layout(image)?;
+    let xy = reads_xy(image, options.reconstruct_z);
+    let bits = image.samples.bits();
+    let tolerance = options
+        .unit_tolerance
+        .unwrap_or_else(|| default_unit_tolerance(bits));
+    let width = image.width;
+    let c = image.channels;
+    let max_code: Option<u32> = match image.samples {
+        Samples::U8(_) => Some(255),
+        Samples::U16(_) => Some(65535),
+        Samples::F32(_) => None,
+    };
+    let float = max_code.is_none();
+    let code = |i: usize, k: usize| -> u32 {
+        match &image.samples {
+            Samples::U8(v) => u32::from(v[i * c + k]),
+            Samples::U16(v) => u32::from(v[i * c + k]),
+            Samples::F32(_) => 0,
+        }
+    };
+    let rows: Vec<RowStats> = (0..image.height)
+        .into_par_iter()
+        .map(|y| {
+            let mut r = RowStats {
+                min: f64::INFINITY,
+                max: f64::NEG_INFINITY,
+                ..RowStats::default()
+            };
+            for x in 0..width {
+                let i = y * width + x;
+                let v = texel_vector(image, i, xy);
+                if direction(v).is_none() {
+                    r.degenerate.push(x, y);
+                    continue;
+                }
+                let len = v.as_dvec3().length();
+                r.min = r.min.min(len);
+                r.max = r.max.max(len);
+                r.sum += len;
+                r.with_direction += 1;
+                if (len - 1.0).abs() > tolerance {
+                    r.non_unit.push(x, y);
+                }
+                if v.z < 0.0 {
+                    r.below.push(x, y);
+                }
+                if float && (out_of_range(v.x) || out_of_range(v.y) || out_of_range(v.z)) {
+                    r.range.push(x, y);
+                }
+                if let Some(m) = max_code {
+                    let (lo, hi) = (m / 2, m / 2 + 1);
+                    let (qx, qy) = (code(i, 0), code(i, 1));
+                    let z_flat = xy || code(i, 2) == m;
+                    if z_flat && (qx == lo || qx == hi) && (qy == lo || qy == hi) {
+                        r.flat[2 * usize::from(qx == hi) + usize::from(qy == hi)] += 1;
+                    }
+                }
+            }
+            r
+        })
+        .collect();
+
+    let mut total = RowStats {
+        min: f64::INFINITY,
+        max: f64::NEG_INFINITY,
+        ..RowStats::default()
+    };
+    for r in rows {
+        total.min = total.min.min(r.min);
+        total.max = total.max.max(r.max);
+        total.sum += r.sum;
+        total.with_direction += r.with_direction;
+        total.non_unit.append(r.non_unit);
+        total.degenerate.append(r.degenerate);
+        total.below.append(r.below);
+        total.range.append(r.range);
+        for (t, f) in total.flat.iter_mut().zip(r.flat) {
+            *t += f;
+        }
+    }
+    let (length_min, length_mean, length_max) = if total.with_direction == 0 {
+        (f64::NAN, f64::NAN, f64::NAN)
+    } else {
+        (
+            total.min,
+            total.sum / total.with_direction as f64,
+            total.max,
+        )
+    };
+    let flat = max_code.and_then(|m| {
+        // The first maximum in index order is the lowest code: (lo, lo), (lo, hi), (hi, lo), (hi, hi).
+        let (best, &count) = total
+            .flat
+            .iter()
+            .enumerate()
+            .rev()
+            .max_by_key(|(_, &n)| n)?;
+        if count == 0 {
+            return None;
+        }
+        let (lo, hi) = (m / 2, m / 2 + 1);
+        let qx = if best & 2 != 0 { hi } else { lo };
+        let qy = if best & 1 != 0 { hi } else { lo };
+        let kind = match (qx == hi, qy == hi) {
+            (true, true) => "round",
+            (false, false) => "truncate",
+            _ => "mixed",
+        };
+        Some(FlatColour {
+            code: [qx, qy, if xy { 0 } else { m }],
+            count,
+            kind,
+        })
+    });
+    Ok(CheckReport {
+        width,
+        height: image.height,
+        bits,
+        channels: c,
+        format: image.format,
+        reconstructed_z: xy,
+        length_min,
+        length_mean,
+        length_max,
+        unit_tolerance: tolerance,
+        non_unit: total.non_unit,
+        degenerate: total.degenerate,
+        below_surface: total.below,
+        out_of_range: total.range,
+        tags: image.tags.clone(),
+        flat,
+    })
+}
