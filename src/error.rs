@@ -40,7 +40,7 @@ pub enum Error {
     /// An image larger than the decode limit; refused before any pixel buffer is allocated.
     #[error(
         "{}: image is {width} x {height} = {} pixels, above the limit of {limit} pixels (raise it with --max-pixels)",
-        path.display(), *width as u64 * *height as u64
+        path.display(), *width * *height
     )]
     TooLarge {
         path: PathBuf,

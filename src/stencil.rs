@@ -234,6 +234,7 @@ pub(crate) struct RowScratch {
 /// Computes one row of the gradient of `heights` (a `width` x `height` map): `gx` is dh/dx toward
 /// increasing column, `gy_up` is dh/dy toward *decreasing* row (up the picture), both in height units
 /// per texel. The derivative taps are applied in pairs, the smoothing afterwards.
+#[allow(clippy::too_many_arguments)] // a hot row kernel: plain slices, no struct to build per row
 pub(crate) fn gradient_row(
     heights: &[f32],
     width: usize,
