@@ -3,4 +3,5 @@
 
 mod util;
 
+mod codec;
 mod height2normal;

@@ -367,11 +367,18 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
 // ---------------------------------------------------------------------------------------------
 // check
 
-fn parse_strict(s: &str) -> Result<Vec<Check>, String> {
+/// The checks `--strict` selects (one clap value, so a newtype rather than a Vec).
+#[derive(Clone, Debug)]
+pub struct StrictList(pub Vec<Check>);
+
+fn parse_strict(s: &str) -> Result<StrictList, String> {
     if s == "all" {
-        return Ok(Check::ALL.to_vec());
+        return Ok(StrictList(Check::ALL.to_vec()));
     }
-    s.split(',').map(|p| p.trim().parse()).collect()
+    s.split(',')
+        .map(|p| p.trim().parse())
+        .collect::<Result<_, _>>()
+        .map(StrictList)
 }
 
 #[derive(ClapArgs, Debug)]
@@ -382,7 +389,7 @@ pub struct CheckArgs {
     /// below-surface,range,color-tag.
     #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "all",
           value_parser = parse_strict)]
-    pub strict: Option<Vec<Check>>,
+    pub strict: Option<StrictList>,
     /// Two-channel map stored as RGB: read x and y, reconstruct z.
     #[arg(long)]
     pub reconstruct_z: bool,
@@ -410,7 +417,7 @@ pub fn check(args: CheckArgs) -> anyhow::Result<()> {
         bumpbake::check_map(&image, &options).map_err(|e| e.with_path(&args.input).into())
     })?;
     drop(image);
-    let selected = args.strict.clone().unwrap_or_default();
+    let selected = args.strict.clone().map(|s| s.0).unwrap_or_default();
     let failed = report.failures(&selected);
     let name = |c: &Check| c.name();
 
