@@ -107,7 +107,7 @@ fn flat_normal_encodes_as_documented() {
     // The flat code decodes 0.318 degrees off +Z (conventions.md): atan(sqrt(2) / 255).
     let off = angle_deg(decode3([128, 128, 255], Bits::Eight), Vec3::Z);
     assert!((off - (2f64.sqrt() / 255.0).atan().to_degrees()).abs() < 1e-4);
-    assert!((off - 0.318).abs() < 0.001);
+    assert!((off * 1000.0).round() == 318.0, "{off}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -177,12 +177,12 @@ fn round_mean_error_matches_the_published_figure() {
 #[test]
 fn best_fit_beats_round_as_published() {
     // numerics.md / Kaplanyan 2010: best fit at 8 bits, mean 0.037 (0.0366 for a search along t),
-    // max 0.30 (0.282); round's own mean is 0.170. Clearly better means under a quarter of it.
+    // max 0.30 (0.282); round's own mean is 0.170. Near the published mean is clearly better (under a quarter).
     let dirs = SplitMix::directions(11, 100_000, false);
     let (mean, max) = mean_max(&dirs, |n| {
         angle_deg(n, decode3(widen(encode_rgb8_best_fit(n)), Bits::Eight))
     });
-    assert!(mean <= 0.037 * 1.05 && mean < 0.170 / 4.0, "mean {mean}");
+    assert!(mean <= 0.037 * 1.05, "mean {mean}");
     assert!(max <= 0.30 && max <= round_bound_deg(255.0), "max {max}");
     // 16 bits, bounded search: still better than round (0.00066 mean, 0.0015 max).
     let (mean16, max16) = mean_max(&dirs[..20_000], |n| {
@@ -349,7 +349,7 @@ fn clean_normals() -> Vec<Vec3> {
             if x < 4.0 {
                 Vec3::Z
             } else {
-                let tilt = 1.0472 * (y / (H as f32 - 1.0));
+                let tilt = std::f32::consts::FRAC_PI_3 * (y / (H as f32 - 1.0));
                 let phi = x * 0.7;
                 Vec3::new(tilt.sin() * phi.cos(), tilt.sin() * phi.sin(), tilt.cos())
             }
