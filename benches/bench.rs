@@ -5,6 +5,7 @@
 
 mod harness;
 
+mod codec;
 mod height2normal;
 
 fn main() {
@@ -13,4 +14,5 @@ fn main() {
         rayon::current_num_threads()
     );
     height2normal::run();
+    codec::run();
 }
