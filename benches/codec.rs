@@ -51,8 +51,10 @@ fn angles(normals: &Grid<Vec3>, image: &OutputImage, bits: Bits) -> (f64, f64) {
     let (mut sum, mut max) = (0.0f64, 0.0f64);
     for (i, n) in normals.data()[..count].iter().enumerate() {
         let d = unorm_to_vector([code(3 * i), code(3 * i + 1), code(3 * i + 2)], bits);
+        // Both normalised in f64: acos near 1 turns an f32 length error of 6e-8 into 0.02 degrees.
         let a = n
             .as_dvec3()
+            .normalize()
             .dot(d.as_dvec3().normalize())
             .clamp(-1.0, 1.0)
             .acos()

@@ -296,3 +296,54 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
         flat,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_names_round_trip() {
+        for c in Check::ALL {
+            assert_eq!(c.name().parse::<Check>(), Ok(c));
+        }
+    }
+
+    #[test]
+    fn the_report_does_not_depend_on_the_thread_count() {
+        // A noisy 8-bit map with every kind of texel: same report on 1 and 2 threads.
+        let samples: Vec<u8> = (0..64 * 64 * 3)
+            .map(|i: u32| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+            .collect();
+        let image = RawImage {
+            width: 64,
+            height: 64,
+            channels: 3,
+            samples: Samples::U8(samples),
+            format: Format::Png,
+            tags: ColorTags::default(),
+        };
+        let on = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| check_map(&image, &CheckOptions::default()).unwrap())
+        };
+        let (a, b) = (on(1), on(2));
+        assert_eq!(a, b);
+        assert!(a.below_surface.count > 0 && a.non_unit.count > 0);
+    }
+
+    #[test]
+    fn grey_images_are_not_normal_maps() {
+        let image = RawImage {
+            width: 2,
+            height: 1,
+            channels: 1,
+            samples: Samples::U8(vec![0, 255]),
+            format: Format::Png,
+            tags: ColorTags::default(),
+        };
+        assert!(check_map(&image, &CheckOptions::default()).is_err());
+    }
+}

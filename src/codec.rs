@@ -316,6 +316,17 @@ macro_rules! best_fit_search {
     ($name:ident, $f:ty, $magic:expr) => {
         fn $name(n: [$f; 3], max_code: u32, search: u32, round: [u32; 3]) -> [u32; 3] {
             const BLOCK: usize = 64;
+            // Lane offsets 0, 1, ..., 63 as floats, so the block loop has no int-to-float cast
+            // (which baseline x86-64 cannot vectorise).
+            const LANES: [$f; BLOCK] = {
+                let mut lanes = [0.0; BLOCK];
+                let mut i = 0;
+                while i < BLOCK {
+                    lanes[i] = i as $f;
+                    i += 1;
+                }
+                lanes
+            };
             let max = max_code as $f;
             let sin2 = |d: [$f; 3]| {
                 let c = [
@@ -325,9 +336,10 @@ macro_rules! best_fit_search {
                 ];
                 let den = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 if den > 0.0 {
-                    (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) / den
+                    (c[0] * c[0] + c[1] * c[1] + c[2] * c[2], den)
                 } else {
-                    <$f>::INFINITY
+                    // No direction: any candidate beats it (num * 0 < 1 * den).
+                    (1.0, 0.0)
                 }
             };
             let a = [n[0].abs(), n[1].abs(), n[2].abs()];
@@ -351,14 +363,20 @@ macro_rules! best_fit_search {
             let magic: $f = $magic;
             let nearest_odd = |x: $f| 2.0 * (((x - 1.0) * 0.5 + magic) - magic) + 1.0;
             let steps = search.min(max_code.div_ceil(2)) as usize;
-            let mut best_err = sin2(round.map(|q| 2.0 * q as $f - max));
+            let (mut best_num, mut best_den) = sin2(round.map(|q| 2.0 * q as $f - max));
             let mut best_k = usize::MAX;
-            let mut errs = [0.0 as $f; BLOCK];
+            let mut nums = [0.0 as $f; BLOCK];
+            let mut dens = [0.0 as $f; BLOCK];
             let mut start = 0;
             while start < steps {
                 let len = BLOCK.min(steps - start);
-                for (j, e) in errs[..len].iter_mut().enumerate() {
-                    let dm = max - 2.0 * (start + j) as $f;
+                let dm0 = max - 2.0 * start as $f;
+                for ((num, den), &lane) in nums[..len]
+                    .iter_mut()
+                    .zip(dens[..len].iter_mut())
+                    .zip(&LANES[..len])
+                {
+                    let dm = dm0 - 2.0 * lane;
                     let s = dm * inv_am;
                     // |s n_i| <= dm <= max, so the nearest odd integer is a valid d.
                     let d1 = nearest_odd(s * n1);
@@ -368,11 +386,14 @@ macro_rules! best_fit_search {
                     let c0 = d1 * n2 - d2 * n1;
                     let c1 = d2 * nm - d0 * n2;
                     let c2 = d0 * n1 - d1 * nm;
-                    *e = (c0 * c0 + c1 * c1 + c2 * c2) / (d0 * d0 + d1 * d1 + d2 * d2);
+                    *num = c0 * c0 + c1 * c1 + c2 * c2;
+                    *den = d0 * d0 + d1 * d1 + d2 * d2;
                 }
-                for (j, &e) in errs[..len].iter().enumerate() {
-                    if e < best_err {
-                        best_err = e;
+                // sin^2 = num / den, compared by cross-multiplying (no division per candidate).
+                for (j, (&num, &den)) in nums[..len].iter().zip(&dens[..len]).enumerate() {
+                    if num * best_den < best_num * den {
+                        best_num = num;
+                        best_den = den;
                         best_k = start + j;
                     }
                 }
@@ -712,5 +733,115 @@ impl NormalSource for MapReader<'_> {
             }
         });
         crate::Grid::from_vec(width, self.image.height, out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::{Format, RawImage, Samples};
+
+    #[test]
+    fn quantize_names_round_trip() {
+        for q in [Quantize::Round, Quantize::BestFit] {
+            assert_eq!(q.name().parse::<Quantize>(), Ok(q));
+        }
+        assert!("nearest".parse::<Quantize>().is_err());
+    }
+
+    #[test]
+    fn best_fit_of_an_axis_has_the_smallest_minor_components() {
+        // No code decodes a minor component to exactly 0 (d = 2q - 255 is odd), so the closest
+        // direction to an axis has the smallest minor components, d = +-1, on the axis's side.
+        for n in [Vec3::X, Vec3::NEG_Y, Vec3::Z] {
+            let q = best_fit_codes(n, 255, BEST_FIT_SEARCH_8);
+            let d = q.map(|q| 2 * q as i32 - 255);
+            let major = n.abs().max_element();
+            for (i, &di) in d.iter().enumerate() {
+                if n.to_array()[i].abs() == major {
+                    assert_eq!(di.signum() as f32, n.to_array()[i].signum());
+                } else {
+                    assert_eq!(di.abs(), 1);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn defects_keep_the_first_texels_in_raster_order() {
+        let mut a = Defects::default();
+        for x in 0..3 {
+            a.push(x, 0);
+        }
+        let mut b = Defects::default();
+        for x in 0..4 {
+            b.push(x, 1);
+        }
+        a.append(b);
+        assert_eq!(a.count, 7);
+        assert_eq!(a.first, vec![(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)]);
+    }
+
+    fn float_map(values: Vec<f32>) -> RawImage {
+        RawImage {
+            width: values.len() / 3,
+            height: 1,
+            channels: 3,
+            samples: Samples::F32(values),
+            format: Format::Exr,
+            tags: Default::default(),
+        }
+    }
+
+    #[test]
+    fn map_reader_refuses_or_replaces_degenerate_texels() {
+        let image = float_map(vec![0.0, 0.0, 1.0, 0.0, 0.0, 0.0, f32::NAN, 0.0, 1.0]);
+        let path = std::path::Path::new("m.exr");
+        match MapReader::new(&image, path, MapOptions::default()) {
+            Err(crate::Error::Degenerate { count, first, .. }) => {
+                assert_eq!((count, first), (2, vec![(1, 0), (2, 0)]));
+            }
+            _ => panic!("degenerate texels must be refused"),
+        }
+        let options = MapOptions {
+            on_degenerate: OnDegenerate::Flat,
+            ..MapOptions::default()
+        };
+        let reader = MapReader::new(&image, path, options).unwrap();
+        assert_eq!(reader.scan.degenerate.count, 2);
+        assert_eq!(reader.vector(1), Vec3::Z);
+        assert_eq!(reader.vector(2), Vec3::Z);
+    }
+
+    #[test]
+    fn map_reader_refuses_out_of_range_unless_accepted() {
+        let image = float_map(vec![0.0, 0.0, 1.0005, 2.0, 0.0, 0.0]);
+        let path = std::path::Path::new("m.exr");
+        // 1.0005 is rounding (within RANGE_TOLERANCE); 2.0 is a defect.
+        match MapReader::new(&image, path, MapOptions::default()) {
+            Err(crate::Error::OutOfRange { count, first, .. }) => {
+                assert_eq!((count, first), (1, vec![(1, 0)]));
+            }
+            _ => panic!("out-of-range texels must be refused"),
+        }
+        let options = MapOptions {
+            normalize: true,
+            accept_out_of_range: true,
+            ..MapOptions::default()
+        };
+        let reader = MapReader::new(&image, path, options).unwrap();
+        assert_eq!(reader.vector(1), Vec3::X);
+    }
+
+    #[test]
+    fn best_fit_refuses_two_channel_output() {
+        let grid = crate::Grid::from_vec(1, 1, vec![Vec3::Z]).unwrap();
+        let result = encode_normal_image_with(
+            &grid,
+            Storage::Unorm(Bits::Eight),
+            Channels::Rg,
+            Quantize::BestFit,
+        );
+        assert!(matches!(result, Err(crate::Error::InvalidOption(_))));
     }
 }
