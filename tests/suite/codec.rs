@@ -915,3 +915,42 @@ fn cli_convert_is_exact_without_renormalize_and_repairs_with_it() {
     assert_eq!(out.status.code(), Some(1));
     assert!(!p("x.png").exists());
 }
+
+#[test]
+fn cli_hostile_layouts_fail_cleanly() {
+    let dir = temp_dir();
+    let p = |n: &str| dir.path().join(n);
+    // A grey float image (Y only) is no normal map: exit 1 naming the file, no output.
+    let grey = OutputImage {
+        width: 2,
+        height: 2,
+        channels: 1,
+        samples: Samples::F32(vec![0.5; 4]),
+    };
+    io::write_image(&grey, &p("grey.exr")).unwrap();
+    for cmd in [
+        vec!["encode", s(&p("grey.exr")), "-o", s(&p("o.png"))],
+        vec!["decode", s(&p("grey.exr")), "-o", s(&p("o.exr"))],
+        vec!["check", s(&p("grey.exr"))],
+    ] {
+        let out = run(&cmd);
+        assert_eq!(out.status.code(), Some(1), "{cmd:?}");
+        assert!(stderr(&out).contains("grey.exr"), "{}", stderr(&out));
+    }
+    assert!(!p("o.png").exists() && !p("o.exr").exists());
+    // A two-channel float map (R, G) reconstructs z without being asked.
+    let rg = OutputImage {
+        width: 1,
+        height: 1,
+        channels: 2,
+        samples: Samples::F32(vec![0.6, 0.0]),
+    };
+    io::write_image(&rg, &p("rg.exr")).unwrap();
+    run_ok(&["decode", s(&p("rg.exr")), "-o", s(&p("rg3.exr"))]);
+    let v = read_f32(&p("rg3.exr"));
+    // z = sqrt(1 - 0.36) = 0.8.
+    assert!((v[0] - 0.6).abs() < 1e-6 && v[1] == 0.0 && (v[2] - 0.8).abs() < 1e-6);
+    // Garbage bytes named .png.
+    std::fs::write(p("junk.png"), b"not an image").unwrap();
+    assert_eq!(run(&["check", s(&p("junk.png"))]).status.code(), Some(1));
+}

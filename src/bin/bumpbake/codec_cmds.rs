@@ -517,6 +517,9 @@ fn print_report(input: &Path, r: &bumpbake::CheckReport) {
     line("non-unit", &r.non_unit);
     line("degenerate (zero or non-finite)", &r.degenerate);
     line("below the surface (z < 0)", &r.below_surface);
+    if !r.reconstructed_z && r.below_surface.count == (r.width * r.height) as u64 {
+        println!("  (every texel points down: a two-channel map stored with blue 0? try --reconstruct-z)");
+    }
     line("components outside [-1, 1]", &r.out_of_range);
     let mut tags = Vec::new();
     if r.tags.srgb {
