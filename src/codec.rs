@@ -363,20 +363,18 @@ macro_rules! best_fit_search {
             let magic: $f = $magic;
             let nearest_odd = |x: $f| 2.0 * (((x - 1.0) * 0.5 + magic) - magic) + 1.0;
             let steps = search.min(max_code.div_ceil(2)) as usize;
-            let (mut best_num, mut best_den) = sin2(round.map(|q| 2.0 * q as $f - max));
+            let (num, den) = sin2(round.map(|q| 2.0 * q as $f - max));
+            let mut best_err = if den > 0.0 { num / den } else { <$f>::INFINITY };
             let mut best_k = usize::MAX;
             let mut nums = [0.0 as $f; BLOCK];
-            let mut dens = [0.0 as $f; BLOCK];
             let mut start = 0;
             while start < steps {
                 let len = BLOCK.min(steps - start);
                 let dm0 = max - 2.0 * start as $f;
-                for ((num, den), &lane) in nums[..len]
-                    .iter_mut()
-                    .zip(dens[..len].iter_mut())
-                    .zip(&LANES[..len])
-                {
-                    let dm = dm0 - 2.0 * lane;
+                // Always a whole block (a constant trip count vectorises best); candidates past
+                // `len` are computed and ignored.
+                for j in 0..BLOCK {
+                    let dm = dm0 - 2.0 * LANES[j];
                     let s = dm * inv_am;
                     // |s n_i| <= dm <= max, so the nearest odd integer is a valid d.
                     let d1 = nearest_odd(s * n1);
@@ -386,16 +384,17 @@ macro_rules! best_fit_search {
                     let c0 = d1 * n2 - d2 * n1;
                     let c1 = d2 * nm - d0 * n2;
                     let c2 = d0 * n1 - d1 * nm;
-                    *num = c0 * c0 + c1 * c1 + c2 * c2;
-                    *den = d0 * d0 + d1 * d1 + d2 * d2;
+                    nums[j] = (c0 * c0 + c1 * c1 + c2 * c2) / (d0 * d0 + d1 * d1 + d2 * d2);
                 }
-                // sin^2 = num / den, compared by cross-multiplying (no division per candidate).
-                for (j, (&num, &den)) in nums[..len].iter().zip(&dens[..len]).enumerate() {
-                    if num * best_den < best_num * den {
-                        best_num = num;
-                        best_den = den;
-                        best_k = start + j;
-                    }
+                // The block's smallest sin^2 (a branch-free reduction), then its first index.
+                let block_min = nums[..len].iter().fold(<$f>::INFINITY, |a, &b| a.min(b));
+                if block_min < best_err {
+                    best_err = block_min;
+                    best_k = start
+                        + nums[..len]
+                            .iter()
+                            .position(|&e| e == block_min)
+                            .unwrap_or(0);
                 }
                 start += len;
             }
