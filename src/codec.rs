@@ -292,9 +292,9 @@ pub const BEST_FIT_SEARCH_16: u32 = 64;
 /// along the ray: for each candidate major component `d_m` = max, max - 2, ... (`search` values),
 /// the other components are the nearest admissible integers to `d_m n_i / |n_m|`, and the
 /// candidate with the smallest sin^2(angle) = |d x n|^2 / |d|^2 wins. The round-to-nearest code
-/// is a candidate too, so the angle is never worse than [`Quantize::Round`]'s. Computed in f64
-/// (16-bit angles differ by less than f32 resolves). A zero or non-finite `n` gets the saturated
-/// round-to-nearest code.
+/// is a candidate too, so the angle is never worse than [`Quantize::Round`]'s. Computed in f32 at
+/// 8 bits and in f64 above (16-bit candidates differ by less than f32 resolves). A zero or
+/// non-finite `n` gets the saturated round-to-nearest code.
 pub fn best_fit_codes(n: Vec3, max_code: u32, search: u32) -> [u32; 3] {
     let mf = max_code as f32;
     let round = [
@@ -336,10 +336,10 @@ macro_rules! best_fit_search {
                 ];
                 let den = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 if den > 0.0 {
-                    (c[0] * c[0] + c[1] * c[1] + c[2] * c[2], den)
+                    (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) / den
                 } else {
-                    // No direction: any candidate beats it (num * 0 < 1 * den).
-                    (1.0, 0.0)
+                    // No direction: any candidate beats it.
+                    <$f>::INFINITY
                 }
             };
             let a = [n[0].abs(), n[1].abs(), n[2].abs()];
@@ -363,8 +363,7 @@ macro_rules! best_fit_search {
             let magic: $f = $magic;
             let nearest_odd = |x: $f| 2.0 * (((x - 1.0) * 0.5 + magic) - magic) + 1.0;
             let steps = search.min(max_code.div_ceil(2)) as usize;
-            let (num, den) = sin2(round.map(|q| 2.0 * q as $f - max));
-            let mut best_err = if den > 0.0 { num / den } else { <$f>::INFINITY };
+            let mut best_err = sin2(round.map(|q| 2.0 * q as $f - max));
             let mut best_k = usize::MAX;
             let mut nums = [0.0 as $f; BLOCK];
             let mut start = 0;
