@@ -13,11 +13,18 @@ use bumpbake::{
 
 use crate::harness::{median_time, mpx_per_s, ms, Table};
 
+/// `BUMPBAKE_BENCH_SIZE`, else 4096 under `cargo bench` (which passes `--bench`), else 64: `cargo
+/// test --all-targets` (`make test`) also runs this binary, unoptimised, as a smoke test.
 fn size() -> usize {
+    let default = if std::env::args().any(|a| a == "--bench") {
+        4096
+    } else {
+        64
+    };
     std::env::var("BUMPBAKE_BENCH_SIZE")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(4096)
+        .unwrap_or(default)
 }
 
 /// Directions uniform on the upper hemisphere (what tangent-space maps hold), from splitmix64.

@@ -279,8 +279,8 @@ pub const BEST_FIT_SEARCH_8: u32 = 128;
 
 /// How many scales [`best_fit_codes`] tries at 16 bits: the 64 longest vectors on the ray (major
 /// component 65535, 65533, ..., 65409). The whole ray would be 32768 candidates per texel; 64 cut
-/// round to nearest's mean error about seven times (0.00066 to 0.00009 degrees on 200k random
-/// directions) at half the cost of the 8-bit search, and 16-bit round is already 0.0015 degrees
+/// round to nearest's mean error about seven times (0.00066 to 0.00009 degrees) for about the cost
+/// of the 8-bit search (the 16-bit search runs in f64), and 16-bit round is already 0.0015 degrees
 /// at worst, below what any 8-bit display shows.
 pub const BEST_FIT_SEARCH_16: u32 = 64;
 
