@@ -5,6 +5,7 @@
 
 mod harness;
 
+mod codec;
 mod height2normal;
 mod procedural;
 
@@ -15,4 +16,5 @@ fn main() {
     );
     height2normal::run();
     procedural::run();
+    codec::run();
 }

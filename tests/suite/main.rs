@@ -4,6 +4,7 @@
 mod util;
 
 mod cli_height2normal;
+mod codec;
 mod height2normal;
 mod procedural;
 mod robustness;
