@@ -672,6 +672,22 @@ fn expand_rg<T: Copy + Default>(samples: &[T]) -> Vec<T> {
         .collect()
 }
 
+/// The samples as PNG and TIFF store them: two-channel images widened to RGB with blue 0.
+/// Floats are refused: those formats hold integers here.
+fn integer_samples(image: &OutputImage, path: &Path) -> Result<Samples> {
+    let widen = image.channels == 2;
+    Ok(match &image.samples {
+        Samples::U8(v) => Samples::U8(if widen { expand_rg(v) } else { v.clone() }),
+        Samples::U16(v) => Samples::U16(if widen { expand_rg(v) } else { v.clone() }),
+        Samples::F32(_) => {
+            return Err(Error::InvalidOption(format!(
+                "{}: PNG and TIFF store integers here; write float data to .exr",
+                path.display()
+            )))
+        }
+    })
+}
+
 fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result<()> {
     let encode_err = |e: png::EncodingError| Error::Encode {
         path: path.to_owned(),
@@ -685,32 +701,13 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
         2 | 3 => (png::ColorType::Rgb, 3),
         _ => (png::ColorType::Rgba, 4),
     };
-    let (depth, bytes) = match &image.samples {
-        Samples::U8(v) => (
-            png::BitDepth::Eight,
-            if image.channels == 2 {
-                expand_rg(v)
-            } else {
-                v.clone()
-            },
+    let (depth, bytes) = match integer_samples(image, path)? {
+        Samples::U8(v) => (png::BitDepth::Eight, v),
+        Samples::U16(v) => (
+            png::BitDepth::Sixteen,
+            v.iter().flat_map(|s| s.to_be_bytes()).collect(),
         ),
-        Samples::U16(v) => {
-            let v = if image.channels == 2 {
-                expand_rg(v)
-            } else {
-                v.clone()
-            };
-            (
-                png::BitDepth::Sixteen,
-                v.iter().flat_map(|s| s.to_be_bytes()).collect(),
-            )
-        }
-        Samples::F32(_) => {
-            return Err(Error::InvalidOption(format!(
-                "{}: PNG stores integers; write float data to .exr",
-                path.display()
-            )))
-        }
+        Samples::F32(_) => unreachable!("integer_samples refuses floats"),
     };
     debug_assert_eq!(
         bytes.len(),
@@ -737,47 +734,19 @@ fn encode_tiff<W: Write + std::io::Seek>(
         path: path.to_owned(),
         source,
     };
+    use image::ExtendedColorType as C;
     let channels = if image.channels == 2 {
         3
     } else {
         image.channels
     };
-    let (color, bytes): (image::ExtendedColorType, Vec<u8>) = match &image.samples {
-        Samples::U8(v) => (
-            [
-                image::ExtendedColorType::L8,
-                image::ExtendedColorType::La8,
-                image::ExtendedColorType::Rgb8,
-                image::ExtendedColorType::Rgba8,
-            ][channels - 1],
-            if image.channels == 2 {
-                expand_rg(v)
-            } else {
-                v.clone()
-            },
+    let (color, bytes) = match integer_samples(image, path)? {
+        Samples::U8(v) => ([C::L8, C::La8, C::Rgb8, C::Rgba8][channels - 1], v),
+        Samples::U16(v) => (
+            [C::L16, C::La16, C::Rgb16, C::Rgba16][channels - 1],
+            v.iter().flat_map(|s| s.to_ne_bytes()).collect(),
         ),
-        Samples::U16(v) => {
-            let v = if image.channels == 2 {
-                expand_rg(v)
-            } else {
-                v.clone()
-            };
-            (
-                [
-                    image::ExtendedColorType::L16,
-                    image::ExtendedColorType::La16,
-                    image::ExtendedColorType::Rgb16,
-                    image::ExtendedColorType::Rgba16,
-                ][channels - 1],
-                v.iter().flat_map(|s| s.to_ne_bytes()).collect(),
-            )
-        }
-        Samples::F32(_) => {
-            return Err(Error::InvalidOption(format!(
-                "{}: write float data to .exr",
-                path.display()
-            )))
-        }
+        Samples::F32(_) => unreachable!("integer_samples refuses floats"),
     };
     image::codecs::tiff::TiffEncoder::new(out)
         .write_image(&bytes, image.width as u32, image.height as u32, color)
