@@ -5,12 +5,16 @@
 //!
 //! - [`height_to_normals`]: height map to normal map by finite differences ([`Filter`]).
 //! - [`codec`]: normals as colours, `c = (n + 1) / 2` and back.
+//! - [`trace`] and [`exact`]: the parallax family and its exact reference ([`Method`]).
+//! - [`render`]: a lit, parallax-corrected preview of a texture set ([`Scene`], [`Textures`]).
 //!
 //! Conventions (axes, signs, units) are documented in the README and pinned by tests.
 
 mod error;
 mod grid;
 mod normals;
+mod parallax;
+mod preview;
 mod stencil;
 
 pub mod codec;
@@ -22,5 +26,16 @@ pub use glam::Vec3;
 pub use grid::{Grid, HeightMap};
 pub use normals::{
     check_finite_heights, height_to_normals, normal_from_slopes, HeightToNormals, NormalOptions,
+};
+pub use parallax::{
+    exact, from_tangent, march, offset_limited, parallax, ray_slope, sample_count, shadowed_exact,
+    shadowed_march, texel_distance, to_tangent, trace, HeightField, Hit, Method, ParallaxOptions,
+    MAX_CELLS, MAX_REFINE, MAX_SAMPLES, MIN_VZ,
+};
+pub use preview::{
+    checker_texture, color_texture, contact_sheet, direction_from_angles, draw_text, error_stats,
+    heat_map, linear_to_srgb, nice_ceiling, normal_texture, normals_from_height, render,
+    rgb8_image, srgb_to_linear, texcoord_errors, text_width, to_srgb8, ErrorStats, Light, Scene,
+    Shape, SheetCell, Texture, Textures, MAX_SIDE, MAX_VIEW_ANGLE,
 };
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};

@@ -5,6 +5,7 @@
 
 mod common;
 mod height2normal;
+mod preview;
 
 use std::process::ExitCode;
 
@@ -23,6 +24,8 @@ struct Cli {
 enum Command {
     /// Compute a tangent-space normal map from a height map by finite differences.
     Height2normal(height2normal::Args),
+    /// Render a lit, parallax-corrected preview of a texture set (colour + normal + height).
+    Preview(Box<preview::Args>),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Height2normal(args) => height2normal::run(args),
+        Command::Preview(args) => preview::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
