@@ -4,3 +4,4 @@
 mod util;
 
 mod height2normal;
+mod preview;

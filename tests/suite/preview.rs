@@ -1,0 +1,739 @@
+//! preview and the parallax family: exact intersections against closed forms, the one-line
+//! methods against their formulas, convergence of the marches, shading and TBN, sign conventions,
+//! grazing extremes, CLI.
+
+use bumpbake::io::{ColorTags, Format, RawImage, Samples};
+use bumpbake::{
+    codec, direction_from_angles, exact, height_to_normals, render, texel_distance, trace,
+    Convention, Grid, HeightField, HeightMap, Light, Method, NormalOptions, ParallaxOptions, Scene,
+    Shape, Texture, Textures, Vec3, MAX_CELLS, MIN_VZ,
+};
+use glam::{DVec3, Vec2};
+
+use crate::util::{run, run_ok, s, temp_dir};
+
+/// A grid sampled from f(u, v) at texel centres u = (c + 0.5) / W, v = 1 - (r + 0.5) / H, in f64.
+fn grid(w: usize, h: usize, f: impl Fn(f64, f64) -> f64) -> HeightMap {
+    HeightMap::from_fn(w, h, |c, r| {
+        f(
+            (c as f64 + 0.5) / w as f64,
+            1.0 - (r as f64 + 0.5) / h as f64,
+        ) as f32
+    })
+    .unwrap()
+}
+
+fn options(method: Method, scale: f32, bias: f32, samples: u32) -> ParallaxOptions {
+    ParallaxOptions {
+        method,
+        scale,
+        bias,
+        samples_min: samples,
+        samples_max: samples,
+        refine: 6,
+    }
+}
+
+/// The view vector at `angle` from the normal and `azimuth` (degrees), toward the eye.
+fn view(angle: f64, azimuth: f64) -> Vec3 {
+    direction_from_angles(angle, azimuth)
+}
+
+#[test]
+fn exact_meets_a_planar_field_where_the_ray_meets_the_plane() {
+    // h = a u + c v + b is reproduced exactly by bilinear interpolation between texel centres, so
+    // the exact method must return the ray-plane intersection (away from the wrap seam).
+    let (a, c, b) = (0.4, -0.3, 0.45);
+    let field = HeightField::new(&grid(64, 64, |u, v| a * u + c * v + b), false);
+    let (scale, bias) = (0.05f64, 0.02f64);
+    for (angle, azimuth) in [(0.0, 0.0), (30.0, 10.0), (60.0, 200.0), (75.0, 300.0)] {
+        for t in [
+            Vec2::new(0.5, 0.5),
+            Vec2::new(0.4, 0.6),
+            Vec2::new(0.62, 0.41),
+        ] {
+            let v = view(angle, azimuth);
+            let d = (v.x as f64 / v.z as f64, v.y as f64 / v.z as f64);
+            // z = scale (a (tx + z dx) + c (ty + z dy) + b) - bias, solved for z.
+            let (tx, ty) = (t.x as f64, t.y as f64);
+            let z = (scale * (a * tx + c * ty + b) - bias) / (1.0 - scale * (a * d.0 + c * d.1));
+            let (hit, _) = exact(&field, scale as f32, bias as f32, t, v);
+            assert!(
+                (hit.z as f64 - z).abs() < 1e-6,
+                "angle {angle}: z {} vs {z}",
+                hit.z
+            );
+            let uv = (tx + z * d.0, ty + z * d.1);
+            assert!((hit.uv.x as f64 - uv.0).abs() < 1e-5 && (hit.uv.y as f64 - uv.1).abs() < 1e-5);
+        }
+    }
+}
+
+#[test]
+fn exact_meets_a_saddle_at_the_root_of_its_quadratic() {
+    // h = 0.5 + k (u - 0.5)(v - 0.5) lies in the span of {1, u, v, uv}: bilinear-exact, and along a
+    // ray its height is a true quadratic, so this pins the closed-form per-cell solve.
+    let k = 2.0;
+    let field = HeightField::new(&grid(32, 32, |u, v| 0.5 + k * (u - 0.5) * (v - 0.5)), false);
+    let (lo, hi) = field.range();
+    let (scale, bias) = (0.2f64, 0.1f64);
+    let top = scale * hi as f64 - bias;
+    let bottom = scale * lo as f64 - bias;
+    for (angle, azimuth) in [(30.0, 45.0), (45.0, 135.0), (40.0, 290.0)] {
+        for t in [
+            Vec2::new(0.5, 0.5),
+            Vec2::new(0.47, 0.53),
+            Vec2::new(0.55, 0.46),
+        ] {
+            let v = view(angle, azimuth);
+            let (dx, dy) = (v.x as f64 / v.z as f64, v.y as f64 / v.z as f64);
+            let (ax, ay) = (t.x as f64 - 0.5, t.y as f64 - 0.5);
+            // z = scale (0.5 + k (ax + z dx)(ay + z dy)) - bias  =>  A z^2 + B z + C = 0.
+            let qa = scale * k * dx * dy;
+            let qb = scale * k * (ax * dy + ay * dx) - 1.0;
+            let qc = scale * (0.5 + k * ax * ay) - bias;
+            let disc = qb * qb - 4.0 * qa * qc;
+            let roots = [
+                (-qb + disc.sqrt()) / (2.0 * qa),
+                (-qb - disc.sqrt()) / (2.0 * qa),
+            ];
+            // Coming down from the top of the field, the first root met is the highest in range.
+            let z = roots
+                .into_iter()
+                .filter(|z| *z <= top + 1e-12 && *z >= bottom - 1e-12)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let (hit, _) = exact(&field, scale as f32, bias as f32, t, v);
+            assert!(
+                (hit.z as f64 - z).abs() < 2e-6,
+                "angle {angle} t {t}: z {} vs {z}",
+                hit.z
+            );
+        }
+    }
+}
+
+#[test]
+fn exact_meets_a_spherical_cap_within_the_bilinear_error_bound() {
+    // Cap: the part of the sphere |p - (0.5, 0.5, -c)| = R above z = 0 (scale 1, bias 0: heights
+    // in texture units). On the 256-texel grid, bilinear interpolation errs by at most
+    // eps = (d^2 / 8)(max |h_uu| + max |h_vv|) with d = 1/256; near the top (r <= r_max),
+    // |h_uu| <= R^2 / (R^2 - r^2)^(3/2). The root of z - h(P(z)) then moves by at most
+    // eps / min(1 - |grad h| |D|), |grad h| <= r / sqrt(R^2 - r^2).
+    let (r_sphere, c) = (0.4f64, 0.3f64);
+    let n = 256;
+    let cap = |u: f64, v: f64| {
+        let r2 = (u - 0.5).powi(2) + (v - 0.5).powi(2);
+        ((r_sphere * r_sphere - r2).max(0.0).sqrt() - c).max(0.0)
+    };
+    let field = HeightField::new(&grid(n, n, cap), false);
+    let r_max = 0.15f64;
+    let rr = r_sphere * r_sphere - r_max * r_max;
+    let curvature = r_sphere * r_sphere / rr.powf(1.5);
+    let d = 1.0 / n as f64;
+    let eps = d * d / 8.0 * 2.0 * curvature;
+    let angle = 30.0f64;
+    let slope = r_max / rr.sqrt();
+    let tol = eps / (1.0 - slope * angle.to_radians().tan()) * 1.1 + 1e-6;
+    let mut checked = 0;
+    for azimuth in [0.0, 70.0, 160.0, 250.0] {
+        for t in [
+            Vec2::new(0.5, 0.5),
+            Vec2::new(0.53, 0.48),
+            Vec2::new(0.46, 0.47),
+        ] {
+            let v = view(angle, azimuth);
+            let dd = (v.x as f64 / v.z as f64, v.y as f64 / v.z as f64);
+            // |(tx + z dx - 0.5, ty + z dy - 0.5, z + c)|^2 = R^2, the upper root.
+            let (px, py) = (t.x as f64 - 0.5, t.y as f64 - 0.5);
+            let qa = dd.0 * dd.0 + dd.1 * dd.1 + 1.0;
+            let qb = 2.0 * (px * dd.0 + py * dd.1 + c);
+            let qc = px * px + py * py + c * c - r_sphere * r_sphere;
+            let z = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
+            let hit_r = ((px + z * dd.0).powi(2) + (py + z * dd.1).powi(2)).sqrt();
+            assert!(hit_r < r_max, "probe leaves the bounded region: r {hit_r}");
+            let (hit, _) = exact(&field, 1.0, 0.0, t, v);
+            assert!(
+                (hit.z as f64 - z).abs() <= tol,
+                "azimuth {azimuth} t {t}: z {} vs {z}, tolerance {tol}",
+                hit.z
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 12);
+    // The bound is tight enough to mean something: well under a texel of height.
+    assert!(tol < 0.05 * d, "tolerance {tol}");
+}
+
+#[test]
+fn parallax_and_offset_limiting_follow_their_one_line_formulas() {
+    // At texel centres the bilinear height is the texel's value, so h(t) is known exactly.
+    let heights = grid(16, 8, |u, v| {
+        (0.5 + 0.4 * (7.0 * u).sin() * (3.0 * v).cos()).fract()
+    });
+    let field = HeightField::new(&heights, false);
+    let (scale, bias) = (0.08f32, -0.01f32);
+    for (col, row) in [(0usize, 0usize), (5, 3), (15, 7), (9, 2)] {
+        let t = Vec2::new((col as f32 + 0.5) / 16.0, 1.0 - (row as f32 + 0.5) / 8.0);
+        let h = *heights.get(col, row);
+        for (angle, azimuth) in [(0.0, 0.0), (40.0, 30.0), (80.0, 225.0)] {
+            let v = view(angle, azimuth);
+            let hsb = scale * h - bias;
+            let p = trace(&field, &options(Method::Parallax, scale, bias, 8), t, v);
+            let want = t + hsb * Vec2::new(v.x, v.y) / v.z;
+            assert!(
+                (p.uv - want).length() < 1e-5,
+                "parallax {:?} vs {want:?}",
+                p.uv
+            );
+            let o = trace(
+                &field,
+                &options(Method::OffsetLimited, scale, bias, 8),
+                t,
+                v,
+            );
+            let want = t + hsb * Vec2::new(v.x, v.y);
+            assert!(
+                (o.uv - want).length() < 1e-6,
+                "offset-limited {:?} vs {want:?}",
+                o.uv
+            );
+        }
+    }
+}
+
+#[test]
+fn a_raised_point_is_displaced_toward_the_eye() {
+    // conventions.md: with V toward the eye, T' = T + h_sb V.xy / V.z. Eye to the right (+u):
+    // a raised surface is read further right.
+    let field = HeightField::flat(1.0);
+    let v = view(45.0, 0.0);
+    for method in [Method::Parallax, Method::Pom, Method::Exact] {
+        let hit = trace(&field, &options(method, 0.1, 0.0, 16), Vec2::splat(0.5), v);
+        assert!(
+            (hit.uv.x - 0.6).abs() < 1e-5 && (hit.uv.y - 0.5).abs() < 1e-6,
+            "{method:?}: {:?}",
+            hit.uv
+        );
+    }
+}
+
+fn bumpy_textures() -> Textures {
+    let heights = grid(32, 32, |u, v| {
+        0.5 + 0.5 * (std::f64::consts::TAU * 2.0 * u).sin() * (std::f64::consts::TAU * v).cos()
+    });
+    let normal = Grid::from_fn(4, 4, |x, y| {
+        Vec3::new(0.1 * x as f32, -0.1 * y as f32, 1.0).normalize()
+    })
+    .unwrap();
+    Textures {
+        height: HeightField::new(&heights, false),
+        normal: Texture::from_grid(&normal),
+        color: bumpbake::checker_texture(),
+    }
+}
+
+#[test]
+fn scale_zero_gives_exactly_the_none_image_for_every_method() {
+    let textures = bumpy_textures();
+    let base = Scene {
+        width: 48,
+        height: 40,
+        view_angle_deg: 60.0,
+        shadows: true,
+        parallax: options(Method::None, 0.0, 0.0, 8),
+        ..Scene::default()
+    };
+    let none = render(&textures, &base).unwrap();
+    for method in Method::ALL {
+        let scene = Scene {
+            parallax: options(method, 0.0, 0.0, 8),
+            ..base.clone()
+        };
+        assert_eq!(render(&textures, &scene).unwrap(), none, "{method:?}");
+    }
+}
+
+#[test]
+fn marches_converge_to_exact_as_samples_grow() {
+    let field = HeightField::new(
+        &grid(64, 64, |u, v| {
+            0.5 + 0.45 * (std::f64::consts::TAU * u).sin() * (std::f64::consts::TAU * v).cos()
+        }),
+        false,
+    );
+    let (scale, bias) = (0.05, 0.025);
+    let probes: Vec<(Vec2, Vec3)> = (0..120)
+        .map(|i| {
+            let t = Vec2::new(
+                (i as f32 * 0.618_034).fract(),
+                (i as f32 * 0.414_214).fract(),
+            );
+            (t, view(20.0 + (i % 5) as f64 * 10.0, i as f64 * 37.0))
+        })
+        .collect();
+    let reference: Vec<Vec2> = probes
+        .iter()
+        .map(|&(t, v)| exact(&field, scale, bias, t, v).0.uv)
+        .collect();
+    for method in [Method::Steep, Method::Pom, Method::Relief] {
+        let mut previous = f32::INFINITY;
+        let mut first = 0.0;
+        for samples in [4, 16, 64, 256, 1024] {
+            let o = options(method, scale, bias, samples);
+            let errors: Vec<f32> = probes
+                .iter()
+                .zip(&reference)
+                .map(|(&(t, v), &r)| texel_distance(trace(&field, &o, t, v).uv, r, 64, 64))
+                .collect();
+            let mean = errors.iter().sum::<f32>() / errors.len() as f32;
+            let max = errors.iter().copied().fold(0.0, f32::max);
+            if samples == 4 {
+                first = mean;
+            }
+            // Non-increasing up to f32 noise once the error is tiny.
+            assert!(
+                mean <= previous * 1.05 + 1e-5,
+                "{method:?} {samples}: {mean} after {previous}"
+            );
+            previous = mean;
+            if samples == 1024 {
+                assert!(
+                    max < 0.05,
+                    "{method:?}: max error {max} texels at 1024 samples"
+                );
+                assert!(
+                    mean < first / 10.0 || first < 1e-3,
+                    "{method:?}: {first} -> {mean}"
+                );
+            }
+        }
+    }
+}
+
+fn white_flat(height: HeightField) -> Textures {
+    Textures {
+        height,
+        normal: Texture::constant(Vec3::Z),
+        color: Texture::constant(Vec3::ONE),
+    }
+}
+
+#[test]
+fn flat_normals_under_a_directional_light_give_lambert() {
+    // White albedo, no ambient, no specular: the linear pixel is N . L = L.z.
+    for light_angle in [0.0f64, 30.0, 60.0, 85.0] {
+        let scene = Scene {
+            width: 16,
+            height: 16,
+            ambient: 0.0,
+            specular: 0.0,
+            light: Light::Directional(direction_from_angles(light_angle, 20.0)),
+            parallax: options(Method::Pom, 0.0, 0.0, 8),
+            ..Scene::default()
+        };
+        let picture = render(&white_flat(HeightField::flat(0.5)), &scene).unwrap();
+        let want = light_angle.to_radians().cos() as f32;
+        for p in picture.data() {
+            assert!(
+                (p.x - want).abs() < 1e-5,
+                "light {light_angle}: {} vs {want}",
+                p.x
+            );
+        }
+    }
+}
+
+/// The documented sphere camera, rebuilt here: eye at distance 1 / sin(0.9 fov / 2) along the
+/// view direction, right = (-sin az, cos az, 0), up = right x forward.
+fn sphere_normal_at(scene: &Scene, px: f64, py: f64) -> Option<(DVec3, DVec3)> {
+    let e = direction_from_angles(scene.view_angle_deg, scene.view_azimuth_deg).as_dvec3();
+    let half = scene.fov_deg.to_radians() / 2.0;
+    let eye = e / (0.9 * half).sin();
+    let az = scene.view_azimuth_deg.to_radians();
+    let right = DVec3::new(-az.sin(), az.cos(), 0.0);
+    let up = right.cross(-e);
+    let aspect = scene.width as f64 / scene.height as f64;
+    let sx = (2.0 * px / scene.width as f64 - 1.0) * half.tan() * aspect;
+    let sy = (1.0 - 2.0 * py / scene.height as f64) * half.tan();
+    let dir = (-e + sx * right + sy * up).normalize();
+    let b = eye.dot(dir);
+    let disc = b * b - (eye.length_squared() - 1.0);
+    if disc < 0.0 {
+        return None;
+    }
+    let p = (eye + (-b - disc.sqrt()) * dir).normalize();
+    Some((p, -dir))
+}
+
+#[test]
+fn sphere_shading_matches_the_geometric_normal_through_tbn() {
+    let light = direction_from_angles(50.0, 120.0);
+    let scene = Scene {
+        shape: Shape::Sphere,
+        width: 64,
+        height: 64,
+        view_angle_deg: 30.0,
+        view_azimuth_deg: 250.0,
+        ambient: 0.0,
+        specular: 0.0,
+        light: Light::Directional(light),
+        parallax: options(Method::None, 0.0, 0.0, 8),
+        ..Scene::default()
+    };
+    // Flat map: world normal = N. A map tilted toward +T by 30 degrees: world normal =
+    // sin 30 T + cos 30 N, with T the east direction normalize(Y x N), independent of the code.
+    let tilt = 30f64.to_radians();
+    let cases = [
+        (Vec3::Z, 0.0),
+        (Vec3::new(tilt.sin() as f32, 0.0, tilt.cos() as f32), tilt),
+    ];
+    for (map_normal, tilt) in cases {
+        let textures = Textures {
+            normal: Texture::constant(map_normal),
+            ..white_flat(HeightField::flat(0.5))
+        };
+        let picture = render(&textures, &scene).unwrap();
+        let mut checked = 0;
+        for y in 0..64 {
+            for x in 0..64 {
+                let Some((n, to_eye)) = sphere_normal_at(&scene, x as f64 + 0.5, y as f64 + 0.5)
+                else {
+                    continue;
+                };
+                // Away from the silhouette and the poles, where T is well defined.
+                if n.dot(to_eye) < 0.3 || n.y.abs() > 0.9 {
+                    continue;
+                }
+                let t = DVec3::Y.cross(n).normalize();
+                let world = tilt.sin() * t + tilt.cos() * n;
+                let lit = if n.dot(light.as_dvec3()) > 0.0 {
+                    world.dot(light.as_dvec3()).max(0.0)
+                } else {
+                    0.0
+                };
+                let got = picture.get(x, y).x as f64;
+                assert!(
+                    (got - lit).abs() < 2e-3,
+                    "({x}, {y}) tilt {tilt}: {got} vs {lit}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 1000, "only {checked} pixels checked");
+    }
+}
+
+/// A Gaussian bump's normal map in `convention`, as an 8-bit image.
+fn bump_normal_image(convention: Convention) -> RawImage {
+    let heights = grid(64, 64, |u, v| {
+        (-((u - 0.5).powi(2) + (v - 0.5).powi(2)) / (2.0 * 0.08f64.powi(2))).exp()
+    });
+    let options = NormalOptions {
+        strength: 16.0,
+        convention,
+        ..NormalOptions::default()
+    };
+    let codes = height_to_normals(&heights, &options, codec::encode_rgb8).unwrap();
+    RawImage {
+        width: 64,
+        height: 64,
+        channels: 3,
+        samples: Samples::U8(codes.into_vec().into_flattened()),
+        format: Format::Png,
+        tags: ColorTags::default(),
+    }
+}
+
+#[test]
+fn a_bump_lit_from_the_upper_left_is_bright_on_its_upper_left_in_both_conventions() {
+    // View straight down (picture = texture, v up), light from the upper left (azimuth 135).
+    let scene = Scene {
+        width: 64,
+        height: 64,
+        view_angle_deg: 0.0,
+        ambient: 0.0,
+        specular: 0.0,
+        light: Light::Directional(direction_from_angles(60.0, 135.0)),
+        parallax: options(Method::None, 0.0, 0.0, 8),
+        ..Scene::default()
+    };
+    let render_with = |map: Convention, flag: Convention| {
+        let textures = Textures {
+            normal: bumpbake::normal_texture(&bump_normal_image(map), flag).unwrap(),
+            ..white_flat(HeightField::flat(0.5))
+        };
+        render(&textures, &scene).unwrap()
+    };
+    let (k, c) = (5, 32);
+    for convention in [Convention::OpenGl, Convention::DirectX] {
+        let p = render_with(convention, convention);
+        let upper_left = p.get(c - k, c - k).x;
+        let lower_right = p.get(c + k - 1, c + k - 1).x;
+        let lower_left = p.get(c - k, c + k - 1).x;
+        assert!(
+            upper_left > lower_right + 0.2,
+            "{convention}: {upper_left} vs {lower_right}"
+        );
+        assert!(
+            upper_left > lower_left + 0.1,
+            "{convention}: {upper_left} vs {lower_left}"
+        );
+    }
+    // The wrong flag mirrors the bump vertically: it looks lit from the lower left.
+    let wrong = render_with(Convention::DirectX, Convention::OpenGl);
+    assert!(wrong.get(c - k, c + k - 1).x > wrong.get(c - k, c - k).x + 0.1);
+}
+
+#[test]
+fn grazing_sweep_stays_finite_with_bounded_work() {
+    let fields = [
+        ("1x1", HeightField::flat(0.3)),
+        ("zeros", HeightField::new(&grid(8, 8, |_, _| 0.0), false)),
+        ("ones", HeightField::new(&grid(8, 8, |_, _| 1.0), false)),
+        (
+            "bumps",
+            HeightField::new(
+                &grid(16, 16, |u, v| {
+                    0.5 + 0.5 * (20.0 * u).sin() * (13.0 * v).cos()
+                }),
+                false,
+            ),
+        ),
+    ];
+    for (name, field) in &fields {
+        for angle in [0.0, 45.0, 80.0, 89.0, 89.9, 89.99] {
+            let v = view(angle, 33.0);
+            for scale in [0.0f32, 0.05, 1.0] {
+                for bias in [-0.5f32, 0.0, 0.5] {
+                    for method in Method::ALL {
+                        let o = options(method, scale, bias, 64);
+                        let hit = trace(field, &o, Vec2::new(0.3, 0.7), v);
+                        assert!(
+                            hit.uv.is_finite() && hit.z.is_finite(),
+                            "{name} {angle} {scale} {bias} {method:?}"
+                        );
+                        // |offset| <= |h_sb| / MIN_VZ: the grazing guard.
+                        let (lo, hi) = field.range();
+                        let hmax = (scale * hi.max(1.0) - bias)
+                            .abs()
+                            .max((scale * lo.min(0.0) - bias).abs());
+                        assert!(
+                            (hit.uv - Vec2::new(0.3, 0.7)).length() <= hmax / MIN_VZ * 1.001 + 1e-6
+                        );
+                    }
+                    // The exact walk crosses at most the cells under its footprint, +2.
+                    let (hit, cells) = exact(field, scale, bias, Vec2::new(0.3, 0.7), v);
+                    let (lo, hi) = field.range();
+                    let reach = scale as f64 * (hi - lo) as f64 / (v.z as f64).max(MIN_VZ as f64);
+                    let bound = reach * (field.width() + field.height()) as f64 + 2.0;
+                    assert!(hit.uv.is_finite());
+                    assert!(
+                        (cells as f64) <= bound.min(MAX_CELLS as f64) + 1.0,
+                        "{name} {angle}: {cells} cells, bound {bound}"
+                    );
+                }
+            }
+        }
+    }
+    // And whole pictures at the limit angle, shadows on.
+    let textures = bumpy_textures();
+    for method in Method::ALL {
+        for shape in [Shape::Plane, Shape::Sphere] {
+            let scene = Scene {
+                shape,
+                width: 24,
+                height: 24,
+                view_angle_deg: 89.99,
+                shadows: true,
+                light: Light::Directional(direction_from_angles(89.99, 10.0)),
+                parallax: options(method, 0.05, 0.025, 32),
+                ..Scene::default()
+            };
+            let p = render(&textures, &scene).unwrap();
+            assert!(
+                p.data().iter().all(|c| c.is_finite()),
+                "{method:?} {shape:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn rendering_is_the_same_on_any_thread_count() {
+    let textures = bumpy_textures();
+    let scene = Scene {
+        width: 40,
+        height: 30,
+        spp: 4,
+        shadows: true,
+        ..Scene::default()
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| render(&textures, &scene).unwrap());
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap()
+        .install(|| render(&textures, &scene).unwrap());
+    assert_eq!(one, two);
+}
+
+fn write_height_png(path: &std::path::Path, n: usize) {
+    let heights = grid(n, n, |u, v| {
+        0.5 + 0.5
+            * (std::f64::consts::TAU * 2.0 * u).sin()
+            * (std::f64::consts::TAU * 2.0 * v).sin()
+    });
+    let image = bumpbake::io::OutputImage {
+        width: n,
+        height: n,
+        channels: 1,
+        samples: Samples::U16(
+            heights
+                .data()
+                .iter()
+                .map(|h| (h * 65535.0).round() as u16)
+                .collect(),
+        ),
+    };
+    bumpbake::io::write_image(&image, path).unwrap();
+}
+
+#[test]
+fn cli_renders_sheet_error_map_and_json() {
+    let dir = temp_dir();
+    let height = dir.path().join("h.png");
+    write_height_png(&height, 32);
+    let out = dir.path().join("out.png");
+    let sheet = dir.path().join("sheet.png");
+    let err = dir.path().join("err.png");
+    let stdout = run_ok(&[
+        "preview",
+        "--height",
+        s(&height),
+        "-o",
+        s(&out),
+        "--size",
+        "40x30",
+        "--sheet",
+        s(&sheet),
+        "--cell",
+        "32",
+        "--error-out",
+        s(&err),
+        "--method",
+        "steep",
+        "--samples",
+        "4",
+        "--json",
+    ]);
+    let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(json["command"], "preview");
+    assert_eq!(json["method"], "steep");
+    let e = &json["error_texels"];
+    let (mean, p95, max) = (
+        e["mean"].as_f64().unwrap(),
+        e["p95"].as_f64().unwrap(),
+        e["max"].as_f64().unwrap(),
+    );
+    assert!(mean > 0.0 && mean <= max && p95 <= max, "{e}");
+    assert!(json["render_ms"].as_f64().unwrap() >= 0.0);
+    assert_eq!(json["sheet_cells"].as_array().unwrap().len(), 7 * 4);
+    let limits = bumpbake::io::Limits::default();
+    let picture = bumpbake::io::read_image(&out, &limits).unwrap();
+    assert_eq!(
+        (picture.width, picture.height, picture.channels),
+        (40, 30, 3)
+    );
+    let sheet = bumpbake::io::read_image(&sheet, &limits).unwrap();
+    // 7 columns and 4 rows of 32-pixel cells with 4-pixel gaps, plus the label margins.
+    assert!(sheet.width > 7 * 36 && sheet.height > 4 * 36);
+    let heat = bumpbake::io::read_image(&err, &limits).unwrap();
+    assert_eq!(heat.width, 40);
+    assert!(heat.height > 30, "the legend strip sits below the map");
+}
+
+#[test]
+fn cli_exact_has_zero_error_and_flat_inputs_work() {
+    let dir = temp_dir();
+    let out = dir.path().join("out.png");
+    // No inputs at all: flat surface, checker.
+    let stdout = run_ok(&[
+        "preview",
+        "-o",
+        s(&out),
+        "--size",
+        "16",
+        "--method",
+        "exact",
+        "--json",
+        "--view-angle",
+        "89.99",
+        "--shadows",
+    ]);
+    let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(json["error_texels"]["max"].as_f64().unwrap(), 0.0);
+}
+
+#[test]
+fn cli_bad_inputs_exit_1_naming_the_file() {
+    let dir = temp_dir();
+    let missing = dir.path().join("missing.png");
+    let out = dir.path().join("out.png");
+    let o = run(&[
+        "preview",
+        "--height",
+        s(&missing),
+        "-o",
+        s(&out),
+        "--size",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.png"));
+
+    let garbage = dir.path().join("garbage.png");
+    std::fs::write(&garbage, b"not a png").unwrap();
+    let o = run(&[
+        "preview",
+        "--normal",
+        s(&garbage),
+        "-o",
+        s(&out),
+        "--size",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("garbage.png"));
+
+    let height = dir.path().join("h.png");
+    write_height_png(&height, 8);
+    let o = run(&["preview", "--height", s(&height), "-o", s(&height)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("h.png"));
+
+    // A grey image is no normal map.
+    let o = run(&[
+        "preview",
+        "--normal",
+        s(&height),
+        "-o",
+        s(&out),
+        "--size",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("h.png"));
+
+    let o = run(&["preview", "-o", s(&out), "--view-angle", "90"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--view-angle"));
+
+    let o = run(&["preview", "-o", s(&out), "--method", "magic"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists());
+}
