@@ -6,6 +6,7 @@
 mod harness;
 
 mod height2normal;
+mod preview;
 
 fn main() {
     println!(
@@ -13,4 +14,5 @@ fn main() {
         rayon::current_num_threads()
     );
     height2normal::run();
+    preview::run();
 }

@@ -265,13 +265,18 @@ impl HeightField {
     }
 
     /// Bilinear height at texel coordinates `(x, y)` = `(u W - 0.5, v H - 0.5)`, wrapping.
-    #[inline]
+    #[inline(always)]
     pub fn sample_texel(&self, x: f32, y: f32) -> f32 {
         let (i, tx) = wrap_axis(x, self.width);
         let (j, ty) = wrap_axis(y, self.height);
-        let [a, b, c, d] = self.cell(i, j);
-        let top = a + tx * (b - a);
-        let bottom = c + tx * (d - c);
+        let p = j * self.stride + i;
+        // Two two-texel slices: two bounds checks instead of four.
+        let (lo, hi) = (
+            &self.data[p..p + 2],
+            &self.data[p + self.stride..p + self.stride + 2],
+        );
+        let top = lo[0] + tx * (lo[1] - lo[0]);
+        let bottom = hi[0] + tx * (hi[1] - hi[0]);
         top + ty * (bottom - top)
     }
 
@@ -286,14 +291,31 @@ impl HeightField {
 }
 
 /// Cell index in `0..n` and weight in [0, 1] of texel coordinate `x` on a repeating axis of `n`.
-/// Float reduction instead of an integer modulo: this sits in the innermost loop.
-#[inline]
+/// Float reduction with a truncation-based floor instead of an integer modulo or a libm `floor`
+/// call: this sits in the innermost loop.
+#[inline(always)]
 pub(crate) fn wrap_axis(x: f32, n: usize) -> (usize, f32) {
     let nf = n as f32;
-    let r = x - nf * (x / nf).floor();
+    let r = x - nf * fast_floor(x * (1.0 / nf));
     // r is in [0, n] up to rounding; the cast saturates negatives (and NaN) to 0.
     let i = (r as usize).min(n - 1);
-    (i, (r - i as f32).clamp(0.0, 1.0))
+    // Not clamp: a NaN weight becomes 0 instead of propagating.
+    let t = r - i as f32;
+    (i, if t > 0.0 { t.min(1.0) } else { 0.0 })
+}
+
+/// `floor(x)` by truncation: exact for every f32 (beyond 2^23 every f32 is an integer already).
+#[inline(always)]
+pub(crate) fn fast_floor(x: f32) -> f32 {
+    if x.is_nan() || x.abs() >= 8_388_608.0 {
+        return x;
+    }
+    let t = (x as i32) as f32;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
 }
 
 /// `v.xy / v.z` with the grazing guard `v.z >= MIN_VZ`: texture-coordinate travel per unit height.
@@ -322,7 +344,7 @@ impl Ray {
             dy: d.y * h,
         }
     }
-    #[inline]
+    #[inline(always)]
     fn height_at(&self, field: &HeightField, z: f32, scale: f32, bias: f32) -> f32 {
         scale * field.sample_texel(self.x + z * self.dx, self.y + z * self.dy) - bias
     }
@@ -749,6 +771,26 @@ mod tests {
         for x in [-1e9f32, -3.0, -1e-9, 0.0, 3.999_999, 4.0, 1e9, f32::NAN] {
             let (i, t) = wrap_axis(x, 4);
             assert!(i < 4 && (0.0..=1.0).contains(&t), "{x}: {i} {t}");
+        }
+    }
+
+    #[test]
+    fn fast_floor_is_floor() {
+        for x in [
+            -2.5f32,
+            -2.0,
+            -0.1,
+            -0.0,
+            0.0,
+            0.1,
+            1.0,
+            1.9,
+            8_388_607.5,
+            -8_388_607.5,
+            1e20,
+            -1e20,
+        ] {
+            assert_eq!(fast_floor(x), x.floor(), "{x}");
         }
     }
 

@@ -79,8 +79,9 @@ impl Texture {
         let (j, ty) = wrap_axis(uv.y * self.height as f32 - 0.5, self.height);
         let stride = self.width + 1;
         let p = j * stride + i;
-        let top = self.data[p].lerp(self.data[p + 1], tx);
-        let bottom = self.data[p + stride].lerp(self.data[p + stride + 1], tx);
+        let (lo, hi) = (&self.data[p..p + 2], &self.data[p + stride..p + stride + 2]);
+        let top = lo[0].lerp(lo[1], tx);
+        let bottom = hi[0].lerp(hi[1], tx);
         top.lerp(bottom, ty)
     }
 }
@@ -413,8 +414,9 @@ fn surface_point(scene: &Scene, camera: &Camera, dir: DVec3) -> Option<SurfacePo
             let s = -camera.eye.z / dir.z;
             let pos = camera.eye + s * dir;
             let tiles = f64::from(scene.tiles);
-            let u = ((pos.x + 1.0) * 0.5 * tiles).rem_euclid(1.0);
-            let v = ((pos.y + 1.0) * 0.5 * tiles).rem_euclid(1.0);
+            let u = (pos.x + 1.0) * 0.5 * tiles;
+            let v = (pos.y + 1.0) * 0.5 * tiles;
+            let (u, v) = (u - u.floor(), v - v.floor());
             Some(SurfacePoint {
                 uv: Vec2::new(u as f32, v as f32),
                 t: Vec3::X,
@@ -436,8 +438,9 @@ fn surface_point(scene: &Scene, camera: &Camera, dir: DVec3) -> Option<SurfacePo
             let lon = p.x.atan2(p.z);
             let lat = p.y.clamp(-1.0, 1.0).asin();
             let tiles = f64::from(scene.tiles);
-            let u = ((lon / std::f64::consts::TAU + 0.5) * 2.0 * tiles).rem_euclid(1.0);
-            let v = ((lat / std::f64::consts::PI + 0.5) * tiles).rem_euclid(1.0);
+            let u = (lon / std::f64::consts::TAU + 0.5) * 2.0 * tiles;
+            let v = (lat / std::f64::consts::PI + 0.5) * tiles;
+            let (u, v) = (u - u.floor(), v - v.floor());
             let n = p.as_vec3();
             // East, d p / d lon; at a pole any horizontal direction will do.
             let t = direction(Vec3::new(n.z, 0.0, -n.x)).unwrap_or(Vec3::X);
@@ -602,10 +605,21 @@ pub fn error_stats(errors: &Grid<Option<f32>>) -> ErrorStats {
     }
 }
 
-/// An 8-bit sRGB picture of a linear render.
+/// An 8-bit sRGB picture of a linear render: `round(255 srgb(c))`, found exactly by counting the
+/// linear thresholds `srgb^-1((q + 0.5) / 255)` below `c` (a binary search; no `powf` per pixel).
 pub fn to_srgb8(linear: &Grid<Vec3>) -> Grid<[u8; 3]> {
-    let q = |c: f32| (linear_to_srgb(c.clamp(0.0, 1.0)) * 255.0 + 0.5) as u8;
-    linear.map(|c| [q(c.x), q(c.y), q(c.z)])
+    let thresholds: Vec<f32> = (0..255)
+        .map(|q| srgb_to_linear((q as f32 + 0.5) / 255.0))
+        .collect();
+    let q = |c: f32| thresholds.partition_point(|&t| t <= c) as u8;
+    let (w, h) = (linear.width(), linear.height());
+    let mut out = vec![[0u8; 3]; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (o, c) in row.iter_mut().zip(linear.row(y)) {
+            *o = [q(c.x), q(c.y), q(c.z)];
+        }
+    });
+    Grid::from_vec(w, h, out).expect("same size as the render")
 }
 
 /// An RGB8 grid as an image to write.
@@ -866,6 +880,20 @@ mod tests {
         }
         // The curve's published midpoint: sRGB 0.5 is linear 0.214.
         assert!((srgb_to_linear(0.5) - 0.214_04).abs() < 1e-4);
+    }
+
+    #[test]
+    fn srgb8_rounds_like_the_formula() {
+        let values: Vec<Vec3> = (0..=1000).map(|i| Vec3::splat(i as f32 / 1000.0)).collect();
+        let grid = Grid::from_vec(values.len(), 1, values.clone()).unwrap();
+        let codes = to_srgb8(&grid);
+        for (c, v) in codes.data().iter().zip(&values) {
+            let want = (linear_to_srgb(v.x) * 255.0).round();
+            assert!(
+                (f32::from(c[0]) - want).abs() <= 1.0
+                    && (c[0] as f32 - linear_to_srgb(v.x) * 255.0).abs() <= 0.5 + 1e-3
+            );
+        }
     }
 
     #[test]
