@@ -34,8 +34,8 @@ pub use parallax::{
 };
 pub use preview::{
     checker_texture, color_texture, contact_sheet, direction_from_angles, draw_text, error_stats,
-    heat_map, linear_to_srgb, nice_ceiling, normal_texture, normals_from_height, render,
-    rgb8_image, srgb_to_linear, texcoord_errors, text_width, to_srgb8, ErrorStats, Light, Scene,
-    Shape, SheetCell, Texture, Textures, MAX_SIDE, MAX_VIEW_ANGLE,
+    heat_map, heat_top, linear_to_srgb, normal_texture, normals_from_height, render, rgb8_image,
+    srgb_to_linear, texcoord_errors, text_width, to_srgb8, ErrorStats, Light, Scene, Shape,
+    SheetCell, Texture, Textures, HEAT_FLOOR, MAX_SIDE, MAX_VIEW_ANGLE,
 };
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};

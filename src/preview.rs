@@ -649,52 +649,71 @@ fn heat(t: f32) -> [u8; 3] {
     [c(0), c(1), c(2)]
 }
 
-/// The smallest of 1, 2, 5 times a power of ten at or above `x` (at least 0.01): the legend's top.
-pub fn nice_ceiling(x: f64) -> f64 {
-    let x = x.max(0.01);
-    let p = 10f64.powf(x.log10().floor());
-    [1.0, 2.0, 5.0, 10.0]
-        .into_iter()
-        .map(|m| m * p)
-        .find(|&v| v >= x * (1.0 - 1e-9))
-        .unwrap_or(10.0 * p)
+/// The lowest error the heat map tells apart from zero, texels.
+pub const HEAT_FLOOR: f64 = 0.01;
+
+/// The top of the heat map's scale for a largest error `max`: the next power of ten, at least
+/// 10 x [`HEAT_FLOOR`].
+pub fn heat_top(max: f64) -> f64 {
+    let max = if max.is_finite() { max } else { 1e4 };
+    10f64
+        .powf(max.max(HEAT_FLOOR * 10.0).log10().ceil())
+        .min(1e6)
 }
 
-/// A heat map of `errors` (texels) on a linear scale from 0 to `top`, with a legend strip below:
-/// the colour bar and its end labels. Pixels without surface are dark grey.
-pub fn heat_map(errors: &Grid<Option<f32>>, top: f64) -> Grid<[u8; 3]> {
+/// A heat map of `errors` (texels) on a logarithmic scale from [`HEAT_FLOOR`] (black; anything
+/// below it) to [`heat_top`] of the largest error, one colour band per decade, with a legend strip
+/// below: the colour bar labelled at every decade. Pixels without surface are dark grey.
+pub fn heat_map(errors: &Grid<Option<f32>>) -> Grid<[u8; 3]> {
     let (w, h) = (errors.width(), errors.height());
-    let scale = 3;
-    let strip = 8 * scale + 8 + 7 * scale + 8;
-    let mut out = Grid::from_fn(w, h + strip, |_, _| [24u8, 24, 24]).expect("non-empty");
-    let inv = (1.0 / top) as f32;
+    let max = errors
+        .data()
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, &e| m.max(f64::from(e)));
+    let top = heat_top(max);
+    let decades = (top / HEAT_FLOOR).log10().round().max(1.0);
+    let position = |e: f64| ((e.max(HEAT_FLOOR) / HEAT_FLOOR).log10() / decades) as f32;
+    let scale = if w >= 320 { 2 } else { 1 };
+    let bar = 6 * scale;
+    let strip = 4 + bar + 3 + 7 * scale + 4;
+    let mut out = Grid::from_fn(w, h + strip, |_, _| [16u8, 16, 16]).expect("non-empty");
     for y in 0..h {
         for x in 0..w {
             out.data_mut()[y * w + x] = match errors.get(x, y) {
-                Some(e) => heat(e * inv),
+                Some(e) => heat(position(f64::from(*e))),
                 None => [48, 48, 48],
             };
         }
     }
     let bar_y = h + 4;
-    for y in bar_y..bar_y + 8 * scale {
+    let last = (w.max(2) - 1) as f32;
+    for y in bar_y..bar_y + bar {
         for x in 0..w {
-            out.data_mut()[y * w + x] = heat(x as f32 / (w.max(2) - 1) as f32);
+            out.data_mut()[y * w + x] = heat(x as f32 / last);
         }
     }
-    let text_y = bar_y + 8 * scale + 4;
+    let text_y = bar_y + bar + 3;
     let white = [235, 235, 235];
-    draw_text(&mut out, 2, text_y, "0", scale, white);
-    let label = format!("{} TEXELS", format_number(top));
-    let label_w = text_width(&label, scale);
-    draw_text(
-        &mut out,
-        w.saturating_sub(label_w + 2),
-        text_y,
-        &label,
-        scale,
-        white,
-    );
+    let n = decades as i32;
+    let place = |k: i32, label: &str| {
+        let x = (k as f32 / decades as f32 * last) as usize;
+        let lw = text_width(label, scale);
+        (x.saturating_sub(lw / 2).min(w.saturating_sub(lw)), lw)
+    };
+    // The top label carries the unit: draw it first; the others only where they fit.
+    let top_label = format!("{} TEXELS", format_number(top));
+    let (top_x, _) = place(n, &top_label);
+    draw_text(&mut out, top_x, text_y, &top_label, scale, white);
+    let mut next_free = 0;
+    for k in 0..n {
+        let label = format_number(HEAT_FLOOR * 10f64.powi(k));
+        let (x, lw) = place(k, &label);
+        if x >= next_free && x + lw + 3 * scale <= top_x {
+            draw_text(&mut out, x, text_y, &label, scale, white);
+            next_free = x + lw + 3 * scale;
+        }
+    }
     out
 }
 
@@ -906,11 +925,11 @@ mod tests {
     }
 
     #[test]
-    fn nice_ceiling_steps() {
-        assert_eq!(nice_ceiling(0.3), 0.5);
-        assert_eq!(nice_ceiling(1.0), 1.0);
-        assert!((nice_ceiling(1.2) - 2.0).abs() < 1e-12);
-        assert_eq!(nice_ceiling(0.0), 0.01);
+    fn heat_top_is_the_next_decade() {
+        assert_eq!(heat_top(0.3), 1.0);
+        assert_eq!(heat_top(1.0), 1.0);
+        assert_eq!(heat_top(150.0), 1000.0);
+        assert_eq!(heat_top(0.0), 0.1);
     }
 
     #[test]

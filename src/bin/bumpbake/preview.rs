@@ -122,7 +122,8 @@ pub struct Args {
     /// Side of one sheet cell, pixels.
     #[arg(long, default_value_t = 256)]
     pub cell: usize,
-    /// Also write a heat map of the texture-coordinate error against exact (texels), with a legend.
+    /// Also write a heat map of the texture-coordinate error against exact (texels, log scale from
+    /// 0.01 to the next power of ten above the largest error), with a legend.
     #[arg(long)]
     pub error_out: Option<PathBuf>,
     #[command(flatten)]
@@ -301,8 +302,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let errors = bumpbake::texcoord_errors(&textures, &scene)?;
             let stats = bumpbake::error_stats(&errors);
             if let Some(path) = &args.error_out {
-                let top = bumpbake::nice_ceiling(stats.max);
-                let map = bumpbake::heat_map(&errors, top);
+                let map = bumpbake::heat_map(&errors);
                 io::write_image(&bumpbake::rgb8_image(map), path)?;
             }
             error = Some(stats);
