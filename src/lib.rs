@@ -30,7 +30,7 @@ pub use normals::{
 pub use parallax::{
     exact, from_tangent, march, offset_limited, parallax, ray_slope, sample_count, shadowed_exact,
     shadowed_march, texel_distance, to_tangent, trace, HeightField, Hit, Method, ParallaxOptions,
-    MAX_CELLS, MAX_REFINE, MAX_SAMPLES, MIN_VZ,
+    MAX_CELLS, MAX_REFINE, MAX_SAMPLES, MAX_SCALE, MIN_VZ,
 };
 pub use preview::{
     checker_texture, color_texture, contact_sheet, direction_from_angles, draw_text, error_stats,

@@ -25,6 +25,8 @@ use crate::grid::HeightMap;
 /// The smallest `v.z` (and light `l.z`) used: cos(89.99 degrees). Below it, the one-sample
 /// offset `h_sb * v.xy / v.z` would grow without bound (the lecture's "Problem?").
 pub const MIN_VZ: f32 = 1.745_329e-4;
+/// The largest `scale` and `|bias|` accepted (texture-coordinate units; useful values are near 0.05).
+pub const MAX_SCALE: f32 = 1000.0;
 /// Hard cap on linear steps per ray (`samples`, `samples_max`).
 pub const MAX_SAMPLES: u32 = 4096;
 /// Hard cap on binary refinement steps.
@@ -126,15 +128,16 @@ impl Default for ParallaxOptions {
 impl ParallaxOptions {
     /// Checks every option.
     pub fn validate(&self) -> Result<()> {
-        if !(self.scale.is_finite() && self.scale >= 0.0) {
+        // Bounded so that z / MIN_VZ stays far inside f32 at every view angle.
+        if !(0.0..=MAX_SCALE).contains(&self.scale) {
             return Err(Error::InvalidOption(format!(
-                "--scale must be a finite number >= 0, got {} (use --depth for depth maps)",
+                "--scale must be in 0..={MAX_SCALE}, got {} (use --depth for depth maps)",
                 self.scale
             )));
         }
-        if !self.bias.is_finite() {
+        if !(-MAX_SCALE..=MAX_SCALE).contains(&self.bias) {
             return Err(Error::InvalidOption(format!(
-                "--bias must be finite, got {}",
+                "--bias must be in -{MAX_SCALE}..={MAX_SCALE}, got {}",
                 self.bias
             )));
         }

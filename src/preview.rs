@@ -550,11 +550,15 @@ pub fn texcoord_errors(textures: &Textures, scene: &Scene) -> Result<Grid<Option
         ..scene.parallax.clone()
     };
     let (tw, th) = (textures.height.width(), textures.height.height());
+    let same = scene.parallax.method == Method::Exact;
     let mut out = vec![None; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, e) in row.iter_mut().enumerate() {
             let dir = camera.ray(x as f64 + 0.5, y as f64 + 0.5, w, h);
             *e = surface_point(scene, &camera, dir).map(|sp| {
+                if same {
+                    return 0.0;
+                }
                 let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
                 let a = parallax::trace(&textures.height, &scene.parallax, sp.uv, v);
                 let b = parallax::trace(&textures.height, &exact, sp.uv, v);

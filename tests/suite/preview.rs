@@ -737,3 +737,49 @@ fn cli_bad_inputs_exit_1_naming_the_file() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!out.exists());
 }
+
+#[test]
+fn shadows_of_a_wall_end_where_the_light_ray_clears_its_top() {
+    // A one-texel wall (h = 1 in column 32, 0 elsewhere) is, bilinearly, a tent of height `scale`
+    // and half-width one texel. Light from +u at angle a from the normal rises k = cot(a) per unit
+    // of u; while k < scale W (the tent's flank is steeper than the ray), a floor point at
+    // distance x before the wall's crest is shadowed exactly when x k < scale.
+    let n = 64;
+    let heights = HeightMap::from_fn(n, n, |c, _| if c == 32 { 1.0 } else { 0.0 }).unwrap();
+    let field = HeightField::new(&heights, false);
+    let scale = 0.05f32;
+    let light_angle = 60.0f64;
+    let l = direction_from_angles(light_angle, 0.0);
+    let k = 1.0 / light_angle.to_radians().tan();
+    assert!(k < (scale * n as f32) as f64);
+    let crest = 32.5 / n as f64;
+    let critical = scale as f64 / k;
+    for (x, shadowed) in [
+        (0.7 * critical, true),
+        (0.95 * critical, true),
+        (1.05 * critical, false),
+        (1.5 * critical, false),
+    ] {
+        let hit = bumpbake::Hit {
+            uv: Vec2::new((crest - x) as f32, 0.5),
+            z: 0.0,
+        };
+        assert_eq!(
+            bumpbake::shadowed_exact(&field, scale, 0.0, hit, l),
+            shadowed,
+            "exact at x = {x}"
+        );
+        assert_eq!(
+            bumpbake::shadowed_march(&field, scale, 0.0, 2048, hit, l),
+            shadowed,
+            "march at x = {x}"
+        );
+    }
+    // A light below the polygon shadows everything.
+    let below = Vec3::new(0.5, 0.0, -0.1).normalize();
+    let hit = bumpbake::Hit {
+        uv: Vec2::new(0.1, 0.5),
+        z: 0.0,
+    };
+    assert!(bumpbake::shadowed_exact(&field, scale, 0.0, hit, below));
+}

@@ -235,9 +235,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..Scene::default()
     };
     scene.validate()?;
+    let pixels = scene.width as u64 * scene.height as u64;
+    if pixels > args.run.max_pixels {
+        bail!(
+            "--size {} x {} is {pixels} pixels, above the limit of {} (raise it with --max-pixels)",
+            scene.width,
+            scene.height,
+            args.run.max_pixels
+        );
+    }
     if args.sheet.is_some() {
-        if !(1..=4096).contains(&args.cell) {
-            bail!("--cell must be 1 to 4096 pixels, got {}", args.cell);
+        if !(1..=1024).contains(&args.cell) {
+            bail!("--cell must be 1 to 1024 pixels, got {}", args.cell);
         }
         if let Some(a) = args
             .sheet_angles
