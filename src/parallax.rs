@@ -16,6 +16,18 @@
 //! (about 5730) and every offset stays finite; every loop has a hard cap ([`MAX_SAMPLES`],
 //! [`MAX_REFINE`], [`MAX_CELLS`]); all marches stop at the bottom of the height range, where the
 //! ray is under the surface by construction.
+//!
+//! What each method does as the view grazes (`v.z -> 0`):
+//! - `none`: no offset at any angle; the relief is painted on.
+//! - `parallax`: the offset `h_sb / v.z` grows without bound (the lecture's "Problem?"); with the
+//!   guard it reaches `5730 |h_sb|` texture units at 89.99 degrees: finite, but the texture swims.
+//! - `offset-limited`: the offset is at most `|h_sb|`; the relief flattens toward grazing.
+//! - `steep`, `pom`, `relief`: the ray crosses `scale / v.z` of texture per unit of relief, so with
+//!   `n = mix(samples_max, samples_min, v.z)` steps each step spans more texels and thin features
+//!   are jumped (steep bands, POM and relief interpolate within the last step); the work stays
+//!   `samples_max` (+ `refine`) samples.
+//! - `exact`: walks every cell under the ray's footprint, `scale (h_max - h_min) / v.z` texture
+//!   units long, so its cost grows like `1 / v.z`, capped at [`MAX_CELLS`] cells.
 
 use glam::{DVec2, Vec2, Vec3};
 
@@ -283,6 +295,22 @@ impl HeightField {
         top + ty * (bottom - top)
     }
 
+    /// [`HeightField::sample_texel`] for `x` in (-W, 2W) and `y` in (-H, 2H): one period of
+    /// wrap by a compare.
+    #[inline(always)]
+    fn sample_near(&self, x: f32, y: f32) -> f32 {
+        let (i, tx) = near_axis(x, self.width);
+        let (j, ty) = near_axis(y, self.height);
+        let p = j * self.stride + i;
+        let (lo, hi) = (
+            &self.data[p..p + 2],
+            &self.data[p + self.stride..p + self.stride + 2],
+        );
+        let top = lo[0] + tx * (lo[1] - lo[0]);
+        let bottom = hi[0] + tx * (hi[1] - hi[0]);
+        top + ty * (bottom - top)
+    }
+
     /// Bilinear height at texture coordinate `uv`, wrapping.
     #[inline]
     pub fn sample(&self, uv: Vec2) -> f32 {
@@ -303,6 +331,22 @@ pub(crate) fn wrap_axis(x: f32, n: usize) -> (usize, f32) {
     // r is in [0, n] up to rounding; the cast saturates negatives (and NaN) to 0.
     let i = (r as usize).min(n - 1);
     // Not clamp: a NaN weight becomes 0 instead of propagating.
+    let t = r - i as f32;
+    (i, if t > 0.0 { t.min(1.0) } else { 0.0 })
+}
+
+/// [`wrap_axis`] for `x` within one period of [0, n).
+#[inline(always)]
+fn near_axis(x: f32, n: usize) -> (usize, f32) {
+    let nf = n as f32;
+    let r = if x < 0.0 {
+        x + nf
+    } else if x >= nf {
+        x - nf
+    } else {
+        x
+    };
+    let i = (r as usize).min(n - 1);
     let t = r - i as f32;
     (i, if t > 0.0 { t.min(1.0) } else { 0.0 })
 }
@@ -329,27 +373,48 @@ pub fn ray_slope(v: Vec3) -> Vec2 {
 
 /// Per-ray constants shared by the marches.
 struct Ray {
-    /// Polygon point in texel coordinates.
+    /// Polygon point in texel coordinates, reduced to [0, W) x [0, H).
     x: f32,
     y: f32,
     /// Texel travel per unit height.
     dx: f32,
     dy: f32,
+    /// Every point the march can visit lies within one period of the reduced start, so a texel
+    /// coordinate is wrapped by one compare instead of a floor (the common case; false only when
+    /// the ray's footprint is longer than the map).
+    near: bool,
 }
 
 impl Ray {
-    fn new(field: &HeightField, t: Vec2, d: Vec2) -> Ray {
+    /// The ray through `t` with slope `d`, to be sampled for heights `z` with `|z| <= z_abs`.
+    fn new(field: &HeightField, t: Vec2, d: Vec2, z_abs: f32) -> Ray {
         let (w, h) = (field.width as f32, field.height as f32);
+        let reduce = |p: f32, n: f32| p - n * fast_floor(p / n);
+        let (dx, dy) = (d.x * w, d.y * h);
         Ray {
-            x: t.x * w - 0.5,
-            y: t.y * h - 0.5,
-            dx: d.x * w,
-            dy: d.y * h,
+            x: reduce(t.x * w - 0.5, w),
+            y: reduce(t.y * h - 0.5, h),
+            dx,
+            dy,
+            near: z_abs * dx.abs() < 0.999 * w && z_abs * dy.abs() < 0.999 * h,
         }
     }
+
     #[inline(always)]
-    fn height_at(&self, field: &HeightField, z: f32, scale: f32, bias: f32) -> f32 {
-        scale * field.sample_texel(self.x + z * self.dx, self.y + z * self.dy) - bias
+    fn height_at<const NEAR: bool>(
+        &self,
+        field: &HeightField,
+        z: f32,
+        scale: f32,
+        bias: f32,
+    ) -> f32 {
+        let (x, y) = (self.x + z * self.dx, self.y + z * self.dy);
+        let h = if NEAR {
+            field.sample_near(x, y)
+        } else {
+            field.sample_texel(x, y)
+        };
+        scale * h - bias
     }
 }
 
@@ -432,17 +497,39 @@ pub fn march(
     v: Vec3,
 ) -> Hit {
     let d = ray_slope(v);
-    let ray = Ray::new(field, t, d);
     let (top, bottom) = march_range(field, scale, bias);
+    let ray = Ray::new(field, t, d, top.abs().max(bottom.abs()));
+    let z_hit = if ray.near {
+        march_z::<true>(field, &ray, method, scale, bias, n, refine, top, bottom)
+    } else {
+        march_z::<false>(field, &ray, method, scale, bias, n, refine, top, bottom)
+    };
+    Hit {
+        uv: t + z_hit * d,
+        z: z_hit,
+    }
+}
+
+/// The height at which [`march`] stops.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn march_z<const NEAR: bool>(
+    field: &HeightField,
+    ray: &Ray,
+    method: Method,
+    scale: f32,
+    bias: f32,
+    n: u32,
+    refine: u32,
+    top: f32,
+    bottom: f32,
+) -> f32 {
     let n = n.clamp(1, MAX_SAMPLES);
     let step = (top - bottom) / n as f32;
     let mut z_prev = top;
-    let mut f_prev = top - ray.height_at(field, top, scale, bias);
+    let mut f_prev = top - ray.height_at::<NEAR>(field, top, scale, bias);
     if f_prev <= 0.0 {
-        return Hit {
-            uv: t + top * d,
-            z: top,
-        };
+        return top;
     }
     let mut z = top;
     let mut f = f_prev;
@@ -453,14 +540,14 @@ pub fn march(
         } else {
             top - k as f32 * step
         };
-        f = z - ray.height_at(field, z, scale, bias);
+        f = z - ray.height_at::<NEAR>(field, z, scale, bias);
         if f <= 0.0 {
             break;
         }
         z_prev = z;
         f_prev = f;
     }
-    let z_hit = match method {
+    match method {
         Method::Pom => {
             // f goes from f_prev > 0 to f <= 0 between z_prev and z: its zero, linearly.
             let w = f_prev / (f_prev - f);
@@ -474,7 +561,7 @@ pub fn march(
             let (mut above, mut below) = (z_prev, z);
             for _ in 0..refine.min(MAX_REFINE) {
                 let mid = 0.5 * (above + below);
-                if mid - ray.height_at(field, mid, scale, bias) <= 0.0 {
+                if mid - ray.height_at::<NEAR>(field, mid, scale, bias) <= 0.0 {
                     below = mid;
                 } else {
                     above = mid;
@@ -483,10 +570,6 @@ pub fn march(
             0.5 * (above + below)
         }
         _ => z,
-    };
-    Hit {
-        uv: t + z_hit * d,
-        z: z_hit,
     }
 }
 
@@ -659,19 +742,31 @@ pub fn shadowed_march(
         return false;
     }
     let d = ray_slope(l);
-    let ray = Ray::new(field, hit.uv, d);
     let (top, _) = march_range(field, scale, bias);
     if hit.z >= top {
         return false;
     }
+    let ray = Ray::new(field, hit.uv, d, top - hit.z);
     let n = n.clamp(1, MAX_SAMPLES);
     let step = (top - hit.z) / n as f32;
     // A tolerance of a thousandth of the relief keeps the start point from shadowing itself.
     let tol = 1e-3 * scale;
-    (1..=n).any(|k| {
-        let dz = k as f32 * step;
-        ray.height_at(field, dz, scale, bias) > hit.z + dz + tol
-    })
+    let blocked = |k: u32, h: f32| h > hit.z + k as f32 * step + tol;
+    if ray.near {
+        (1..=n).any(|k| {
+            blocked(
+                k,
+                ray.height_at::<true>(field, k as f32 * step, scale, bias),
+            )
+        })
+    } else {
+        (1..=n).any(|k| {
+            blocked(
+                k,
+                ray.height_at::<false>(field, k as f32 * step, scale, bias),
+            )
+        })
+    }
 }
 
 /// Exact self-shadowing: whether the segment from `hit` toward `l` up to the top of the field's
