@@ -865,6 +865,19 @@ mod tests {
     }
 
     #[test]
+    fn one_compare_wrap_agrees_with_the_general_wrap() {
+        let f = field(5, 3, |u, v| (13.0 * u + 7.0 * v).sin());
+        // Within one period either side: x in (-5, 10), y in (-3, 6).
+        for k in 0..=120 {
+            let (x, y) = (k as f32 * 0.12 - 4.9, k as f32 * 0.07 - 2.9);
+            assert!(
+                (f.sample_near(x, y) - f.sample_texel(x, y)).abs() < 1e-5,
+                "{x} {y}"
+            );
+        }
+    }
+
+    #[test]
     fn wrap_axis_stays_in_range() {
         for x in [-1e9f32, -3.0, -1e-9, 0.0, 3.999_999, 4.0, 1e9, f32::NAN] {
             let (i, t) = wrap_axis(x, 4);
