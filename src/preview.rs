@@ -615,7 +615,20 @@ pub fn to_srgb8(linear: &Grid<Vec3>) -> Grid<[u8; 3]> {
     let thresholds: Vec<f32> = (0..255)
         .map(|q| srgb_to_linear((q as f32 + 0.5) / 255.0))
         .collect();
-    let q = |c: f32| thresholds.partition_point(|&t| t <= c) as u8;
+    // The search starts from the code of the bin's lower end (4096 bins over [0, 1]); at most
+    // one or two thresholds lie inside a bin, so the loop below runs once or twice.
+    const BINS: usize = 4096;
+    let start: Vec<u8> = (0..=BINS)
+        .map(|k| thresholds.partition_point(|&t| t <= k as f32 / BINS as f32) as u8)
+        .collect();
+    let q = |c: f32| {
+        let c = if c > 0.0 { c.min(1.0) } else { 0.0 };
+        let mut q = start[(c * BINS as f32) as usize] as usize;
+        while q < 255 && thresholds[q] <= c {
+            q += 1;
+        }
+        q as u8
+    };
     let (w, h) = (linear.width(), linear.height());
     let mut out = vec![[0u8; 3]; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
