@@ -45,7 +45,7 @@ pub const MAX_SAMPLES: u32 = 4096;
 pub const MAX_REFINE: u32 = 32;
 /// Hard cap on texel cells walked by the exact method per ray. At 89.99 degrees with scale 1 a
 /// 1024-texel map would need 5.9 million cells; past the cap the ray returns the bottom of the
-/// height range (where it is certainly under the surface) and the walk is counted as capped.
+/// height range (where it is certainly under the surface) and reports `MAX_CELLS` cells.
 pub const MAX_CELLS: u32 = 1 << 20;
 
 /// A parallax method (`--method`).
@@ -674,7 +674,7 @@ fn first_root(a: f64, b: f64, c: f64, len: f64) -> Option<f64> {
 /// `z = scale * h(u, v) - bias`: a 2-D DDA (Amanatides & Woo) over the texel cells the ray
 /// crosses, from the top of the field's range down to its bottom; in each cell the bilinear
 /// height along the ray is quadratic in the ray parameter, so the first root is found in closed
-/// form. Returns the hit and the number of cells walked.
+/// form. Returns the hit and the number of cells walked ([`MAX_CELLS`] when the cap stopped it).
 pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (Hit, u32) {
     let d = ray_slope(v).as_dvec2();
     let (scale64, bias64) = (f64::from(scale), f64::from(bias));
@@ -697,7 +697,8 @@ pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (H
     // Descending: s is the drop below the top.
     let dir = (-d.x * w, -d.y * h, -1.0);
     let mut found = None;
-    let (cells, capped) = walk_cells(
+    // A capped walk reports MAX_CELLS cells and falls back to the bottom below.
+    let (cells, _capped) = walk_cells(
         field,
         scale64,
         bias64,
@@ -718,7 +719,6 @@ pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (H
             }
         },
     );
-    let _ = capped;
     let s = found.unwrap_or(top - bottom);
     (hit(top - s.min(top - bottom)), cells)
 }
