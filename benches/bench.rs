@@ -7,6 +7,7 @@ mod harness;
 
 mod codec;
 mod height2normal;
+mod preview;
 mod procedural;
 
 fn main() {
@@ -17,4 +18,5 @@ fn main() {
     height2normal::run();
     procedural::run();
     codec::run();
+    preview::run();
 }

@@ -6,5 +6,6 @@ mod util;
 mod cli_height2normal;
 mod codec;
 mod height2normal;
+mod preview;
 mod procedural;
 mod robustness;

@@ -6,6 +6,7 @@
 mod codec_cmds;
 mod common;
 mod height2normal;
+mod preview;
 mod procedural;
 
 use std::process::ExitCode;
@@ -35,6 +36,8 @@ enum Command {
     Convert(codec_cmds::ConvertArgs),
     /// Validate a normal map and report; exit 1 when a --strict check fails.
     Check(codec_cmds::CheckArgs),
+    /// Render a lit, parallax-corrected preview of a texture set (colour + normal + height).
+    Preview(Box<preview::Args>),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
         Command::Decode(args) => codec_cmds::decode(args),
         Command::Convert(args) => codec_cmds::convert(args),
         Command::Check(args) => codec_cmds::check(args),
+        Command::Preview(args) => preview::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
