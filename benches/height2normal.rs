@@ -79,9 +79,10 @@ fn accuracy() {
                 (a * (k * x as f64).sin() * (k * y as f64).sin()) as f32
             })
             .unwrap();
-            let shift = if filter == Filter::Forward { 0.5 } else { 0.0 };
+            // Every filter against the exact normal at the texel centre, where the texel is seen
+            // (the forward difference is centred half a texel away, which is part of its error).
             let exact = |x: usize, y: usize| {
-                let (x, y) = (x as f64 + shift, y as f64 - shift);
+                let (x, y) = (x as f64, y as f64);
                 let gx = a * k * (k * x).cos() * (k * y).sin();
                 let gy = -a * k * (k * x).sin() * (k * y).cos();
                 Vec3::new(-gx as f32, -gy as f32, 1.0)
@@ -95,9 +96,8 @@ fn accuracy() {
         let g = |t: f64| (-t * t / (2.0 * sigma * sigma)).exp();
         let heights =
             Grid::from_fn(n, n, |x, y| (g(x as f64 - c) * g(y as f64 - c)) as f32).unwrap();
-        let shift = if filter == Filter::Forward { 0.5 } else { 0.0 };
         let exact = |x: usize, y: usize| {
-            let (dx, dy) = (x as f64 + shift - c, y as f64 - shift - c);
+            let (dx, dy) = (x as f64 - c, y as f64 - c);
             let gx = -strength * dx / (sigma * sigma) * g(dx) * g(dy);
             let gy = strength * dy / (sigma * sigma) * g(dx) * g(dy);
             Vec3::new(-gx as f32, -gy as f32, 1.0)

@@ -15,14 +15,15 @@ use crate::grid::HeightMap;
 /// Decode limits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
-    /// The largest width x height accepted. Default 2^28 (16384 x 16384).
+    /// The largest width x height accepted. Default 2^26 (8192 x 8192): an RGBA float image that
+    /// size takes 1 GiB decoded, and the largest maps engines ship are this size.
     pub max_pixels: u64,
 }
 
 impl Default for Limits {
     fn default() -> Self {
         Limits {
-            max_pixels: 1 << 28,
+            max_pixels: 1 << 26,
         }
     }
 }
@@ -378,12 +379,23 @@ fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
     // Headers first: refuse forged sizes before the decoder allocates anything for pixels.
     let meta =
         exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false).map_err(exr_err)?;
-    let header = meta
-        .headers
-        .first()
-        .ok_or_else(|| unsupported(path, "OpenEXR file has no layer"))?;
-    let size = header.layer_size;
-    check_size(path, size.0 as u64, size.1 as u64, limits)?;
+    if meta.headers.is_empty() {
+        return Err(unsupported(path, "OpenEXR file has no layer"));
+    }
+    // Every part is checked, and their sum: the reader parses all of them, and a small first
+    // part must not smuggle a vast second one past the limit.
+    let mut total: u64 = 0;
+    for header in &meta.headers {
+        let size = header.layer_size;
+        check_size(path, size.0 as u64, size.1 as u64, limits)?;
+        total = total.saturating_add(size.0 as u64 * size.1 as u64);
+    }
+    if total > limits.max_pixels {
+        return Err(unsupported(
+            path,
+            format!("OpenEXR parts hold {total} pixels in all, above the limit of {} (raise it with --max-pixels)", limits.max_pixels),
+        ));
+    }
 
     let image = read()
         .no_deep_data()
@@ -635,6 +647,17 @@ pub fn write_atomically(
     // On any error `temp_path` is dropped here, which deletes the partial file.
     write(&mut writer)?;
     let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
+    // Temporary files are created private (0600); an output gets the permissions of the file it
+    // replaces, or the usual 0644 for a new file, so build farms and other users can read it.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = fs::metadata(path)
+            .map(|m| m.permissions().mode() & 0o7777)
+            .unwrap_or(0o644);
+        file.set_permissions(fs::Permissions::from_mode(mode))
+            .map_err(io_err)?;
+    }
     file.sync_all().map_err(io_err)?;
     drop(file);
     temp_path.persist(path).map_err(|e| io_err(e.error))?;

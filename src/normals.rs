@@ -78,6 +78,14 @@ impl NormalOptions {
                 self.density
             )));
         }
+        // The slope factor S * D is applied in f32: it must be finite there, or a flat texel
+        // would compute 0 * infinity.
+        if !((f64::from(self.strength) * self.density) as f32).is_finite() {
+            return Err(Error::InvalidOption(format!(
+                "strength x density = {} overflows single precision (at most 3.4e38)",
+                f64::from(self.strength) * self.density
+            )));
+        }
         Ok(())
     }
 
@@ -156,6 +164,7 @@ where
     R: RowEncoder<T>,
 {
     options.validate()?;
+    check_finite_heights(heights)?;
     let (width, height) = (heights.width(), heights.height());
     let stencil = options.filter.stencil();
     let (kx, ky) = options.slope_factors();
@@ -350,19 +359,21 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
     a + t * (b - a)
 }
 
+/// The largest height magnitude accepted (exclusive).
+pub const MAX_HEIGHT: f32 = 1e30;
+
 /// Fails when a height map holds a value that is not finite, naming the count and the first texel.
+/// Heights of magnitude 1e30 and above are refused too: their differences could overflow f32 to
+/// infinity, and infinity minus infinity has no direction.
 pub fn check_finite_heights(heights: &HeightMap) -> Result<()> {
-    let bad = heights.data().iter().filter(|h| !h.is_finite()).count();
+    let usable = |h: &f32| h.abs() < MAX_HEIGHT;
+    let bad = heights.data().iter().filter(|h| !usable(h)).count();
     if bad == 0 {
         return Ok(());
     }
-    let first = heights
-        .data()
-        .iter()
-        .position(|h| !h.is_finite())
-        .unwrap_or(0);
+    let first = heights.data().iter().position(|h| !usable(h)).unwrap_or(0);
     Err(Error::InvalidOption(format!(
-        "{bad} height value(s) are not finite (NaN or infinity), the first at (x {}, y {})",
+        "{bad} height value(s) are not finite or not below 1e30 in magnitude, the first at (x {}, y {})",
         first % heights.width(),
         first / heights.width()
     )))

@@ -301,6 +301,25 @@ fn exr_output_is_byte_identical_across_runs_and_thread_counts() {
     }
 }
 
+#[cfg(unix)]
+#[test]
+fn outputs_are_readable_by_others_and_keep_the_replaced_files_mode() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir();
+    let input = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/gaussian-8bit.png");
+    let out = dir.path().join("n.png");
+    run_ok(&["height2normal", input, "-o", s(&out)]);
+    let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(
+        mode(&out),
+        0o644,
+        "a new output is 0644, not the temporary file's 0600"
+    );
+    fs::set_permissions(&out, fs::Permissions::from_mode(0o640)).unwrap();
+    run_ok(&["height2normal", input, "-o", s(&out)]);
+    assert_eq!(mode(&out), 0o640, "a replaced output keeps its mode");
+}
+
 #[test]
 fn json_summary_describes_the_run() {
     let dir = temp_dir();
@@ -379,6 +398,13 @@ fn bad_inputs_fail_cleanly_and_leave_nothing() {
     let exr = d.join("huge.exr");
     fs::write(&exr, forged_exr(d)).unwrap();
     assert_fails(d, &["height2normal", s(&exr), "-o", o], "huge.exr");
+
+    // A two-part OpenEXR whose small first part hides a vast second one.
+    let parts = d.join("parts.exr");
+    fs::write(&parts, forged_two_part_exr(d)).unwrap();
+    assert_fails(d, &["height2normal", s(&parts), "-o", o], "parts.exr");
+    let stderr = String::from_utf8(run(&["height2normal", s(&parts), "-o", o]).stderr).unwrap();
+    assert!(stderr.contains("above the limit"), "{stderr}");
 
     // Unwritable outputs: a directory that does not exist, and one under a regular file.
     assert_fails(
@@ -557,4 +583,43 @@ fn auto_filter_follows_the_input_precision() {
         ]);
         assert_eq!(rgb8(&auto), rgb8(&named));
     }
+}
+
+/// A real two-part EXR (two 8 x 8 layers) whose second dataWindow claims 100000 x 100000 pixels.
+fn forged_two_part_exr(dir: &Path) -> Vec<u8> {
+    use exr::prelude::*;
+    let path = dir.join("two-parts-for-forging.exr");
+    let layer = |name: &str| {
+        Layer::new(
+            (8, 8),
+            LayerAttributes::named(name),
+            Encoding::UNCOMPRESSED,
+            AnyChannels::sort(SmallVec::from_vec(vec![AnyChannel::new(
+                "Y",
+                FlatSamples::F32(vec![0.5; 64]),
+            )])),
+        )
+    };
+    Image::from_layers(
+        ImageAttributes::new(IntegerBounds::from_dimensions((8, 8))),
+        SmallVec::from_vec(vec![layer("a"), layer("b")]),
+    )
+    .write()
+    .to_file(&path)
+    .unwrap();
+    let mut bytes = fs::read(&path).unwrap();
+    fs::remove_file(&path).unwrap();
+    let key = b"dataWindow\0box2i\0";
+    let at = bytes
+        .windows(key.len())
+        .enumerate()
+        .filter(|(_, w)| *w == key)
+        .map(|(i, _)| i)
+        .nth(1)
+        .expect("second dataWindow")
+        + key.len()
+        + 4;
+    bytes[at + 8..at + 12].copy_from_slice(&99_999i32.to_le_bytes());
+    bytes[at + 12..at + 16].copy_from_slice(&99_999i32.to_le_bytes());
+    bytes
 }

@@ -209,27 +209,92 @@ fn huge_strength_stays_finite_and_unit() {
     }
 }
 
-/// The exact response of a stencil to cos(k x): the derivative pairs give
-/// sum 2 w sin(k p) (for p = m) times the smoothing's sum s_j cos(k j). The pair weights already
-/// include the division by the smoothing's sum (the unit-gain divisor), the smoothing taps do not.
-fn transfer(filter: Filter, k: f64) -> (f64, f64) {
-    let s = filter.stencil();
-    let derivative: f64 = s
-        .pairs
-        .iter()
-        .map(|p| {
-            assert_eq!(p.plus, p.minus, "symmetric stencils only");
-            2.0 * f64::from(p.weight) * (k * p.plus as f64).sin()
-        })
-        .sum();
-    let r = s.smooth.len() as f64 / 2.0 - 0.5;
-    let smooth: f64 = s
-        .smooth
+/// The stencils as numerics.md publishes them, unnormalised: derivative taps d[-n..=n] and cross
+/// smoothing p. Written out here, independently of the code's tables.
+fn published(filter: Filter) -> (Vec<f64>, Vec<f64>) {
+    match filter {
+        Filter::Forward => (vec![0.0, -1.0, 1.0], vec![1.0]),
+        Filter::Central => (vec![-1.0, 0.0, 1.0], vec![1.0]),
+        Filter::Sobel => (vec![-1.0, 0.0, 1.0], vec![1.0, 2.0, 1.0]),
+        Filter::Prewitt => (vec![-1.0, 0.0, 1.0], vec![1.0, 1.0, 1.0]),
+        Filter::Scharr => (vec![-1.0, 0.0, 1.0], vec![3.0, 10.0, 3.0]),
+        Filter::Central4 => (vec![1.0, -8.0, 0.0, 8.0, -1.0], vec![1.0]),
+        Filter::Central6 => (vec![-1.0, 9.0, -45.0, 0.0, 45.0, -9.0, 1.0], vec![1.0]),
+        Filter::Farid5 => (
+            vec![-0.109604, -0.276691, 0.0, 0.276691, 0.109604],
+            vec![0.037659, 0.249153, 0.426375, 0.249153, 0.037659],
+        ),
+    }
+}
+
+/// Unit-gain pair weights W_p (for h(x + p) - h(x - p), p >= 1) and normalised smoothing P_j of a
+/// symmetric published stencil.
+fn unit_gain(filter: Filter) -> (Vec<f64>, Vec<f64>) {
+    let (d, p) = published(filter);
+    let n = d.len() / 2;
+    let gain: f64 = d
         .iter()
         .enumerate()
-        .map(|(j, &w)| f64::from(w) * (k * (j as f64 - r)).cos())
-        .sum::<f64>();
-    (derivative, smooth)
+        .map(|(i, &w)| (i as f64 - n as f64) * w)
+        .sum();
+    let pairs = (1..=n).map(|k| d[n + k] / gain).collect();
+    let total: f64 = p.iter().sum();
+    (pairs, p.iter().map(|w| w / total).collect())
+}
+
+/// The exact response of a unit-gain symmetric stencil to a sinusoid of wavenumber k:
+/// (sum_p 2 W_p sin(k p)) * (sum_j P_j cos(k j)), to be compared with the true factor k.
+fn response(filter: Filter, k: f64) -> f64 {
+    let (pairs, smooth) = unit_gain(filter);
+    let d: f64 = pairs
+        .iter()
+        .enumerate()
+        .map(|(i, w)| 2.0 * w * (k * (i + 1) as f64).sin())
+        .sum();
+    let r = (smooth.len() / 2) as f64;
+    let s: f64 = smooth
+        .iter()
+        .enumerate()
+        .map(|(j, w)| w * (k * (j as f64 - r)).cos())
+        .sum();
+    d * s
+}
+
+/// Taylor remainder coefficients of a filter: |D f - f'| <= c_d max|f^(m)| along the derivative
+/// axis and |S g - g| <= c_s max|g''| for the cross smoothing.
+/// - forward: f(x + 1) - f(x) = f'(x + 1/2) + f^(3)(xi) / 24 (it is centred half a texel over);
+/// - 3-tap and Farid pairs: f(x + p) - f(x - p) = 2p f'(x) + p^3 f^(3)(xi) / 3, so
+///   c_d = sum |W_p| p^3 / 3;
+/// - central4: f^(5) / 30; central6: f^(7) / 140 (the classical remainders);
+/// - smoothing: sum_j P_j (g(y + j) - g(y)) = sum_{j>0} P_j j^2 g''(xi), so c_s = sum_{j>0} P_j j^2.
+///   This bounds S D f - D f; D f has the same bound on its second cross derivative as f' because
+///   the pair weights of the smoothing filters are positive (D is an average of f').
+fn remainder(filter: Filter) -> (i32, f64, f64) {
+    let (pairs, smooth) = unit_gain(filter);
+    let r = smooth.len() / 2;
+    let c_s: f64 = (1..=r).map(|j| smooth[r + j] * (j * j) as f64).sum();
+    let (m, c_d) = match filter {
+        Filter::Forward => (3, 1.0 / 24.0),
+        Filter::Central4 => (5, 1.0 / 30.0),
+        Filter::Central6 => (7, 1.0 / 140.0),
+        _ => (
+            3,
+            pairs
+                .iter()
+                .enumerate()
+                .map(|(i, w)| w.abs() * ((i + 1) as f64).powi(3) / 3.0)
+                .sum(),
+        ),
+    };
+    (m, c_d, c_s)
+}
+
+/// sum |taps| of the unit-gain stencil: how much a per-sample height error can move the slope.
+fn noise_gain(filter: Filter) -> f64 {
+    match filter {
+        Filter::Forward => 2.0,
+        _ => unit_gain(filter).0.iter().map(|w| 2.0 * w.abs()).sum(),
+    }
 }
 
 /// h = a sin(k x) sin(k y) on an N x N map with `cycles` periods: tileable, max slope a k.
@@ -247,31 +312,31 @@ fn sinusoid(n: usize, cycles: f64, a: f64) -> (HeightMap, impl Fn(f64, f64) -> (
 }
 
 #[test]
-fn symmetric_stencils_match_their_exact_frequency_response_on_a_sinusoid() {
+fn symmetric_stencils_match_their_published_frequency_response_on_a_sinusoid() {
     let (n, cycles) = (64usize, 4.0);
     let k = 2.0 * PI * cycles / n as f64;
     let a = 1.0 / k; // max slope 1, as in numerics.md's table
     let (map, grad) = sinusoid(n, cycles, a);
     for filter in Filter::ALL.into_iter().filter(|f| *f != Filter::Forward) {
-        let (d, s) = transfer(filter, k);
+        let gain = response(filter, k) / k;
         let out = normals(&map, &opts(filter, 1.0));
         let mut worst_vs_truth: f64 = 0.0;
         for y in 0..n {
             for x in 0..n {
                 let (gx, gy) = grad(x as f64, y as f64);
-                // d/dx of sin(kx) sin(ky) filtered = a k cos(kx) sin(ky) * (D / k) * S.
-                let predicted = Vec3::new(-(gx * d / k * s) as f32, -(gy * d / k * s) as f32, 1.0);
+                let predicted = Vec3::new(-(gx * gain) as f32, -(gy * gain) as f32, 1.0);
                 let truth = Vec3::new(-gx as f32, -gy as f32, 1.0);
                 let got = *out.get(x, y);
                 let err = angle_deg(got, predicted);
                 assert!(
                     err < 2e-3,
-                    "{filter} at ({x}, {y}): {err} degrees off its frequency response"
+                    "{filter} at ({x}, {y}): {err} degrees off its published response"
                 );
                 worst_vs_truth = worst_vs_truth.max(angle_deg(got, truth));
             }
         }
-        // Cross-check with numerics.md's measured maxima (4 cycles / 64 px, max slope 1).
+        // numerics.md's measured maxima at 4 cycles / 64 px, max slope 1 (Prewitt is not in the
+        // table: its published response is checked above).
         let table = match filter {
             Filter::Central => Some(0.74),
             Filter::Sobel => Some(1.85),
@@ -291,10 +356,144 @@ fn symmetric_stencils_match_their_exact_frequency_response_on_a_sinusoid() {
     }
 }
 
-/// Max error bound from a gradient error bound e (per axis): the map g -> normalize(-g, 1) is
-/// 1-Lipschitz from R^2 to the sphere, so the angle is at most |g_hat - g| <= sqrt(2) e radians.
-fn angle_bound_deg(per_axis: f64) -> f64 {
-    (2f64.sqrt() * per_axis).to_degrees()
+/// The map g -> normalize(-g, 1) is 1-Lipschitz from R^2 to the sphere (its differential has
+/// singular values 1 / (1 + |g|^2) and 1 / sqrt(1 + |g|^2)), so the angle between two normals is
+/// at most the distance between their slope vectors, in radians.
+fn angle_bound_deg(ex: f64, ey: f64) -> f64 {
+    ex.hypot(ey).to_degrees()
+}
+
+/// Where each component of a filter's estimate is centred, relative to the texel centre: the
+/// forward difference sits half a texel right (x slope) and half a texel up (y slope).
+fn centres(filter: Filter) -> ((f64, f64), (f64, f64)) {
+    if filter == Filter::Forward {
+        ((0.5, 0.0), (0.0, -0.5))
+    } else {
+        ((0.0, 0.0), (0.0, 0.0))
+    }
+}
+
+#[test]
+fn sinusoid_errors_stay_under_taylor_bounds_from_float_and_16_bit_heights() {
+    let (n, cycles) = (128usize, 4.0);
+    let k = 2.0 * PI * cycles / n as f64;
+    let strength = 24.0;
+    // Heights in [0, 1]: h = 0.5 + a sin sin; f = S h has derivatives of amplitude A k^m.
+    let a = 0.5;
+    let amp = strength * a;
+    let float_map = field(n, n, |x, y| 0.5 + a * (k * x).sin() * (k * y).sin());
+    let sixteen = float_map.map(|&h| (h * 65535.0).round() / 65535.0);
+    for filter in Filter::ALL {
+        let (m, c_d, c_s) = remainder(filter);
+        // Per axis, at most c_d A k^m + c_s A k^3; for a single sinusoid the error is exactly
+        // a constant times cos(kx) sin(ky) (x) or sin(kx) cos(ky) (y), so the bound scales with
+        // that factor texel by texel.
+        let t = c_d * amp * k.powi(m) + c_s * amp * k.powi(3);
+        let ((xx, xy), (yx, yy)) = centres(filter);
+        for (label, map, quantum) in [
+            ("float", &float_map, 6e-8),
+            ("16-bit", &sixteen, 0.5 / 65535.0 + 6e-8),
+        ] {
+            let out = normals(map, &opts(filter, strength as f32));
+            // Height rounding moves a slope by at most S * sum|taps| * quantum; 1e-6 rad covers
+            // the kernel's own f32 arithmetic.
+            let noise = strength * noise_gain(filter) * quantum;
+            let (mut sum_err, mut sum_bound) = (0.0, 0.0);
+            let (mut max_err, mut max_bound) = (0.0f64, 0.0f64);
+            for y in 0..n {
+                for x in 0..n {
+                    let (px, py) = (x as f64 + xx, y as f64 + xy);
+                    let (qx, qy) = (x as f64 + yx, y as f64 + yy);
+                    let gx = amp * k * (k * px).cos() * (k * py).sin();
+                    let gy = -amp * k * (k * qx).sin() * (k * qy).cos();
+                    let truth = Vec3::new(-gx as f32, -gy as f32, 1.0);
+                    let ex = t * ((k * px).cos() * (k * py).sin()).abs() + noise;
+                    let ey = t * ((k * qx).sin() * (k * qy).cos()).abs() + noise;
+                    let bound = angle_bound_deg(ex, ey) + 1e-6f64.to_degrees();
+                    let err = angle_deg(*out.get(x, y), truth);
+                    assert!(
+                        err <= bound,
+                        "{filter} {label} ({x}, {y}): {err:.6} > {bound:.6} degrees"
+                    );
+                    sum_err += err;
+                    sum_bound += bound;
+                    max_err = max_err.max(err);
+                    max_bound = max_bound.max(bound);
+                }
+            }
+            let count = (n * n) as f64;
+            let (mean, mean_bound) = (sum_err / count, sum_bound / count);
+            assert!(
+                mean <= mean_bound,
+                "{filter} {label}: mean {mean} > {mean_bound}"
+            );
+            eprintln!(
+                "sinusoid {filter:>8} {label:>6}: mean {mean:.5} (bound {mean_bound:.5}) max {max_err:.5} (bound {max_bound:.5}) degrees"
+            );
+        }
+    }
+}
+
+#[test]
+fn gaussian_errors_stay_under_taylor_bounds_from_float_and_16_bit_heights() {
+    let (n, sigma, strength) = (96usize, 10.0f64, 16.0f64);
+    let c = (n as f64 - 1.0) / 2.0;
+    let g = |t: f64| (-t * t / (2.0 * sigma * sigma)).exp();
+    let float_map = field(n, n, |x, y| g(x - c) * g(y - c));
+    let sixteen = float_map.map(|&h| (h * 65535.0).round() / 65535.0);
+    // max over t of |d^m/dt^m exp(-t^2 / 2 sigma^2)| = max |He_m(s) exp(-s^2 / 2)| / sigma^m,
+    // sampled finely with a 1 % margin.
+    let hermite_max = |m: i32| {
+        (0..40000)
+            .map(|i| {
+                let t = i as f64 / 40000.0 * 8.0;
+                let he = match m {
+                    0 => 1.0,
+                    1 => t,
+                    2 => t * t - 1.0,
+                    3 => t.powi(3) - 3.0 * t,
+                    5 => t.powi(5) - 10.0 * t.powi(3) + 15.0 * t,
+                    7 => t.powi(7) - 21.0 * t.powi(5) + 105.0 * t.powi(3) - 105.0 * t,
+                    _ => unreachable!(),
+                };
+                (he * (-t * t / 2.0).exp()).abs()
+            })
+            .fold(0.0, f64::max)
+            * 1.01
+            / sigma.powi(m)
+    };
+    for filter in Filter::ALL {
+        let (m, c_d, c_s) = remainder(filter);
+        // f = S g(x) g(y): max|d_x^m f| = S max|g^(m)| max|g|; max|d_y^2 d_x f| = S max|g'| max|g''|.
+        let t = strength
+            * (c_d * hermite_max(m) * hermite_max(0) + c_s * hermite_max(1) * hermite_max(2));
+        let ((xx, xy), (yx, yy)) = centres(filter);
+        let exact = |x: usize, y: usize| {
+            let (dx, dy) = (x as f64 + xx - c, y as f64 + xy - c);
+            let gx = -strength * dx / (sigma * sigma) * g(dx) * g(dy);
+            let (dx, dy) = (x as f64 + yx - c, y as f64 + yy - c);
+            let gy = strength * dy / (sigma * sigma) * g(dx) * g(dy); // up is decreasing row
+            Vec3::new(-gx as f32, -gy as f32, 1.0)
+        };
+        for (label, map, quantum) in [
+            ("float", &float_map, 6e-8),
+            ("16-bit", &sixteen, 0.5 / 65535.0 + 6e-8),
+        ] {
+            let noise = strength * noise_gain(filter) * quantum;
+            let options = NormalOptions {
+                edge: EdgeMode::Clamp,
+                ..opts(filter, strength as f32)
+            };
+            let out = normals(map, &options);
+            let bound = angle_bound_deg(t + noise, t + noise) + 1e-6f64.to_degrees();
+            let (mean, max) = errors(&out, exact, 4);
+            assert!(
+                max <= bound,
+                "{filter} {label}: max {max:.5} > bound {bound:.5}"
+            );
+            eprintln!("gaussian {filter:>8} {label:>6}: mean {mean:.5} max {max:.5} bound {bound:.5} degrees");
+        }
+    }
 }
 
 fn errors(out: &Grid<Vec3>, truth: impl Fn(usize, usize) -> Vec3, margin: usize) -> (f64, f64) {
@@ -308,112 +507,6 @@ fn errors(out: &Grid<Vec3>, truth: impl Fn(usize, usize) -> Vec3, margin: usize)
         count += 1.0;
     }
     (sum / count, max)
-}
-
-#[test]
-fn sinusoid_errors_stay_under_taylor_bounds_from_float_and_16_bit_heights() {
-    let (n, cycles) = (128usize, 4.0);
-    let k = 2.0 * PI * cycles / n as f64;
-    let strength = 24.0;
-    // Heights in [0, 1]: h = 0.5 + 0.5 sin sin, so the slope amplitude is S * 0.5 * k.
-    let a = 0.5;
-    let exact = |x: f64, y: f64| {
-        let gx = strength * a * k * (k * x).cos() * (k * y).sin();
-        let gy = -strength * a * k * (k * x).sin() * (k * y).cos();
-        Vec3::new(-gx as f32, -gy as f32, 1.0)
-    };
-    let float_map = field(n, n, |x, y| 0.5 + a * (k * x).sin() * (k * y).sin());
-    let sixteen = float_map.map(|&h| (h * 65535.0).round() / 65535.0);
-    // Taylor remainders on S a sin(k x): max |d^(m) / dx^m| = S a k^m.
-    // forward: f'' / 2; central: f''' / 6; central4: f^(5) / 30; central6: f^(7) / 140.
-    let cases = [
-        (Filter::Forward, strength * a * k.powi(2) / 2.0, 1.0),
-        (Filter::Central, strength * a * k.powi(3) / 6.0, 1.0),
-        (
-            Filter::Central4,
-            strength * a * k.powi(5) / 30.0,
-            18.0 / 12.0,
-        ),
-        (
-            Filter::Central6,
-            strength * a * k.powi(7) / 140.0,
-            110.0 / 60.0,
-        ),
-    ];
-    for (filter, truncation, tap_sum) in cases {
-        let shift = if filter == Filter::Forward { 0.5 } else { 0.0 };
-        for (label, map, quantum) in [
-            ("float", &float_map, 0.0),
-            ("16-bit", &sixteen, 0.5 / 65535.0),
-        ] {
-            let out = normals(map, &opts(filter, strength as f32));
-            // Rounding of 16-bit heights adds at most S * sum|w| * quantum per axis; f32 rounding
-            // of the heights adds a little more (1e-7 relative).
-            let per_axis = truncation + strength * tap_sum * (quantum + 1.2e-7);
-            // The forward difference estimates the slope at x + 1/2 (numerics.md), which is
-            // what the bound is about; compare with the truth there.
-            let truth = |x: usize, y: usize| exact(x as f64 + shift, y as f64 - shift);
-            let (mean, max) = errors(&out, truth, 0);
-            let bound = angle_bound_deg(per_axis);
-            assert!(
-                max <= bound,
-                "{filter} {label}: max {max:.5} > bound {bound:.5} degrees"
-            );
-            assert!(mean <= max, "{filter} {label}");
-            eprintln!("sinusoid {filter:>8} {label:>6}: mean {mean:.5} max {max:.5} bound {bound:.5} degrees");
-        }
-    }
-}
-
-#[test]
-fn gaussian_errors_stay_under_taylor_bounds() {
-    let (n, sigma, strength) = (96usize, 10.0f64, 16.0f64);
-    let c = (n as f64 - 1.0) / 2.0;
-    let g = |t: f64| (-t * t / (2.0 * sigma * sigma)).exp();
-    let map = field(n, n, |x, y| g(x - c) * g(y - c));
-    let exact = |x: f64, y: f64| {
-        let (dx, dy) = (x - c, y - c);
-        let gx = -strength * dx / (sigma * sigma) * g(dx) * g(dy);
-        // Up is decreasing row.
-        let gy = strength * dy / (sigma * sigma) * g(dx) * g(dy);
-        Vec3::new(-gx as f32, -gy as f32, 1.0)
-    };
-    // Max of |d^m/dt^m exp(-t^2 / 2 sigma^2)| over t, via the Hermite form, sampled finely.
-    let hermite_max = |m: i32| {
-        (0..40000)
-            .map(|i| {
-                let t = i as f64 / 40000.0 * 8.0; // in units of sigma
-                let he = match m {
-                    2 => t * t - 1.0,
-                    3 => t.powi(3) - 3.0 * t,
-                    5 => t.powi(5) - 10.0 * t.powi(3) + 15.0 * t,
-                    _ => unreachable!(),
-                };
-                (he * (-t * t / 2.0).exp()).abs()
-            })
-            .fold(0.0, f64::max)
-            * 1.01
-            / sigma.powi(m)
-    };
-    let cases = [
-        (Filter::Forward, hermite_max(2) / 2.0, 0.5),
-        (Filter::Central, hermite_max(3) / 6.0, 0.0),
-        (Filter::Central4, hermite_max(5) / 30.0, 0.0),
-    ];
-    for (filter, truncation, shift) in cases {
-        let out = normals(
-            &map,
-            &NormalOptions {
-                edge: EdgeMode::Clamp,
-                ..opts(filter, strength as f32)
-            },
-        );
-        let per_axis = strength * truncation + strength * 3e-7;
-        let bound = angle_bound_deg(per_axis);
-        let (mean, max) = errors(&out, |x, y| exact(x as f64 + shift, y as f64 - shift), 4);
-        assert!(max <= bound, "{filter}: max {max:.5} > bound {bound:.5}");
-        eprintln!("gaussian {filter:>8}: mean {mean:.5} max {max:.5} bound {bound:.5} degrees");
-    }
 }
 
 /// Bilinear sample with wrap at texel coordinate (px, py), written independently of the kernel.
@@ -582,6 +675,34 @@ fn invalid_options_are_errors_not_panics() {
     ] {
         assert!(height_to_normals(&map, &bad, |n| n).is_err(), "{bad:?}");
     }
-    let nan = Grid::from_vec(2, 1, vec![0.0, f32::NAN]).unwrap();
-    assert!(bumpbake::check_finite_heights(&nan).is_err());
+    // S * D beyond f32 would make flat texels compute 0 * infinity.
+    let overflow = NormalOptions {
+        strength: 1e30,
+        density: 1e9,
+        ..NormalOptions::default()
+    };
+    assert!(height_to_normals(&map, &overflow, |n| n).is_err());
+    // Non-finite heights, and heights so large that their differences overflow f32.
+    for bad in [f32::NAN, f32::INFINITY, 3e38, -1e30] {
+        let heights = Grid::from_vec(2, 1, vec![0.0, bad]).unwrap();
+        assert!(bumpbake::check_finite_heights(&heights).is_err(), "{bad}");
+        assert!(
+            height_to_normals(&heights, &NormalOptions::default(), |n| n).is_err(),
+            "{bad}"
+        );
+    }
+    let fine = Grid::from_vec(2, 1, vec![-9.9e29, 9.9e29]).unwrap();
+    let n = height_to_normals(
+        &fine,
+        &NormalOptions {
+            strength: 1e30,
+            ..NormalOptions::default()
+        },
+        |n| n,
+    )
+    .unwrap();
+    assert!(n
+        .data()
+        .iter()
+        .all(|v| v.is_finite() && (v.length() - 1.0).abs() < 1e-5));
 }
