@@ -78,9 +78,10 @@ fn compare(a: &str, b: &str) -> Result<(), String> {
         return Err(format!("{a} is {wa} x {ha}, {b} is {wb} x {hb}"));
     }
     let (mut max, mut sum, mut same) = (0u32, 0u64, 0u64);
+    let mut first_different = None;
     // Per channel, texels with a < b, a == b, a > b: which way they disagree.
     let mut signed = [[0u64; 3]; 3];
-    for (pa, pb) in va.chunks_exact(3).zip(vb.chunks_exact(3)) {
+    for (i, (pa, pb)) in va.chunks_exact(3).zip(vb.chunks_exact(3)).enumerate() {
         for k in 0..3 {
             let d = i32::from(pa[k]) - i32::from(pb[k]);
             max = max.max(d.unsigned_abs());
@@ -88,6 +89,12 @@ fn compare(a: &str, b: &str) -> Result<(), String> {
             signed[k][(d.signum() + 1) as usize] += 1;
         }
         same += u64::from(pa == pb);
+        if pa != pb && first_different.is_none() {
+            first_different = Some((i % wa, i / wa, [pa[0], pa[1], pa[2]], [pb[0], pb[1], pb[2]]));
+        }
+    }
+    if let Some((x, y, ca, cb)) = first_different {
+        eprintln!("peers: first differing texel (x {x}, y {y}): {ca:?} against {cb:?}");
     }
     let texels = (wa * ha) as f64;
     let split = |k: usize| {
@@ -95,9 +102,10 @@ fn compare(a: &str, b: &str) -> Result<(), String> {
         format!("{lt}/{eq}/{gt}")
     };
     println!(
-        "max={max} mean={:.4} identical={:.4} r={} g={} b={}",
+        "max={max} mean={:.4} identical={:.4} differing={} r={} g={} b={}",
         sum as f64 / (3.0 * texels),
         same as f64 / texels,
+        (wa * ha) as u64 - same,
         split(0),
         split(1),
         split(2)

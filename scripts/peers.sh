@@ -113,8 +113,22 @@ BB1_WALL=$WALL BB1_RSS=$RSS
 # 5. Agreement: the peer's codes against bumpbake's 8-bit output (round against truncate), and
 # against bumpbake's float output quantised by truncation (everything but the quantiser).
 cmp -s bumpbake.png bumpbake-t1.png || die "bumpbake's output depends on the thread count"
-read -r A8 < <("$HELPER" compare peer.png bumpbake.png)
-read -r AF < <("$HELPER" compare peer.png bumpbake.exr)
+A8=$("$HELPER" compare peer.png bumpbake.png) || die "comparison with bumpbake.png failed"
+AF=$("$HELPER" compare peer.png bumpbake.exr) || die "comparison with bumpbake.exr failed"
+# The timed map is smooth (8-bit terraces: many texels exactly flat); a rough one as well, steep
+# everywhere, so that agreement is not an accident of few distinct slopes.
+ROUGH=$((SIZE / 2))
+say "agreement on a rough ${ROUGH}x${ROUGH} map"
+"$BB" procedural noise -o rough-normal.png --height-out rough16.png --size "$ROUGH" \
+    --frequency 64 --octaves 6 >/dev/null
+"$HELPER" to8 rough16.png rough.png
+"$PEER" -s "$S" rough.png rough-peer.png
+BB_ROUGH=("${BB_ARGS[@]}")
+BB_ROUGH[1]=rough.png
+"$BB" "${BB_ROUGH[@]}" -o rough-bumpbake.png >/dev/null
+"$BB" "${BB_ROUGH[@]}" -o rough-bumpbake.exr >/dev/null
+R8=$("$HELPER" compare rough-peer.png rough-bumpbake.png) || die "rough comparison failed"
+RF=$("$HELPER" compare rough-peer.png rough-bumpbake.exr) || die "rough comparison failed"
 field() { tr ' ' '\n' <<<"$1" | sed -n "s/^$2=//p"; }
 pct() { awk -v f="$1" 'BEGIN { printf "%.2f %%", 100 * f }'; }
 size_mib() { awk -v b="$(stat -c %s "$1")" 'BEGIN { printf "%.1f", b / 1048576 }'; }
@@ -130,10 +144,15 @@ wall time median of ${RUNS} whole runs (decode, compute, encode, write).
 | bumpbake | \`bumpbake ${BB_ARGS[*]/height.png/in.png} -o out.png\` | $BB_WALL | $BB_RSS | $(size_mib bumpbake.png) |
 | bumpbake, 1 thread | same, \`--threads 1\` | $BB1_WALL | $BB1_RSS | $(size_mib bumpbake-t1.png) |
 
-| agreement with normal-heights | max code diff | mean code diff | texels identical |
-| --- | --- | --- | --- |
-| bumpbake 8-bit (rounds; the peer truncates) | $(field "$A8" max) | $(field "$A8" mean) | $(pct "$(field "$A8" identical)") |
-| bumpbake float (\`-o out.exr\`), truncated: floor(255 (n + 1) / 2) | $(field "$AF" max) | $(field "$AF" mean) | $(pct "$(field "$AF" identical)") |
+| agreement with normal-heights | map | max code diff | mean code diff | texels identical | texels differing |
+| --- | --- | --- | --- | --- | --- |
+| bumpbake 8-bit (rounds; the peer truncates) | timed | $(field "$A8" max) | $(field "$A8" mean) | $(pct "$(field "$A8" identical)") | $(field "$A8" differing) |
+| bumpbake float (\`-o out.exr\`), truncated: floor(255 (n + 1) / 2) | timed | $(field "$AF" max) | $(field "$AF" mean) | $(pct "$(field "$AF" identical)") | $(field "$AF" differing) |
+| bumpbake 8-bit | rough | $(field "$R8" max) | $(field "$R8" mean) | $(pct "$(field "$R8" identical)") | $(field "$R8" differing) |
+| bumpbake float, truncated | rough | $(field "$RF" max) | $(field "$RF" mean) | $(pct "$(field "$RF" identical)") | $(field "$RF" differing) |
+
+Timed map: \`procedural noise --size $SIZE\` (frequency 8, 4 octaves); rough map: \`--size $ROUGH
+--frequency 64 --octaves 6\`; both rounded to 8 bits.
 
 Per channel, texels where the peer's code is below / equal to / above bumpbake's 8-bit one:
 R $(field "$A8" r), G $(field "$A8" g), B $(field "$A8" b).
