@@ -739,7 +739,8 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
     let mut encoder = png::Encoder::new(out, image.width as u32, image.height as u32);
     encoder.set_color(color);
     encoder.set_depth(depth);
-    // fdeflate-based: several times faster than zlib's default level for a few percent of size.
+    // fdeflate-based: several times faster than zlib's default level; files are larger (up to
+    // 80 % on smooth normal maps, see the README's Peers section): speed is chosen over size.
     encoder.set_compression(png::Compression::Fast);
     let mut writer = encoder.write_header().map_err(encode_err)?;
     writer.write_image_data(&bytes).map_err(encode_err)?;
