@@ -1,7 +1,8 @@
 //! `make bench`: speed (and, beside it, accuracy) of every bumpbake kernel, printed as tables.
 //!
 //! Each area has its own module with a `run()` that prints its tables.
-//! `BUMPBAKE_BENCH_SIZE` overrides the default 4096 x 4096 map size (for a quick look).
+//! `BUMPBAKE_BENCH_SIZE` overrides the default map sizes (for a quick look);
+//! `BUMPBAKE_BENCH_ONLY` (comma-separated area names) runs only those areas.
 
 mod harness;
 
@@ -15,8 +16,19 @@ fn main() {
         "bumpbake benchmark: {} threads",
         rayon::current_num_threads()
     );
-    height2normal::run();
-    procedural::run();
-    codec::run();
-    preview::run();
+    // BUMPBAKE_BENCH_ONLY=height2normal,codec runs just those areas.
+    let only = std::env::var("BUMPBAKE_BENCH_ONLY").unwrap_or_default();
+    let wanted = |area: &str| only.is_empty() || only.split(',').any(|a| a == area);
+    if wanted("height2normal") {
+        height2normal::run();
+    }
+    if wanted("procedural") {
+        procedural::run();
+    }
+    if wanted("codec") {
+        codec::run();
+    }
+    if wanted("preview") {
+        preview::run();
+    }
 }

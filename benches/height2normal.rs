@@ -235,7 +235,7 @@ fn end_to_end(heights: &HeightMap) {
     let bin = env!("CARGO_BIN_EXE_bumpbake");
     let mut cli_times = Vec::new();
     let mut peak = 0.0f64;
-    for _ in 0..3 {
+    for _ in 0..5 {
         let start = Instant::now();
         let out = Command::new(bin)
             .args([
@@ -259,6 +259,7 @@ fn end_to_end(heights: &HeightMap) {
         peak = peak.max(v["peak_rss_mib"].as_f64().unwrap_or(f64::NAN));
     }
     cli_times.sort();
+    let cli_median = cli_times[cli_times.len() / 2];
     let mut table = Table::new(
         &format!(
             "height2normal end to end: 16-bit grey PNG to 8-bit RGB PNG, {n} x {n}, median of 5"
@@ -276,9 +277,9 @@ fn end_to_end(heights: &HeightMap) {
         format!("{:.2}", whole.as_secs_f64() / io_only.as_secs_f64()),
     ]);
     table.row(vec![
-        format!("bumpbake CLI process (median of 3; peak RSS {peak:.0} MiB)"),
-        ms(cli_times[1]),
-        format!("{:.2}", cli_times[1].as_secs_f64() / io_only.as_secs_f64()),
+        format!("bumpbake CLI process (median of 5; peak RSS {peak:.0} MiB)"),
+        ms(cli_median),
+        format!("{:.2}", cli_median.as_secs_f64() / io_only.as_secs_f64()),
     ]);
     table.print();
 }

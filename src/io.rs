@@ -458,11 +458,9 @@ fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
     })
 }
 
-/// Extracts the height channel of a decoded image. Integer samples map to [0, 1]; float samples
-/// are taken as they are and must be finite.
-pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<HeightMap> {
-    let c = image.channels;
-    let weights: [f32; 4] = match channel {
+/// The weights of each of `c` channels (1 to 4) that make the height `channel`.
+fn channel_weights(channel: HeightChannel, c: usize) -> Result<[f32; 4]> {
+    Ok(match channel {
         HeightChannel::A if c == 2 || c == 4 => {
             let mut w = [0.0; 4];
             w[c - 1] = 1.0;
@@ -480,7 +478,14 @@ pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<Hei
         HeightChannel::B => [0.0, 0.0, 1.0, 0.0],
         HeightChannel::Luma => [0.2126, 0.7152, 0.0722, 0.0],
         HeightChannel::Avg => [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
-    };
+    })
+}
+
+/// Extracts the height channel of a decoded image. Integer samples map to [0, 1]; float samples
+/// are taken as they are and must be finite.
+pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<HeightMap> {
+    let c = image.channels;
+    let weights = channel_weights(channel, c)?;
     // A single channel is copied exactly; mixes are weighted sums in channel order.
     let single = weights.iter().position(|&w| w == 1.0);
     fn extract<S: Copy>(
@@ -507,6 +512,81 @@ pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<Hei
     let map = HeightMap::from_vec(image.width, image.height, data)?;
     crate::normals::check_finite_heights(&map)?;
     Ok(map)
+}
+
+/// The streaming PNG path of [`read_height`]; `None` when the file is not a non-interlaced PNG.
+fn read_png_height_streaming(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+) -> Result<Option<(HeightMap, SourceInfo)>> {
+    use std::io::BufRead;
+    let io_err = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = fs::File::open(path).map_err(io_err)?;
+    let mut buffered = std::io::BufReader::with_capacity(1 << 16, file);
+    if !buffered.fill_buf().map_err(io_err)?.starts_with(b"\x89PNG\r\n\x1a\n") {
+        return Ok(None);
+    }
+    let mut decoder = png::Decoder::new_with_limits(
+        buffered,
+        png::Limits {
+            bytes: usize::try_from(limits.max_pixels.saturating_mul(8)).unwrap_or(usize::MAX),
+        },
+    );
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| png_error(path, e))?;
+    let info = reader.info();
+    check_size(path, info.width.into(), info.height.into(), limits)?;
+    if info.interlaced {
+        return Ok(None);
+    }
+    let (width, height) = (info.width as usize, info.height as usize);
+    let tags = ColorTags {
+        srgb: info.srgb.is_some(),
+        gamma: info.gama_chunk.map(|g| g.into_value()),
+        icc: info.icc_profile.is_some(),
+    };
+    let (color, depth) = reader.output_color_type();
+    let c = color.samples();
+    let weights = channel_weights(channel, c).map_err(|e| e.with_path(path))?;
+    let single = weights.iter().position(|&w| w == 1.0);
+    let sixteen = match depth {
+        png::BitDepth::Sixteen => true,
+        png::BitDepth::Eight => false,
+        other => return Err(unsupported(path, format!("unexpected PNG bit depth {other:?}"))),
+    };
+    let mut data = Vec::with_capacity(width * height);
+    for _ in 0..height {
+        let row = reader
+            .next_row()
+            .map_err(|e| png_error(path, e))?
+            .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
+        let row = row.data();
+        let sample = |i: usize| {
+            if sixteen {
+                f32::from(u16::from_be_bytes([row[2 * i], row[2 * i + 1]])) / 65535.0
+            } else {
+                f32::from(row[i]) / 255.0
+            }
+        };
+        match single {
+            Some(k) => data.extend((0..width).map(|x| sample(x * c + k))),
+            None => data.extend((0..width).map(|x| {
+                (0..c).map(|k| weights[k] * sample(x * c + k)).sum::<f32>()
+            })),
+        }
+    }
+    let heights = HeightMap::from_vec(width, height, data)?;
+    let info = SourceInfo {
+        format: Format::Png,
+        bits: if sixteen { 16 } else { 8 },
+        channels: c,
+        tags,
+    };
+    Ok(Some((heights, info)))
 }
 
 /// What a decoded file was, kept after its samples are dropped.
@@ -536,11 +616,18 @@ impl RawImage {
 
 /// Reads the height map at `path`. The decoded samples are dropped as soon as the heights are
 /// extracted, so only one copy of the map is alive.
+///
+/// Non-interlaced PNG files, the common case, are streamed: each row is decoded and turned into
+/// f32 heights at once, so neither the file nor its integer samples are held in memory (at
+/// 4096 x 4096, 16-bit, that saves about 100 MiB of page faults and two passes over the data).
 pub fn read_height(
     path: &Path,
     channel: HeightChannel,
     limits: &Limits,
 ) -> Result<(HeightMap, SourceInfo)> {
+    if let Some(streamed) = read_png_height_streaming(path, channel, limits)? {
+        return Ok(streamed);
+    }
     let image = read_image(path, limits)?;
     let heights = height_from_image(&image, channel).map_err(|e| e.with_path(path))?;
     Ok((heights, image.info()))
@@ -697,11 +784,12 @@ fn expand_rg<T: Copy + Default>(samples: &[T]) -> Vec<T> {
 
 /// The samples as PNG and TIFF store them: two-channel images widened to RGB with blue 0.
 /// Floats are refused: those formats hold integers here.
-fn integer_samples(image: &OutputImage, path: &Path) -> Result<Samples> {
+fn integer_samples<'a>(image: &'a OutputImage, path: &Path) -> Result<IntegerSamples<'a>> {
+    use std::borrow::Cow;
     let widen = image.channels == 2;
     Ok(match &image.samples {
-        Samples::U8(v) => Samples::U8(if widen { expand_rg(v) } else { v.clone() }),
-        Samples::U16(v) => Samples::U16(if widen { expand_rg(v) } else { v.clone() }),
+        Samples::U8(v) => IntegerSamples::U8(if widen { Cow::Owned(expand_rg(v)) } else { Cow::Borrowed(v) }),
+        Samples::U16(v) => IntegerSamples::U16(if widen { Cow::Owned(expand_rg(v)) } else { Cow::Borrowed(v) }),
         Samples::F32(_) => {
             return Err(Error::InvalidOption(format!(
                 "{}: PNG and TIFF store integers here; write float data to .exr",
@@ -709,6 +797,12 @@ fn integer_samples(image: &OutputImage, path: &Path) -> Result<Samples> {
             )))
         }
     })
+}
+
+/// Integer samples, borrowed when no widening is needed (an 8-bit RGB map is written as is).
+enum IntegerSamples<'a> {
+    U8(std::borrow::Cow<'a, [u8]>),
+    U16(std::borrow::Cow<'a, [u16]>),
 }
 
 fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result<()> {
@@ -724,13 +818,12 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
         2 | 3 => (png::ColorType::Rgb, 3),
         _ => (png::ColorType::Rgba, 4),
     };
-    let (depth, bytes) = match integer_samples(image, path)? {
-        Samples::U8(v) => (png::BitDepth::Eight, v),
-        Samples::U16(v) => (
+    let (depth, bytes): (_, std::borrow::Cow<[u8]>) = match integer_samples(image, path)? {
+        IntegerSamples::U8(v) => (png::BitDepth::Eight, v),
+        IntegerSamples::U16(v) => (
             png::BitDepth::Sixteen,
-            v.iter().flat_map(|s| s.to_be_bytes()).collect(),
+            v.iter().flat_map(|s| s.to_be_bytes()).collect::<Vec<u8>>().into(),
         ),
-        Samples::F32(_) => unreachable!("integer_samples refuses floats"),
     };
     debug_assert_eq!(
         bytes.len(),
@@ -764,13 +857,12 @@ fn encode_tiff<W: Write + std::io::Seek>(
     } else {
         image.channels
     };
-    let (color, bytes) = match integer_samples(image, path)? {
-        Samples::U8(v) => ([C::L8, C::La8, C::Rgb8, C::Rgba8][channels - 1], v),
-        Samples::U16(v) => (
+    let (color, bytes): (_, std::borrow::Cow<[u8]>) = match integer_samples(image, path)? {
+        IntegerSamples::U8(v) => ([C::L8, C::La8, C::Rgb8, C::Rgba8][channels - 1], v),
+        IntegerSamples::U16(v) => (
             [C::L16, C::La16, C::Rgb16, C::Rgba16][channels - 1],
-            v.iter().flat_map(|s| s.to_ne_bytes()).collect(),
+            v.iter().flat_map(|s| s.to_ne_bytes()).collect::<Vec<u8>>().into(),
         ),
-        Samples::F32(_) => unreachable!("integer_samples refuses floats"),
     };
     image::codecs::tiff::TiffEncoder::new(out)
         .write_image(&bytes, image.width as u32, image.height as u32, color)

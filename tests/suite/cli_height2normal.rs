@@ -4,7 +4,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use bumpbake::io::{self, Limits, Samples};
+use bumpbake::io::{self, HeightChannel, Limits, Samples};
 use image::{ImageBuffer, Luma, LumaA, Rgb, Rgba};
 
 use crate::util::{files_in, run, run_ok, s, temp_dir};
@@ -622,4 +622,24 @@ fn forged_two_part_exr(dir: &Path) -> Vec<u8> {
     bytes[at + 8..at + 12].copy_from_slice(&99_999i32.to_le_bytes());
     bytes[at + 12..at + 16].copy_from_slice(&99_999i32.to_le_bytes());
     bytes
+}
+
+#[test]
+fn streamed_png_heights_equal_the_whole_image_decode() {
+    let dir = temp_dir();
+    let inputs = write_inputs(dir.path());
+    for (path, name) in inputs.iter().filter(|(_, n)| n.ends_with(".png")) {
+        for channel in [HeightChannel::Luma, HeightChannel::G, HeightChannel::Avg] {
+            let (streamed, info) = io::read_height(path, channel, &Limits::default()).unwrap();
+            let whole = io::height_from_image(&decode(path), channel).unwrap();
+            assert_eq!(streamed, whole, "{name} {channel:?}");
+            assert_eq!(info.bits, decode(path).samples.bits(), "{name}");
+        }
+    }
+    // A truncated PNG fails on the streamed path too, naming the file.
+    let bytes = fs::read(&inputs[4].0).unwrap();
+    let cut = dir.path().join("cut.png");
+    fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+    let err = io::read_height(&cut, HeightChannel::Luma, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains("cut.png"), "{err}");
 }
