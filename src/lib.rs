@@ -41,11 +41,13 @@ pub use parallax::{
     shadowed_march, texel_distance, to_tangent, trace, HeightField, Hit, Method, ParallaxOptions,
     MAX_CELLS, MAX_REFINE, MAX_SAMPLES, MAX_SCALE, MIN_VZ,
 };
+pub use parallax::{exact_walk, shadowed_exact_walk, trace_walk, ExactWalk};
 pub use preview::{
     checker_texture, color_texture, contact_sheet, direction_from_angles, draw_text, error_stats,
     heat_map, heat_top, linear_to_srgb, normal_texture, normals_from_height, render, rgb8_image,
     srgb_to_linear, texcoord_errors, text_width, to_srgb8, ErrorStats, Light, Scene, Shape,
     SheetCell, Texture, Textures, HEAT_FLOOR, MAX_SIDE, MAX_VIEW_ANGLE,
 };
+pub use preview::{render_counted, texcoord_errors_counted};
 pub use procedural::{Pattern, PatternNormals, PatternOptions};
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};

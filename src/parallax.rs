@@ -27,7 +27,12 @@
 //!   are jumped (steep bands, POM and relief interpolate within the last step); the work stays
 //!   `samples_max` (+ `refine`) samples.
 //! - `exact`: walks every cell under the ray's footprint, `scale (h_max - h_min) / v.z` texture
-//!   units long, so its cost grows like `1 / v.z`, capped at [`MAX_CELLS`] cells.
+//!   units long, so its cost grows like `1 / v.z`, capped at [`MAX_CELLS`] cells. A capped ray
+//!   is not exact: [`exact_walk`] says so ([`ExactWalk::capped`]) and the preview counts such rays
+//!   (`exact_capped_rays` in `bumpbake preview --json`, and a warning). The walk crosses at most
+//!   `scale (h_max - h_min) / v.z (W + H) + 2` cells, so with the default scale (0.05) and heights
+//!   in [0, 1] no ray of a map up to 16384 texels a side reaches the cap at or below 85 degrees
+//!   (`0.574 (W + H) + 2 <= 18 811` cells).
 
 use glam::{DVec2, Vec2, Vec3};
 
@@ -45,7 +50,8 @@ pub const MAX_SAMPLES: u32 = 4096;
 pub const MAX_REFINE: u32 = 32;
 /// Hard cap on texel cells walked by the exact method per ray. At 89.99 degrees with scale 1 a
 /// 1024-texel map would need 5.9 million cells; past the cap the ray returns the bottom of the
-/// height range (where it is certainly under the surface) and reports `MAX_CELLS` cells.
+/// height range (where it is certainly under the surface), reports `MAX_CELLS` cells and is
+/// flagged [`ExactWalk::capped`] so that callers can report it instead of trusting it.
 pub const MAX_CELLS: u32 = 1 << 20;
 
 /// A parallax method (`--method`).
@@ -431,6 +437,21 @@ fn march_range(field: &HeightField, scale: f32, bias: f32) -> (f32, f32) {
 /// toward the eye). Scale 0 skips every march: the field is then the plane `z = -bias`, whose
 /// answer is closed-form.
 pub fn trace(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> Hit {
+    trace_walk(field, options, t, v).0
+}
+
+/// [`trace`], also telling whether the exact walk stopped at [`MAX_CELLS`] (always false for the
+/// other methods, which have no cell walk).
+pub fn trace_walk(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> (Hit, bool) {
+    if options.method == Method::Exact && options.scale != 0.0 {
+        let walk = exact_walk(field, options.scale, options.bias, t, v);
+        return (walk.hit, walk.capped);
+    }
+    (trace_uncapped(field, options, t, v), false)
+}
+
+/// [`trace`] for every case but the exact walk at a non-zero scale.
+fn trace_uncapped(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> Hit {
     let (scale, bias) = (options.scale, options.bias);
     if options.method == Method::None {
         return Hit {
@@ -674,8 +695,27 @@ fn first_root(a: f64, b: f64, c: f64, len: f64) -> Option<f64> {
 /// `z = scale * h(u, v) - bias`: a 2-D DDA (Amanatides & Woo) over the texel cells the ray
 /// crosses, from the top of the field's range down to its bottom; in each cell the bilinear
 /// height along the ray is quadratic in the ray parameter, so the first root is found in closed
-/// form. Returns the hit and the number of cells walked ([`MAX_CELLS`] when the cap stopped it).
+/// form. Returns the hit and the number of cells walked ([`MAX_CELLS`] when the cap stopped it;
+/// [`exact_walk`] also says whether it did).
 pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (Hit, u32) {
+    let walk = exact_walk(field, scale, bias, t, v);
+    (walk.hit, walk.cells)
+}
+
+/// The outcome of one exact walk.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExactWalk {
+    /// The intersection (the bottom of the height range when `capped`).
+    pub hit: Hit,
+    /// Texel cells walked.
+    pub cells: u32,
+    /// The walk stopped at [`MAX_CELLS`] cells before finding the surface or the bottom of the
+    /// range: `hit` is then the fallback, not the intersection.
+    pub capped: bool,
+}
+
+/// [`exact`], with the cap reported: the same walk, returning an [`ExactWalk`].
+pub fn exact_walk(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> ExactWalk {
     let d = ray_slope(v).as_dvec2();
     let (scale64, bias64) = (f64::from(scale), f64::from(bias));
     let top = scale64 * f64::from(field.max) - bias64;
@@ -686,7 +726,11 @@ pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (H
         z: z as f32,
     };
     if top <= bottom || scale == 0.0 {
-        return (hit(top), 0);
+        return ExactWalk {
+            hit: hit(top),
+            cells: 0,
+            capped: false,
+        };
     }
     let (w, h) = (field.width as f64, field.height as f64);
     let start = (
@@ -698,7 +742,7 @@ pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (H
     let dir = (-d.x * w, -d.y * h, -1.0);
     let mut found = None;
     // A capped walk reports MAX_CELLS cells and falls back to the bottom below.
-    let (cells, _capped) = walk_cells(
+    let (cells, capped) = walk_cells(
         field,
         scale64,
         bias64,
@@ -720,7 +764,11 @@ pub fn exact(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> (H
         },
     );
     let s = found.unwrap_or(top - bottom);
-    (hit(top - s.min(top - bottom)), cells)
+    ExactWalk {
+        hit: hit(top - s.min(top - bottom)),
+        cells,
+        capped,
+    }
 }
 
 /// Whether the point `hit` is in the shadow of the height field for the light direction `l`
@@ -773,18 +821,30 @@ pub fn shadowed_march(
 /// range passes under the bilinear surface anywhere (per cell, the minimum of the quadratic
 /// `z - h_sb` in closed form). `l.z <= 0` is always shadowed.
 pub fn shadowed_exact(field: &HeightField, scale: f32, bias: f32, hit: Hit, l: Vec3) -> bool {
+    shadowed_exact_walk(field, scale, bias, hit, l).0
+}
+
+/// [`shadowed_exact`] and whether its walk stopped at [`MAX_CELLS`] (then the part of the
+/// segment past the cap was not examined and the point counts as lit).
+pub fn shadowed_exact_walk(
+    field: &HeightField,
+    scale: f32,
+    bias: f32,
+    hit: Hit,
+    l: Vec3,
+) -> (bool, bool) {
     if l.z <= 0.0 {
-        return true;
+        return (true, false);
     }
     if scale == 0.0 {
-        return false;
+        return (false, false);
     }
     let d = ray_slope(l).as_dvec2();
     let (scale64, bias64) = (f64::from(scale), f64::from(bias));
     let top = scale64 * f64::from(field.max) - bias64;
     let z0 = f64::from(hit.z);
     if z0 >= top {
-        return false;
+        return (false, false);
     }
     let (w, h) = (field.width as f64, field.height as f64);
     let uv = hit.uv.as_dvec2();
@@ -792,7 +852,7 @@ pub fn shadowed_exact(field: &HeightField, scale: f32, bias: f32, hit: Hit, l: V
     let dir = (d.x * w, d.y * h, 1.0);
     let tol = 1e-3 * scale64;
     let mut blocked = false;
-    walk_cells(
+    let (_, capped) = walk_cells(
         field,
         scale64,
         bias64,
@@ -812,7 +872,7 @@ pub fn shadowed_exact(field: &HeightField, scale: f32, bias: f32, hit: Hit, l: V
             blocked
         },
     );
-    blocked
+    (blocked, capped)
 }
 
 /// A vector from world (or object) space into the tangent frame (t, b, n): the transpose of the

@@ -12,6 +12,15 @@
 //! transpose of TBN): `c * (ambient + max(N . L, 0)) + specular * max(N . H, 0)^shininess`,
 //! Blinn-Phong with `H = normalize(L + V)`, light intensity 1; colour maps are sRGB, decoded to
 //! linear; the result is clamped to [0, 1] and sRGB-encoded.
+//!
+//! Error maps ([`texcoord_errors`]) compare the scene's method with [`Method::Exact`] at pixel
+//! centres only, whatever [`Scene::spp`]: the error is a property of the ray through a point, and
+//! averaging distances over sub-pixel rays would blur a thin feature's error into its neighbours
+//! while multiplying the cost of the exact reference by `spp`.
+//!
+//! Rays of the exact walk that stop at [`MAX_CELLS`](crate::MAX_CELLS) cells are counted
+//! ([`render_counted`], [`texcoord_errors_counted`], [`SheetCell::exact_capped_rays`]): their
+//! answer is the fallback, not the intersection.
 
 use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
@@ -22,7 +31,7 @@ use crate::grid::{Grid, HeightMap};
 use crate::io::{OutputImage, RawImage, Samples};
 use crate::normals::{height_to_normals, NormalOptions};
 use crate::parallax::{
-    self, sample_count, shadowed_exact, shadowed_march, texel_distance, to_tangent, wrap_axis,
+    self, sample_count, shadowed_exact_walk, shadowed_march, texel_distance, to_tangent, wrap_axis,
     HeightField, Method, ParallaxOptions,
 };
 
@@ -262,7 +271,8 @@ pub struct Scene {
     pub specular: f32,
     /// Blinn-Phong exponent. Default 32.
     pub shininess: f32,
-    /// Samples per pixel (a fixed Halton (2, 3) pattern). Default 1 (the pixel centre).
+    /// Samples per pixel (a fixed Halton (2, 3) pattern). Default 1 (the pixel centre). Only the
+    /// picture is anti-aliased: [`texcoord_errors`] always measures at pixel centres.
     pub spp: u32,
     /// Self-shadowing. Default false.
     pub shadows: bool,
@@ -464,11 +474,13 @@ fn light_at(scene: &Scene, pos: DVec3) -> Vec3 {
     }
 }
 
-/// The linear colour of one surface point.
-fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> Vec3 {
+/// The linear colour of one surface point, and how many of its exact walks (eye ray, shadow
+/// ray) stopped at the cell cap.
+fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> (Vec3, u32) {
     let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
     let l = to_tangent(sp.t, sp.b, sp.n, light_at(scene, sp.pos));
-    let hit = parallax::trace(&textures.height, &scene.parallax, sp.uv, v);
+    let (hit, eye_capped) = parallax::trace_walk(&textures.height, &scene.parallax, sp.uv, v);
+    let mut capped = u32::from(eye_capped);
     let n = direction(textures.normal.sample(hit.uv)).unwrap_or(Vec3::Z);
     let albedo = textures.color.sample(hit.uv);
     let p = &scene.parallax;
@@ -482,7 +494,10 @@ fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> Vec3 {
             z: p.scale * textures.height.sample(hit.uv) - p.bias,
         };
         !if p.method == Method::Exact {
-            shadowed_exact(&textures.height, p.scale, p.bias, start, l)
+            let (shadowed, shadow_capped) =
+                shadowed_exact_walk(&textures.height, p.scale, p.bias, start, l);
+            capped += u32::from(shadow_capped);
+            shadowed
         } else {
             let n = sample_count(l.z, p.samples_min, p.samples_max);
             shadowed_march(&textures.height, p.scale, p.bias, n, start, l)
@@ -497,7 +512,7 @@ fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> Vec3 {
             colour += Vec3::splat(scene.specular * n.dot(h).max(0.0).powf(scene.shininess));
         }
     }
-    colour
+    (colour, capped)
 }
 
 /// The i-th point of the Halton (2, 3) sequence, offset so point 0 is the pixel centre.
@@ -517,31 +532,64 @@ fn halton(i: u32) -> (f64, f64) {
 /// Renders the preview in linear colour. Rows are rendered in parallel; every pixel is a pure
 /// function of the inputs, so the picture does not depend on the thread count.
 pub fn render(textures: &Textures, scene: &Scene) -> Result<Grid<Vec3>> {
+    Ok(render_counted(textures, scene)?.0)
+}
+
+/// [`render`], also counting the exact walks (eye rays under [`Method::Exact`], and their shadow
+/// rays with [`Scene::shadows`]) that stopped at [`MAX_CELLS`](crate::MAX_CELLS) cells and so returned
+/// the fallback instead of the intersection.
+pub fn render_counted(textures: &Textures, scene: &Scene) -> Result<(Grid<Vec3>, u64)> {
     scene.validate()?;
     let camera = Camera::new(scene);
     let (w, h) = (scene.width, scene.height);
     let offsets: Vec<(f64, f64)> = (0..scene.spp).map(halton).collect();
     let mut out = vec![Vec3::ZERO; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, px) in row.iter_mut().enumerate() {
-            let mut sum = Vec3::ZERO;
-            for &(ox, oy) in &offsets {
-                let dir = camera.ray(x as f64 + ox, y as f64 + oy, w, h);
-                sum += match surface_point(scene, &camera, dir) {
-                    Some(sp) => shade(textures, scene, &sp).clamp(Vec3::ZERO, Vec3::ONE),
-                    None => scene.background,
-                };
+    let capped: u64 = out
+        .par_chunks_mut(w)
+        .enumerate()
+        .map(|(y, row)| {
+            let mut capped = 0u64;
+            for (x, px) in row.iter_mut().enumerate() {
+                let mut sum = Vec3::ZERO;
+                for &(ox, oy) in &offsets {
+                    let dir = camera.ray(x as f64 + ox, y as f64 + oy, w, h);
+                    sum += match surface_point(scene, &camera, dir) {
+                        Some(sp) => {
+                            let (colour, c) = shade(textures, scene, &sp);
+                            capped += u64::from(c);
+                            colour.clamp(Vec3::ZERO, Vec3::ONE)
+                        }
+                        None => scene.background,
+                    };
+                }
+                *px = sum / offsets.len() as f32;
             }
-            *px = sum / offsets.len() as f32;
-        }
-    });
-    Grid::from_vec(w, h, out)
+            capped
+        })
+        .sum();
+    Ok((Grid::from_vec(w, h, out)?, capped))
 }
 
 /// Per-pixel texture-coordinate error of the scene's method against [`Method::Exact`], in texels
-/// of the height map, at pixel centres, measured on the repeating texture (whole periods apart is
-/// no error, see [`texel_distance`]); `None` where no surface is seen.
+/// of the height map, measured on the repeating texture (whole periods apart is no error, see
+/// [`texel_distance`]); `None` where no surface is seen.
+///
+/// Measured at pixel centres only, whatever [`Scene::spp`] (see the module documentation): the
+/// error of the ray through each pixel centre, not an average over the anti-aliased picture.
 pub fn texcoord_errors(textures: &Textures, scene: &Scene) -> Result<Grid<Option<f32>>> {
+    Ok(texcoord_errors_counted(textures, scene)?.0)
+}
+
+/// [`texcoord_errors`], also counting the exact reference walks that stopped at
+/// [`MAX_CELLS`](crate::MAX_CELLS) cells (their pixels' errors are then measured against the fallback).
+///
+/// When the scene's method is itself [`Method::Exact`], the error is 0 by construction (the
+/// same deterministic function of the same ray) and no ray is traced: an optimisation only;
+/// the agreement of the exact walk with the dense marches is what the tests check.
+pub fn texcoord_errors_counted(
+    textures: &Textures,
+    scene: &Scene,
+) -> Result<(Grid<Option<f32>>, u64)> {
     scene.validate()?;
     let camera = Camera::new(scene);
     let (w, h) = (scene.width, scene.height);
@@ -552,21 +600,28 @@ pub fn texcoord_errors(textures: &Textures, scene: &Scene) -> Result<Grid<Option
     let (tw, th) = (textures.height.width(), textures.height.height());
     let same = scene.parallax.method == Method::Exact;
     let mut out = vec![None; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, e) in row.iter_mut().enumerate() {
-            let dir = camera.ray(x as f64 + 0.5, y as f64 + 0.5, w, h);
-            *e = surface_point(scene, &camera, dir).map(|sp| {
-                if same {
-                    return 0.0;
-                }
-                let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
-                let a = parallax::trace(&textures.height, &scene.parallax, sp.uv, v);
-                let b = parallax::trace(&textures.height, &exact, sp.uv, v);
-                texel_distance(a.uv, b.uv, tw, th)
-            });
-        }
-    });
-    Grid::from_vec(w, h, out)
+    let capped: u64 = out
+        .par_chunks_mut(w)
+        .enumerate()
+        .map(|(y, row)| {
+            let mut capped = 0u64;
+            for (x, e) in row.iter_mut().enumerate() {
+                let dir = camera.ray(x as f64 + 0.5, y as f64 + 0.5, w, h);
+                *e = surface_point(scene, &camera, dir).map(|sp| {
+                    if same {
+                        return 0.0;
+                    }
+                    let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
+                    let a = parallax::trace(&textures.height, &scene.parallax, sp.uv, v);
+                    let (b, c) = parallax::trace_walk(&textures.height, &exact, sp.uv, v);
+                    capped += u64::from(c);
+                    texel_distance(a.uv, b.uv, tw, th)
+                });
+            }
+            capped
+        })
+        .sum();
+    Ok((Grid::from_vec(w, h, out)?, capped))
 }
 
 /// Mean, 95th percentile and maximum of an error map, over the pixels that see the surface.
@@ -789,12 +844,14 @@ pub fn contact_sheet(
                 },
                 ..scene.clone()
             };
-            let picture = to_srgb8(&render(textures, &cell_scene)?);
-            let errors = error_stats(&texcoord_errors(textures, &cell_scene)?);
+            let (linear, render_capped) = render_counted(textures, &cell_scene)?;
+            let picture = to_srgb8(&linear);
+            let (errors, error_capped) = texcoord_errors_counted(textures, &cell_scene)?;
             stats.push(SheetCell {
                 method,
                 view_angle_deg: angle,
-                errors,
+                errors: error_stats(&errors),
+                exact_capped_rays: render_capped + error_capped,
             });
             let x0 = left + c * (cell + gap);
             for y in 0..cell {
@@ -813,8 +870,10 @@ pub struct SheetCell {
     pub method: Method,
     /// The view angle, degrees.
     pub view_angle_deg: f64,
-    /// Its error against `exact`.
+    /// Its error against `exact` (at pixel centres).
     pub errors: ErrorStats,
+    /// Exact walks of the cell (picture and error reference) stopped at the cell cap.
+    pub exact_capped_rays: u64,
 }
 
 /// A 5 x 7 bitmap glyph, one byte per row, bit 4 the leftmost column. Upper case, digits and a

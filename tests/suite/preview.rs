@@ -4,9 +4,10 @@
 
 use bumpbake::io::{ColorTags, Format, RawImage, Samples};
 use bumpbake::{
-    codec, direction_from_angles, exact, height_to_normals, render, texel_distance, trace,
-    Convention, Grid, HeightField, HeightMap, Light, Method, NormalOptions, ParallaxOptions, Scene,
-    Shape, Texture, Textures, Vec3, MAX_CELLS, MIN_VZ,
+    codec, direction_from_angles, exact, exact_walk, height_to_normals, render, texcoord_errors,
+    texcoord_errors_counted, texel_distance, trace, Convention, Grid, HeightField, HeightMap,
+    Light, Method, NormalOptions, ParallaxOptions, Scene, Shape, Texture, Textures, Vec3,
+    MAX_CELLS, MIN_VZ,
 };
 use glam::{DVec3, Vec2};
 
@@ -311,6 +312,37 @@ fn marches_converge_to_exact_as_samples_grow() {
     }
 }
 
+#[test]
+fn exact_agrees_with_the_densest_relief_march_on_a_smooth_field() {
+    // An independent check of the exact walk: relief at the largest step count and refinement
+    // brackets the first crossing of a smooth field (no feature thinner than a step of
+    // 0.05 / 4096 in height) and bisects it to 2^-32 of a step, so both must name the same point
+    // up to f32 rounding of uv (6e-8 x 64 texels); 0.01 texel is the heat map's floor.
+    let field = HeightField::new(
+        &grid(64, 64, |u, v| {
+            0.5 + 0.4 * (std::f64::consts::TAU * u).sin() * (std::f64::consts::TAU * 2.0 * v).cos()
+        }),
+        false,
+    );
+    let (scale, bias) = (0.05, 0.025);
+    let dense = ParallaxOptions {
+        refine: bumpbake::MAX_REFINE,
+        ..options(Method::Relief, scale, bias, bumpbake::MAX_SAMPLES)
+    };
+    let mut worst = 0.0f32;
+    for i in 0..150 {
+        let t = Vec2::new(
+            (i as f32 * 0.618_034).fract(),
+            (i as f32 * 0.414_214).fract(),
+        );
+        let v = view(5.0 + (i % 7) as f64 * 10.0, i as f64 * 41.0);
+        let e = exact(&field, scale, bias, t, v).0;
+        let r = trace(&field, &dense, t, v);
+        worst = worst.max(texel_distance(e.uv, r.uv, 64, 64));
+    }
+    assert!(worst < 0.01, "exact vs dense relief: {worst} texels");
+}
+
 fn white_flat(height: HeightField) -> Textures {
     Textures {
         height,
@@ -536,6 +568,67 @@ fn grazing_sweep_stays_finite_with_bounded_work() {
             }
         }
     }
+    // The cap is reported, not silent. A wall along u (h = 1 on one row, 0 elsewhere) seen
+    // exactly along +u from between the rows: the ray never meets the wall, so the walk must
+    // cross scale / v.z W = 5730 x 256 = 1.47 million cells to reach the bottom: past the cap.
+    let wall = |n: usize| {
+        HeightField::new(
+            &HeightMap::from_fn(n, n, |_, r| if r == 0 { 1.0 } else { 0.0 }).unwrap(),
+            false,
+        )
+    };
+    let along_u = Vec3::new(MIN_VZ.acos().sin(), 0.0, MIN_VZ);
+    let t = Vec2::new(0.3, 0.5);
+    let capped = exact_walk(&wall(256), 1.0, 0.0, t, along_u);
+    assert!(capped.capped && capped.cells == MAX_CELLS, "{capped:?}");
+    // 64 texels need 5730 x 64 = 367 000 cells: under the cap, and not flagged.
+    let short = exact_walk(&wall(64), 1.0, 0.0, t, along_u);
+    assert!(!short.capped && short.cells < MAX_CELLS, "{short:?}");
+    // Default scale, a 1024-texel map, at most 85 degrees: the footprint bound
+    // scale / cos(85) (W + H) + 2 = 1177 cells is far under the cap, for the worst case (a ray
+    // that never meets the surface) and any azimuth.
+    let big = wall(1024);
+    let bound = 0.05 / 85f64.to_radians().cos() * 2048.0 + 2.0;
+    for angle in [0.0, 45.0, 70.0, 85.0] {
+        for azimuth in [0.0, 17.0, 90.0, 200.0] {
+            let w = exact_walk(&big, 0.05, 0.025, t, view(angle, azimuth));
+            assert!(
+                !w.capped && f64::from(w.cells) <= bound,
+                "{angle} {azimuth}: {w:?}"
+            );
+        }
+    }
+    // And counted by the preview: 17 x 101 pixels at 89.99 degrees, azimuth 0, scale 1000 on an
+    // 8-texel wall: only the centre column looks exactly along u (every other ray drifts in v
+    // and meets the wall's crest within one period), and in it only the centre row is grazing
+    // enough: the next row is 0.47 degrees steeper, v.z = 0.0084, so it needs
+    // 1000 / 0.0084 x 8 = 0.95 million cells, under the cap. So exactly one capped reference ray.
+    let scene = Scene {
+        width: 17,
+        height: 101,
+        view_angle_deg: 89.99,
+        view_azimuth_deg: 0.0,
+        parallax: options(Method::Pom, 1000.0, 500.0, 8),
+        ..Scene::default()
+    };
+    let textures = white_flat(wall(8));
+    assert_eq!(texcoord_errors_counted(&textures, &scene).unwrap().1, 1);
+    let exact_scene = Scene {
+        parallax: options(Method::Exact, 1000.0, 500.0, 8),
+        ..scene.clone()
+    };
+    assert_eq!(
+        bumpbake::render_counted(&textures, &exact_scene).unwrap().1,
+        1
+    );
+    // Every ray at most 85 degrees from the normal (camera at 80, field of view 10): none capped.
+    let calm = Scene {
+        view_angle_deg: 80.0,
+        fov_deg: 10.0,
+        ..scene
+    };
+    assert_eq!(texcoord_errors_counted(&textures, &calm).unwrap().1, 0);
+
     // And whole pictures at the limit angle, shadows on.
     let textures = bumpy_textures();
     for method in Method::ALL {
@@ -562,24 +655,38 @@ fn grazing_sweep_stays_finite_with_bounded_work() {
 #[test]
 fn rendering_is_the_same_on_any_thread_count() {
     let textures = bumpy_textures();
-    let scene = Scene {
-        width: 40,
-        height: 30,
-        spp: 4,
-        shadows: true,
-        ..Scene::default()
+    let pool = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
     };
-    let one = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap()
-        .install(|| render(&textures, &scene).unwrap());
-    let two = rayon::ThreadPoolBuilder::new()
-        .num_threads(3)
-        .build()
-        .unwrap()
-        .install(|| render(&textures, &scene).unwrap());
-    assert_eq!(one, two);
+    let (one, three) = (pool(1), pool(3));
+    for shape in [Shape::Plane, Shape::Sphere] {
+        for method in Method::ALL {
+            let scene = Scene {
+                shape,
+                width: 20,
+                height: 14,
+                spp: 3,
+                shadows: true,
+                view_angle_deg: 60.0,
+                parallax: options(method, 0.05, 0.025, 16),
+                ..Scene::default()
+            };
+            let run = |p: &rayon::ThreadPool| {
+                p.install(|| {
+                    (
+                        render(&textures, &scene).unwrap(),
+                        texcoord_errors(&textures, &scene).unwrap(),
+                    )
+                })
+            };
+            let (a, b) = (run(&one), run(&three));
+            assert_eq!(a.0, b.0, "{shape:?} {method:?}: picture");
+            assert_eq!(a.1, b.1, "{shape:?} {method:?}: error map");
+        }
+    }
 }
 
 fn write_height_png(path: &std::path::Path, n: usize) {
@@ -658,10 +765,11 @@ fn cli_renders_sheet_error_map_and_json() {
 }
 
 #[test]
-fn cli_exact_has_zero_error_and_flat_inputs_work() {
+fn cli_flat_inputs_have_no_parallax_error() {
     let dir = temp_dir();
     let out = dir.path().join("out.png");
-    // No inputs at all: flat surface, checker.
+    // No inputs at all: the flat h = 0.5 with the default bias scale / 2 lies on the polygon
+    // (h_sb = 0), so even the unbounded one-sample parallax offset h_sb / v.z is 0 at grazing.
     let stdout = run_ok(&[
         "preview",
         "-o",
@@ -669,7 +777,7 @@ fn cli_exact_has_zero_error_and_flat_inputs_work() {
         "--size",
         "16",
         "--method",
-        "exact",
+        "parallax",
         "--json",
         "--view-angle",
         "89.99",
@@ -677,6 +785,246 @@ fn cli_exact_has_zero_error_and_flat_inputs_work() {
     ]);
     let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(json["error_texels"]["max"].as_f64().unwrap(), 0.0);
+    assert!(json["error_texels"]["pixels"].as_u64().unwrap() > 0);
+    assert!(out.exists());
+}
+
+/// A 32-texel height map in [0.75, 1]: h = 0.875 + 0.125 sin(4 pi u) sin(4 pi v).
+fn write_raised_png(path: &std::path::Path) {
+    let n = 32;
+    let heights = grid(n, n, |u, v| {
+        0.875
+            + 0.125
+                * (std::f64::consts::TAU * 2.0 * u).sin()
+                * (std::f64::consts::TAU * 2.0 * v).sin()
+    });
+    let image = bumpbake::io::OutputImage {
+        width: n,
+        height: n,
+        channels: 1,
+        samples: Samples::U16(
+            heights
+                .data()
+                .iter()
+                .map(|h| (h * 65535.0).round() as u16)
+                .collect(),
+        ),
+    };
+    bumpbake::io::write_image(&image, path).unwrap();
+}
+
+#[test]
+fn cli_error_statistics_tell_pom_from_none() {
+    // Camera at 45 degrees, fov 45: every pixel's ray is between 22.5 and about 70 degrees from
+    // the normal (sideways offsets only tilt it further), so |D| = tan(angle) is in [0.41, 2.75].
+    // Bias 0 and h >= 0.75: the exact hit is at z >= 0.75 scale, so `none` (t' = t) is off by
+    // z |D| W >= 0.75 x 0.05 x 0.41 x 32 = 0.49 texels at every pixel. POM with n = 512 steps
+    // ends inside the step that brackets the first crossing (the field is smooth), so it is off
+    // by at most (scale / n) |D| W = 0.05 / 512 x 2.75 x 32 = 0.0086 texels; so is steep, which
+    // stops at the first sample under the surface, at most one step past the crossing.
+    let dir = temp_dir();
+    let height = dir.path().join("raised.png");
+    write_raised_png(&height);
+    let stats = |method: &str| -> serde_json::Value {
+        let stdout = run_ok(&[
+            "preview",
+            "--height",
+            s(&height),
+            "--error-out",
+            s(&dir.path().join(format!("{method}.png"))),
+            "--size",
+            "24",
+            "--bias",
+            "0",
+            "--samples",
+            "512",
+            "--method",
+            method,
+            "--json",
+        ]);
+        let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        assert_eq!(json["exact_capped_rays"].as_u64(), Some(0));
+        json["error_texels"].clone()
+    };
+    let pom = stats("pom");
+    let steep = stats("steep");
+    let none = stats("none");
+    assert!(steep["max"].as_f64().unwrap() < 0.0086, "steep {steep}");
+    assert!(pom["p95"].as_f64().unwrap() < 0.0086, "pom {pom}");
+    assert!(pom["mean"].as_f64().unwrap() < 0.0086, "pom {pom}");
+    assert!(none["mean"].as_f64().unwrap() > 0.49, "none {none}");
+}
+
+#[test]
+fn cli_reports_capped_exact_rays() {
+    // The 8-texel wall of the grazing test, as a picture (row 0 white): at 89.99 degrees and
+    // azimuth 0 with scale 1000 exactly one reference ray (centre column, centre row) needs more
+    // than MAX_CELLS cells (see grazing_sweep_stays_finite_with_bounded_work); with every ray
+    // at most 85 degrees from the normal (camera at 80, field of view 10) none does.
+    let dir = temp_dir();
+    let height = dir.path().join("wall.png");
+    let image = bumpbake::io::OutputImage {
+        width: 8,
+        height: 8,
+        channels: 1,
+        samples: Samples::U8((0..64).map(|i| if i < 8 { 255 } else { 0 }).collect()),
+    };
+    bumpbake::io::write_image(&image, &height).unwrap();
+    let out = dir.path().join("out.png");
+    let go = |angle: &str, fov: &str| {
+        run(&[
+            "preview",
+            "--fov",
+            fov,
+            "--height",
+            s(&height),
+            "-o",
+            s(&out),
+            "--size",
+            "17x101",
+            "--scale",
+            "1000",
+            "--view-azimuth",
+            "0",
+            "--view-angle",
+            angle,
+            "--json",
+        ])
+    };
+    let o = go("89.99", "45");
+    assert!(o.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["exact_capped_rays"].as_u64(), Some(1), "{json}");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("warning") && stderr.contains("1 exact-walk ray"),
+        "{stderr}"
+    );
+    let o = go("80", "10");
+    assert!(o.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["exact_capped_rays"].as_u64(), Some(0), "{json}");
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+}
+
+#[test]
+fn cli_error_is_documented_as_measured_at_pixel_centres() {
+    // --spp anti-aliases the picture only; the help must say so where --spp and --error-out are.
+    let help = run_ok(&["preview", "--help"]);
+    let spp = help.split("--spp").nth(1).unwrap_or("");
+    assert!(
+        spp.split("--")
+            .next()
+            .unwrap_or("")
+            .contains("pixel centres"),
+        "{help}"
+    );
+    let err = help.split("--error-out").nth(1).unwrap_or("");
+    assert!(
+        err.split("--")
+            .next()
+            .unwrap_or("")
+            .contains("pixel centres"),
+        "{help}"
+    );
+}
+
+#[test]
+fn cli_writes_every_output_or_none() {
+    let dir = temp_dir();
+    let out = dir.path().join("out.png");
+    let err = dir.path().join("err.png");
+    let base = ["preview", "--size", "8", "--sheet-angles", "0"];
+    let with = |extra: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(extra);
+        run(&a)
+    };
+    let nothing_left = |what: &str| {
+        assert!(
+            !out.exists() && !err.exists(),
+            "{what}: partial outputs left"
+        );
+        let stray: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+            .collect();
+        assert!(stray.is_empty(), "{what}: temporary files left: {stray:?}");
+    };
+
+    // A sheet in a directory that does not exist: refused before anything is rendered.
+    let missing = dir.path().join("no-such-dir").join("sheet.png");
+    let o = with(&[
+        "-o",
+        s(&out),
+        "--error-out",
+        s(&err),
+        "--sheet",
+        s(&missing),
+        "--cell",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-dir"));
+    nothing_left("missing directory");
+
+    // A sheet whose target is a directory: found only when renaming, after the other two
+    // outputs were renamed into place; they must be removed again.
+    let blocker = dir.path().join("sheet.png");
+    std::fs::create_dir(&blocker).unwrap();
+    let o = with(&[
+        "-o",
+        s(&out),
+        "--error-out",
+        s(&err),
+        "--sheet",
+        s(&blocker),
+        "--cell",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sheet.png"));
+    nothing_left("directory in the way");
+
+    // Two outputs naming one file (spelt differently).
+    let same = dir.path().join(".").join("out.png");
+    let o = with(&["-o", s(&out), "--error-out", s(&same)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("same file"));
+    nothing_left("same file");
+
+    // The sheet's cells against --max-pixels: 7 methods x 1 angle x 16 x 16 = 1792 > 1000,
+    // refused before allocating (the 8 x 8 picture alone is within the limit).
+    let sheet = dir.path().join("s.png");
+    let o = with(&[
+        "-o",
+        s(&out),
+        "--sheet",
+        s(&sheet),
+        "--cell",
+        "16",
+        "--max-pixels",
+        "1000",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-pixels"));
+    assert!(!sheet.exists());
+    nothing_left("sheet too large");
+
+    // And all three together succeed.
+    let o = with(&[
+        "-o",
+        s(&out),
+        "--error-out",
+        s(&err),
+        "--sheet",
+        s(&sheet),
+        "--cell",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.exists() && err.exists() && sheet.exists());
 }
 
 #[test]

@@ -1,5 +1,13 @@
 //! `bumpbake preview`: a lit, parallax-corrected picture of a texture set.
+//!
+//! All or nothing: every output path is checked before any rendering (format, directory,
+//! distinct from the inputs and from each other, sheet size), every output is rendered and
+//! encoded in memory, then all are written to temporary files beside their targets and renamed
+//! into place; if a rename fails, the outputs this run already renamed are removed.
+//!
+//! The error map and the error statistics are measured at pixel centres, whatever --spp.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -96,7 +104,8 @@ pub struct Args {
     /// Self-shadowing by a march toward the light (exact under --method exact).
     #[arg(long)]
     pub shadows: bool,
-    /// Samples per pixel (anti-aliasing).
+    /// Samples per pixel (anti-aliasing of the picture and sheet only: the error map and the error
+    /// statistics are measured at pixel centres).
     #[arg(long, default_value_t = 1)]
     pub spp: u32,
     /// Derivative stencil for a normal map computed from --height.
@@ -123,7 +132,8 @@ pub struct Args {
     #[arg(long, default_value_t = 256)]
     pub cell: usize,
     /// Also write a heat map of the texture-coordinate error against exact (texels, log scale from
-    /// 0.01 to the next power of ten above the largest error), with a legend.
+    /// 0.01 to the next power of ten above the largest error), with a legend. Measured at pixel
+    /// centres, not averaged over --spp.
     #[arg(long)]
     pub error_out: Option<PathBuf>,
     #[command(flatten)]
@@ -186,18 +196,98 @@ fn check_output(path: &Path, inputs: &[&Option<PathBuf>]) -> anyhow::Result<()> 
     Ok(())
 }
 
+/// The directory an output is written in.
+fn output_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Checks every output before any work: format, existing directory, distinct from the inputs and
+/// from each other (compared as canonical directory + file name, since the files need not exist).
+fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Option<PathBuf>]) -> anyhow::Result<()> {
+    let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::new();
+    for &(flag, path) in outputs {
+        check_output(path, inputs)?;
+        let dir = output_dir(path);
+        if !dir.is_dir() {
+            bail!(
+                "{}: {flag}: directory {} does not exist",
+                path.display(),
+                dir.display()
+            );
+        }
+        let Some(name) = path.file_name() else {
+            bail!("{}: {flag}: not a file name", path.display());
+        };
+        let key = std::fs::canonicalize(&dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
+            .join(name);
+        if let Some((other, other_path, _)) = seen.iter().find(|(_, _, k)| *k == key) {
+            bail!(
+                "{}: {flag} and {other} ({}) name the same file",
+                path.display(),
+                other_path.display()
+            );
+        }
+        seen.push((flag, path, key));
+    }
+    Ok(())
+}
+
+/// Writes every `(path, bytes)` or none: each is written and synced to a temporary file beside
+/// its target first (a failure there leaves nothing), then the temporary files are renamed into
+/// place; if a rename fails, the targets already renamed by this call are removed.
+fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> anyhow::Result<()> {
+    let mut staged = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let io_err = |source| bumpbake::Error::Io {
+            path: path.clone(),
+            source,
+        };
+        let mut temp = tempfile::Builder::new()
+            .prefix(".bumpbake-")
+            .suffix(".tmp")
+            .tempfile_in(output_dir(&path))
+            .map_err(io_err)?;
+        temp.write_all(&bytes).map_err(io_err)?;
+        temp.as_file().sync_all().map_err(io_err)?;
+        staged.push((path, temp));
+    }
+    let mut done: Vec<PathBuf> = Vec::with_capacity(staged.len());
+    // On an error the temporary files not yet renamed are dropped with the iterator: deleted.
+    for (path, temp) in staged {
+        if let Err(e) = temp.persist(&path) {
+            for written in &done {
+                let _ = std::fs::remove_file(written);
+            }
+            return Err(bumpbake::Error::Io {
+                path,
+                source: e.error,
+            }
+            .into());
+        }
+        done.push(path);
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let summary = Summary::start();
     if args.output.is_none() && args.sheet.is_none() && args.error_out.is_none() {
         bail!("nothing to write: give -o/--output, --sheet or --error-out");
     }
     let inputs = [&args.height, &args.normal, &args.color];
-    for out in [&args.output, &args.sheet, &args.error_out]
-        .into_iter()
-        .flatten()
-    {
-        check_output(out, &inputs)?;
-    }
+    let outputs: Vec<(&str, &Path)> = [
+        ("-o/--output", &args.output),
+        ("--error-out", &args.error_out),
+        ("--sheet", &args.sheet),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| p.as_deref().map(|p| (flag, p)))
+    .collect();
+    check_outputs(&outputs, &inputs)?;
     let (samples_min, samples_max) = match args.samples {
         Some(n) => (n, n),
         None => (args.samples_min, args.samples_max),
@@ -258,6 +348,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 bumpbake::MAX_VIEW_ANGLE
             );
         }
+        // The cells alone, before anything is allocated (u128: no overflow for any list length).
+        let (angles, methods) = (args.sheet_angles.len(), args.sheet_methods.len());
+        let cells = angles as u128 * methods as u128 * (args.cell as u128).pow(2);
+        if cells > u128::from(args.run.max_pixels) {
+            bail!(
+                "--sheet: {angles} angles x {methods} methods x {c} x {c} pixels is {cells} pixels, \
+                 above the limit of {} (raise it with --max-pixels)",
+                args.run.max_pixels,
+                c = args.cell
+            );
+        }
     }
 
     let limits = args.run.limits();
@@ -298,21 +399,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
 
     let mut fields = serde_json::Map::new();
+    // Everything is rendered and encoded first; nothing is written until all of it succeeded.
+    let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
+    let mut capped = 0u64;
     let (render_ms, error) = args.run.install(|| {
         let mut render_ms = None;
         if let Some(path) = &args.output {
             let start = Instant::now();
-            let picture = bumpbake::to_srgb8(&bumpbake::render(&textures, &scene)?);
+            let (linear, c) = bumpbake::render_counted(&textures, &scene)?;
+            let picture = bumpbake::to_srgb8(&linear);
             render_ms = Some(start.elapsed().as_secs_f64() * 1e3);
-            io::write_image(&bumpbake::rgb8_image(picture), path)?;
+            capped += c;
+            files.push((
+                path.clone(),
+                io::encode_image(&bumpbake::rgb8_image(picture), path)?,
+            ));
         }
         let mut error = None;
         if args.error_out.is_some() || args.run.json {
-            let errors = bumpbake::texcoord_errors(&textures, &scene)?;
+            let (errors, c) = bumpbake::texcoord_errors_counted(&textures, &scene)?;
+            capped += c;
             let stats = bumpbake::error_stats(&errors);
             if let Some(path) = &args.error_out {
                 let map = bumpbake::heat_map(&errors);
-                io::write_image(&bumpbake::rgb8_image(map), path)?;
+                files.push((
+                    path.clone(),
+                    io::encode_image(&bumpbake::rgb8_image(map), path)?,
+                ));
             }
             error = Some(stats);
         }
@@ -324,7 +437,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 &args.sheet_angles,
                 args.cell,
             )?;
-            io::write_image(&bumpbake::rgb8_image(sheet), path)?;
+            files.push((
+                path.clone(),
+                io::encode_image(&bumpbake::rgb8_image(sheet), path)?,
+            ));
+            capped += cells.iter().map(|c| c.exact_capped_rays).sum::<u64>();
             let cells: Vec<_> = cells
                 .iter()
                 .map(|c| {
@@ -334,6 +451,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "error_mean": round6(c.errors.mean),
                         "error_p95": round6(c.errors.p95),
                         "error_max": round6(c.errors.max),
+                        "exact_capped_rays": c.exact_capped_rays,
                     })
                 })
                 .collect();
@@ -342,6 +460,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Ok((render_ms, error))
     })?;
+    write_all_or_none(files)?;
+    if capped > 0 {
+        eprintln!(
+            "bumpbake: warning: {capped} exact-walk ray(s) stopped at the cap of {} texel cells and \
+             fell back to the bottom of the height range, so the exact picture and the error \
+             reference are not exact there; lower --view-angle or --scale, or use a smaller map",
+            bumpbake::MAX_CELLS
+        );
+    }
 
     if args.run.json {
         fields.insert("command".into(), json!("preview"));
@@ -350,6 +477,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fields.insert("width".into(), json!(scene.width));
         fields.insert("height".into(), json!(scene.height));
         fields.insert("method".into(), json!(scene.parallax.method.name()));
+        fields.insert("exact_capped_rays".into(), json!(capped));
         fields.insert(
             "options".into(),
             json!({
@@ -376,6 +504,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "p95": round6(stats.p95),
                     "max": round6(stats.max),
                     "pixels": stats.pixels,
+                    "sampling": "pixel centres",
                 }),
             );
         }
