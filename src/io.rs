@@ -527,7 +527,11 @@ fn read_png_height_streaming(
     };
     let file = fs::File::open(path).map_err(io_err)?;
     let mut buffered = std::io::BufReader::with_capacity(1 << 16, file);
-    if !buffered.fill_buf().map_err(io_err)?.starts_with(b"\x89PNG\r\n\x1a\n") {
+    if !buffered
+        .fill_buf()
+        .map_err(io_err)?
+        .starts_with(b"\x89PNG\r\n\x1a\n")
+    {
         return Ok(None);
     }
     let mut decoder = png::Decoder::new_with_limits(
@@ -556,7 +560,12 @@ fn read_png_height_streaming(
     let sixteen = match depth {
         png::BitDepth::Sixteen => true,
         png::BitDepth::Eight => false,
-        other => return Err(unsupported(path, format!("unexpected PNG bit depth {other:?}"))),
+        other => {
+            return Err(unsupported(
+                path,
+                format!("unexpected PNG bit depth {other:?}"),
+            ))
+        }
     };
     let mut data = Vec::with_capacity(width * height);
     for _ in 0..height {
@@ -565,17 +574,32 @@ fn read_png_height_streaming(
             .map_err(|e| png_error(path, e))?
             .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
         let row = row.data();
-        let sample = |i: usize| {
-            if sixteen {
-                f32::from(u16::from_be_bytes([row[2 * i], row[2 * i + 1]])) / 65535.0
-            } else {
-                f32::from(row[i]) / 255.0
+        // The same arithmetic as `height_from_image` (value / max, weighted in channel order),
+        // one tight loop per case.
+        let unit16 = |b: &[u8]| f32::from(u16::from_be_bytes([b[0], b[1]])) / 65535.0;
+        let unit8 = |b: u8| f32::from(b) / 255.0;
+        match (sixteen, single) {
+            // Grey 16-bit, the usual height map: a plain loop over slices, which vectorises.
+            (true, Some(0)) if c == 1 => {
+                let start = data.len();
+                data.resize(start + width, 0.0);
+                for (d, b) in data[start..].iter_mut().zip(row.chunks_exact(2)) {
+                    *d = unit16(b);
+                }
             }
-        };
-        match single {
-            Some(k) => data.extend((0..width).map(|x| sample(x * c + k))),
-            None => data.extend((0..width).map(|x| {
-                (0..c).map(|k| weights[k] * sample(x * c + k)).sum::<f32>()
+            (true, Some(k)) => data.extend(row.chunks_exact(2 * c).map(|t| unit16(&t[2 * k..]))),
+            (false, Some(k)) => data.extend(row.chunks_exact(c).map(|t| unit8(t[k]))),
+            (true, None) => data.extend(row.chunks_exact(2 * c).map(|t| {
+                t.chunks_exact(2)
+                    .zip(&weights)
+                    .map(|(b, &w)| w * unit16(b))
+                    .sum::<f32>()
+            })),
+            (false, None) => data.extend(row.chunks_exact(c).map(|t| {
+                t.iter()
+                    .zip(&weights)
+                    .map(|(&b, &w)| w * unit8(b))
+                    .sum::<f32>()
             })),
         }
     }
@@ -788,8 +812,16 @@ fn integer_samples<'a>(image: &'a OutputImage, path: &Path) -> Result<IntegerSam
     use std::borrow::Cow;
     let widen = image.channels == 2;
     Ok(match &image.samples {
-        Samples::U8(v) => IntegerSamples::U8(if widen { Cow::Owned(expand_rg(v)) } else { Cow::Borrowed(v) }),
-        Samples::U16(v) => IntegerSamples::U16(if widen { Cow::Owned(expand_rg(v)) } else { Cow::Borrowed(v) }),
+        Samples::U8(v) => IntegerSamples::U8(if widen {
+            Cow::Owned(expand_rg(v))
+        } else {
+            Cow::Borrowed(v)
+        }),
+        Samples::U16(v) => IntegerSamples::U16(if widen {
+            Cow::Owned(expand_rg(v))
+        } else {
+            Cow::Borrowed(v)
+        }),
         Samples::F32(_) => {
             return Err(Error::InvalidOption(format!(
                 "{}: PNG and TIFF store integers here; write float data to .exr",
@@ -822,7 +854,10 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
         IntegerSamples::U8(v) => (png::BitDepth::Eight, v),
         IntegerSamples::U16(v) => (
             png::BitDepth::Sixteen,
-            v.iter().flat_map(|s| s.to_be_bytes()).collect::<Vec<u8>>().into(),
+            v.iter()
+                .flat_map(|s| s.to_be_bytes())
+                .collect::<Vec<u8>>()
+                .into(),
         ),
     };
     debug_assert_eq!(
@@ -861,7 +896,10 @@ fn encode_tiff<W: Write + std::io::Seek>(
         IntegerSamples::U8(v) => ([C::L8, C::La8, C::Rgb8, C::Rgba8][channels - 1], v),
         IntegerSamples::U16(v) => (
             [C::L16, C::La16, C::Rgb16, C::Rgba16][channels - 1],
-            v.iter().flat_map(|s| s.to_ne_bytes()).collect::<Vec<u8>>().into(),
+            v.iter()
+                .flat_map(|s| s.to_ne_bytes())
+                .collect::<Vec<u8>>()
+                .into(),
         ),
     };
     image::codecs::tiff::TiffEncoder::new(out)
