@@ -217,19 +217,22 @@ fn end_to_end(heights: &HeightMap) {
         drop(decoded);
         io::write_image(&normals, &output).unwrap();
     });
+    // The stages on their own, to show where the time goes.
+    let decode_only = median_time(5, || {
+        std::hint::black_box(io::read_image(&input, &limits).unwrap());
+    });
+    let heights_only = median_time(5, || {
+        std::hint::black_box(io::read_height(&input, HeightChannel::Luma, &limits).unwrap());
+    });
+    let encode_only = median_time(5, || io::write_image(&normals, &output).unwrap());
+    let banded_only = median_time(5, || {
+        bumpbake::write_normal_png_rgb8(heights, &options, &output).unwrap()
+    });
+    // The whole run as the CLI does it: streamed PNG heights, the kernel overlapped with PNG
+    // compression band by band.
     let whole = median_time(5, || {
         let (h, _) = io::read_height(&input, HeightChannel::Luma, &limits).unwrap();
-        let image = encode_normal_image(
-            &HeightToNormals {
-                heights: &h,
-                options: &options,
-            },
-            Storage::Unorm(bumpbake::Bits::Eight),
-            Channels::Rgb,
-        )
-        .unwrap();
-        drop(h);
-        io::write_image(&image, &output).unwrap();
+        bumpbake::write_normal_png_rgb8(&h, &options, &output).unwrap();
     });
     // The CLI process itself, for its wall time and peak memory.
     let bin = env!("CARGO_BIN_EXE_bumpbake");
@@ -270,6 +273,27 @@ fn end_to_end(heights: &HeightMap) {
         "decode + encode only (no kernel)".into(),
         ms(io_only),
         "1.00".into(),
+    ]);
+    let ratio = |t: std::time::Duration| format!("{:.2}", t.as_secs_f64() / io_only.as_secs_f64());
+    table.row(vec![
+        "  decode the PNG to integer samples".into(),
+        ms(decode_only),
+        ratio(decode_only),
+    ]);
+    table.row(vec![
+        "  decode the PNG to f32 heights (streamed)".into(),
+        ms(heights_only),
+        ratio(heights_only),
+    ]);
+    table.row(vec![
+        "  encode the PNG of normals (no kernel)".into(),
+        ms(encode_only),
+        ratio(encode_only),
+    ]);
+    table.row(vec![
+        "  kernel overlapped with PNG encoding".into(),
+        ms(banded_only),
+        ratio(banded_only),
     ]);
     table.row(vec![
         "whole run in process".into(),

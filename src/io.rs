@@ -876,6 +876,66 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
     Ok(())
 }
 
+/// Writes an 8-bit RGB PNG whose rows are produced in bands by `produce(rows, bytes)` (3 bytes a
+/// texel), atomically. Producing band k + 1 runs in parallel with compressing band k (rayon's
+/// `join`), so the caller's work hides behind the sequential encoder. The file is byte-identical
+/// to [`write_image`] of the same pixels.
+pub fn write_png_rgb8_bands(
+    path: &Path,
+    width: usize,
+    height: usize,
+    band_rows: usize,
+    produce: impl Fn(std::ops::Range<usize>, &mut [u8]) + Sync,
+) -> Result<()> {
+    if OutputFormat::from_path(path)? != OutputFormat::Png {
+        return Err(Error::UnsupportedOutput {
+            path: path.to_owned(),
+        });
+    }
+    let encode_err = |e: png::EncodingError| Error::Encode {
+        path: path.to_owned(),
+        source: image::ImageError::Encoding(image::error::EncodingError::new(
+            image::error::ImageFormatHint::Exact(image::ImageFormat::Png),
+            e,
+        )),
+    };
+    let band_rows = band_rows.clamp(1, height.max(1));
+    let band = |k: usize| k * band_rows..((k + 1) * band_rows).min(height);
+    let bands = height.div_ceil(band_rows);
+    write_atomically(path, |file| {
+        let mut encoder = png::Encoder::new(file, width as u32, height as u32);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_compression(png::Compression::Fast);
+        let mut writer = encoder.write_header().map_err(encode_err)?;
+        let mut stream = writer.stream_writer().map_err(encode_err)?;
+        let mut current = vec![0u8; band_rows * width * 3];
+        let mut next = vec![0u8; band_rows * width * 3];
+        let first = band(0);
+        produce(first.clone(), &mut current[..first.len() * width * 3]);
+        for k in 0..bands {
+            let rows = band(k);
+            let bytes = &current[..rows.len() * width * 3];
+            let (written, ()) = rayon::join(
+                || stream.write_all(bytes),
+                || {
+                    if k + 1 < bands {
+                        let following = band(k + 1);
+                        produce(following.clone(), &mut next[..following.len() * width * 3]);
+                    }
+                },
+            );
+            written.map_err(|source| Error::Io {
+                path: path.to_owned(),
+                source,
+            })?;
+            std::mem::swap(&mut current, &mut next);
+        }
+        stream.finish().map_err(encode_err)?;
+        Ok(())
+    })
+}
+
 fn encode_tiff<W: Write + std::io::Seek>(
     image: &OutputImage,
     path: &Path,

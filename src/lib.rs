@@ -34,7 +34,7 @@ pub use glam::Vec3;
 pub use grid::{Grid, HeightMap};
 pub use normals::{
     check_finite_heights, height_to_normals, height_to_normals_rgb8, normal_from_slopes,
-    HeightToNormals, NormalOptions,
+    write_normal_png_rgb8, HeightToNormals, NormalOptions,
 };
 pub use parallax::{
     exact, from_tangent, march, offset_limited, parallax, ray_slope, sample_count, shadowed_exact,

@@ -172,20 +172,7 @@ where
     let mut out = vec![T::default(); width * height];
 
     if options.density == 1.0 {
-        out.par_chunks_mut(width).enumerate().for_each_init(
-            || RowBuffers::new(width),
-            |buffers, (y, out_row)| {
-                let RowBuffers {
-                    gx,
-                    gy,
-                    scratch,
-                    normal,
-                } = buffers;
-                gradient_row(heights, y, &stencil, options.edge, gx, gy, scratch);
-                normal.set_from_slopes(kx, ky, gx, gy);
-                encoder.encode_row(normal, out_row);
-            },
-        );
+        unit_density_rows(heights, options, encoder, 0, &mut out);
     } else {
         // The gradient at input resolution, then sampled at the scaled coordinates.
         let mut gx = vec![0.0f32; width * height];
@@ -230,6 +217,78 @@ where
         );
     }
     Grid::from_vec(width, height, out)
+}
+
+/// The density-1 kernel for the rows starting at `first_row` that fill `out` (whole rows).
+/// Options must be validated and heights checked by the caller.
+fn unit_density_rows<T, R>(
+    heights: &HeightMap,
+    options: &NormalOptions,
+    encoder: &R,
+    first_row: usize,
+    out: &mut [T],
+) where
+    T: Copy + Default + Send,
+    R: RowEncoder<T>,
+{
+    let width = heights.width();
+    let stencil = options.filter.stencil();
+    let (kx, ky) = options.slope_factors();
+    let (kx, ky) = (kx as f32, ky as f32);
+    out.par_chunks_mut(width).enumerate().for_each_init(
+        || RowBuffers::new(width),
+        |buffers, (i, out_row)| {
+            let RowBuffers {
+                gx,
+                gy,
+                scratch,
+                normal,
+            } = buffers;
+            gradient_row(
+                heights,
+                first_row + i,
+                &stencil,
+                options.edge,
+                gx,
+                gy,
+                scratch,
+            );
+            normal.set_from_slopes(kx, ky, gx, gy);
+            encoder.encode_row(normal, out_row);
+        },
+    );
+}
+
+/// Computes the 8-bit RGB normal map of `heights` and writes it to the PNG file `path`
+/// (atomically, as [`crate::io::write_image`]), overlapping the kernel with PNG encoding: while
+/// one band of rows is compressed, the next is computed. PNG encoding is sequential and costs
+/// more than the kernel on two cores, so the kernel's time is mostly hidden. The bytes are
+/// identical to encoding [`height_to_normals_rgb8`]'s result. Density other than 1 computes the
+/// whole map first (its gradient planes span the map).
+pub fn write_normal_png_rgb8(
+    heights: &HeightMap,
+    options: &NormalOptions,
+    path: &std::path::Path,
+) -> Result<()> {
+    options.validate()?;
+    check_finite_heights(heights)?;
+    let (width, height) = (heights.width(), heights.height());
+    if options.density != 1.0 {
+        let grid = height_to_normals_rgb8(heights, options)?;
+        let image = crate::io::OutputImage {
+            width,
+            height,
+            channels: 3,
+            samples: crate::io::Samples::U8(grid.into_vec().into_flattened()),
+        };
+        return crate::io::write_image(&image, path);
+    }
+    // Bands of about 1 MiB of output keep both stages busy without holding the whole map.
+    let band_rows = ((1 << 20) / (3 * width)).clamp(1, height);
+    crate::io::write_png_rgb8_bands(path, width, height, band_rows, |rows, out| {
+        let (texels, _) = out.as_chunks_mut::<3>();
+        unit_density_rows(heights, options, &PlanarRgb8, rows.start, texels);
+    })
 }
 
 /// Per-worker row buffers of the kernel.

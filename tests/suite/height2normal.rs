@@ -706,3 +706,46 @@ fn invalid_options_are_errors_not_panics() {
         .iter()
         .all(|v| v.is_finite() && (v.length() - 1.0).abs() < 1e-5));
 }
+
+#[test]
+fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
+    use bumpbake::io::{read_image, Limits, Samples};
+    let dir = crate::util::temp_dir();
+    // Band height is about 1 MiB of output: 3000 px wide gives 116-row bands, so 401 rows end in
+    // a short band; also a single row, a single texel and a density other than 1.
+    for (w, h, density) in [(3000, 401, 1.0), (5, 1, 1.0), (1, 1, 1.0), (64, 40, 1.5)] {
+        let map = field(w, h, |x, y| {
+            ((x as f64 * 0.05).sin() * (y as f64 * 0.11).cos()) * 0.5 + 0.5
+        });
+        let options = NormalOptions {
+            density,
+            ..opts(Filter::Sobel, 7.0)
+        };
+        let expected = bumpbake::height_to_normals_rgb8(&map, &options)
+            .unwrap()
+            .into_vec()
+            .into_flattened();
+        let mut bytes = Vec::new();
+        for threads in [1, 2] {
+            let path = dir.path().join(format!("banded-{w}-{h}-{threads}.png"));
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| bumpbake::write_normal_png_rgb8(&map, &options, &path))
+                .unwrap();
+            let Samples::U8(pixels) = read_image(&path, &Limits::default()).unwrap().samples else {
+                panic!("8-bit PNG expected")
+            };
+            assert!(
+                pixels == expected,
+                "{w} x {h}: pixels differ from the whole-map kernel"
+            );
+            bytes.push(std::fs::read(&path).unwrap());
+        }
+        assert!(
+            bytes[0] == bytes[1],
+            "{w} x {h}: bytes differ between 1 and 2 threads"
+        );
+    }
+}

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use bumpbake::io::{self, HeightChannel};
-use bumpbake::{Convention, EdgeMode, Filter, HeightToNormals, NormalOptions};
+use bumpbake::{
+    Bits, Channels, Convention, EdgeMode, Filter, HeightToNormals, NormalOptions, Storage,
+};
 use clap::Args as ClapArgs;
 use serde_json::json;
 
@@ -100,23 +102,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         depth: args.depth,
     };
     options.validate()?;
-    let image = args.run.install(|| {
-        let source = HeightToNormals {
-            heights: &heights,
-            options: &options,
-        };
-        Ok(bumpbake::encode_normal_image(&source, storage, channels)?)
-    })?;
-    drop(heights);
-    io::write_image(&image, &args.output)?;
+    let (width, height) = (heights.width(), heights.height());
+    let png = io::OutputFormat::from_path(&args.output)? == io::OutputFormat::Png;
+    let (bits, stored_channels) = match (storage, channels) {
+        (Storage::Unorm(Bits::Eight), Channels::Rgb) if png => {
+            // The common case: the kernel overlaps PNG compression, band by band.
+            args.run.install(|| {
+                Ok(bumpbake::write_normal_png_rgb8(
+                    &heights,
+                    &options,
+                    &args.output,
+                )?)
+            })?;
+            (8, 3)
+        }
+        _ => {
+            let image = args.run.install(|| {
+                let source = HeightToNormals {
+                    heights: &heights,
+                    options: &options,
+                };
+                Ok(bumpbake::encode_normal_image(&source, storage, channels)?)
+            })?;
+            drop(heights);
+            io::write_image(&image, &args.output)?;
+            (image.samples.bits(), image.channels)
+        }
+    };
 
     if args.run.json {
         let mut fields = serde_json::Map::new();
         fields.insert("command".into(), json!("height2normal"));
         fields.insert("input".into(), json!(args.input));
         fields.insert("output".into(), json!(args.output));
-        fields.insert("width".into(), json!(image.width));
-        fields.insert("height".into(), json!(image.height));
+        fields.insert("width".into(), json!(width));
+        fields.insert("height".into(), json!(height));
         fields.insert("input_format".into(), json!(source.format.name()));
         fields.insert("input_bits".into(), json!(source.bits));
         fields.insert(
@@ -130,8 +150,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "invert_x": options.invert_x,
                 "depth": options.depth,
                 "channel": format!("{:?}", args.channel).to_lowercase(),
-                "bits": image.samples.bits(),
-                "channels": image.channels,
+                "bits": bits,
+                "channels": stored_channels,
             }),
         );
         summary.print(fields);
