@@ -715,7 +715,7 @@ fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
     // a short band; also a single row, a single texel and a density other than 1.
     for (w, h, density) in [(3000, 401, 1.0), (5, 1, 1.0), (1, 1, 1.0), (64, 40, 1.5)] {
         let map = field(w, h, |x, y| {
-            ((x as f64 * 0.05).sin() * (y as f64 * 0.11).cos()) * 0.5 + 0.5
+            ((x * 0.05).sin() * (y * 0.11).cos()) * 0.5 + 0.5
         });
         let options = NormalOptions {
             density,
