@@ -92,7 +92,8 @@ pub enum Error {
     },
 }
 
-fn format_coords(coords: &[(usize, usize)]) -> String {
+/// Texel coordinates as "(x 3, y 4), (x 5, y 0)", the form every message uses.
+pub fn format_coords(coords: &[(usize, usize)]) -> String {
     coords
         .iter()
         .map(|(x, y)| format!("(x {x}, y {y})"))

@@ -265,16 +265,21 @@ fn png_error(path: &Path, err: png::DecodingError) -> Error {
     }
 }
 
-fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+/// A PNG reader past the header, with the size checked against the limits and the colour tags
+/// read. Palettes and low bit depths expand to 8 bits; 16-bit samples stay 16-bit.
+fn png_reader<R: std::io::BufRead + std::io::Seek>(
+    source: R,
+    path: &Path,
+    limits: &Limits,
+) -> Result<(png::Reader<R>, ColorTags)> {
     let mut decoder = png::Decoder::new_with_limits(
-        Cursor::new(bytes),
+        source,
         png::Limits {
             bytes: usize::try_from(limits.max_pixels.saturating_mul(8)).unwrap_or(usize::MAX),
         },
     );
-    // Palettes and low bit depths expand to 8 bits; 16-bit samples stay 16-bit.
     decoder.set_transformations(png::Transformations::EXPAND);
-    let mut reader = decoder.read_info().map_err(|e| png_error(path, e))?;
+    let reader = decoder.read_info().map_err(|e| png_error(path, e))?;
     let info = reader.info();
     check_size(path, info.width.into(), info.height.into(), limits)?;
     let tags = ColorTags {
@@ -282,6 +287,11 @@ fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
         gamma: info.gama_chunk.map(|g| g.into_value()),
         icc: info.icc_profile.is_some(),
     };
+    Ok((reader, tags))
+}
+
+fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+    let (mut reader, tags) = png_reader(Cursor::new(bytes), path, limits)?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| unsupported(path, "image too large for this machine's address space"))?;
@@ -534,25 +544,12 @@ fn read_png_height_streaming(
     {
         return Ok(None);
     }
-    let mut decoder = png::Decoder::new_with_limits(
-        buffered,
-        png::Limits {
-            bytes: usize::try_from(limits.max_pixels.saturating_mul(8)).unwrap_or(usize::MAX),
-        },
-    );
-    decoder.set_transformations(png::Transformations::EXPAND);
-    let mut reader = decoder.read_info().map_err(|e| png_error(path, e))?;
+    let (mut reader, tags) = png_reader(buffered, path, limits)?;
     let info = reader.info();
-    check_size(path, info.width.into(), info.height.into(), limits)?;
     if info.interlaced {
         return Ok(None);
     }
     let (width, height) = (info.width as usize, info.height as usize);
-    let tags = ColorTags {
-        srgb: info.srgb.is_some(),
-        gamma: info.gama_chunk.map(|g| g.into_value()),
-        icc: info.icc_profile.is_some(),
-    };
     let (color, depth) = reader.output_color_type();
     let c = color.samples();
     let weights = channel_weights(channel, c).map_err(|e| e.with_path(path))?;

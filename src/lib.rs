@@ -29,7 +29,7 @@ pub use codec::{
     encode_normal_image, encode_normal_image_with, Bits, Channels, Convention, Defects, MapOptions,
     MapReader, NormalSource, OnDegenerate, Quantize, Storage,
 };
-pub use error::{Error, Result};
+pub use error::{format_coords, Error, Result};
 pub use glam::Vec3;
 pub use grid::{Grid, HeightMap};
 pub use normals::{

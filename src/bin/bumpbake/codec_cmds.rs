@@ -67,13 +67,7 @@ pub struct RepairArgs {
     pub on_degenerate: OnDegenerateArg,
 }
 
-fn format_coords(coords: &[(usize, usize)]) -> String {
-    coords
-        .iter()
-        .map(|(x, y)| format!("(x {x}, y {y})"))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
+use bumpbake::format_coords;
 
 fn defects_json(d: &Defects) -> Value {
     json!({
