@@ -443,19 +443,23 @@ fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
     let channels = picked.len();
     let mut samples = vec![0.0f32; width * height * channels];
     for (c, channel) in picked.iter().enumerate() {
-        let values: Vec<f32> = match &channel.sample_data {
-            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
-            FlatSamples::F32(v) => v.clone(),
-            FlatSamples::U32(v) => v.iter().map(|&s| s as f32).collect(),
+        let len = match &channel.sample_data {
+            FlatSamples::F16(v) => v.len(),
+            FlatSamples::F32(v) => v.len(),
+            FlatSamples::U32(v) => v.len(),
         };
-        if values.len() != width * height {
+        if len != width * height {
             return Err(unsupported(
                 path,
                 "OpenEXR channel is subsampled; not supported",
             ));
         }
-        for (i, value) in values.into_iter().enumerate() {
-            samples[i * channels + c] = value;
+        // Interleaved in place: no per-channel copy.
+        let column = samples.iter_mut().skip(c).step_by(channels);
+        match &channel.sample_data {
+            FlatSamples::F16(v) => column.zip(v).for_each(|(d, s)| *d = s.to_f32()),
+            FlatSamples::F32(v) => column.zip(v).for_each(|(d, &s)| *d = s),
+            FlatSamples::U32(v) => column.zip(v).for_each(|(d, &s)| *d = s as f32),
         }
     }
     Ok(RawImage {

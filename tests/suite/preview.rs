@@ -1131,3 +1131,51 @@ fn shadows_of_a_wall_end_where_the_light_ray_clears_its_top() {
     };
     assert!(bumpbake::shadowed_exact(&field, scale, 0.0, hit, below));
 }
+
+#[test]
+fn cli_edge_mode_reaches_the_computed_normals() {
+    // A ramp is not tileable: with wrap its left and right columns see the jump at the seam,
+    // with clamp they do not, so the two pictures must differ; clamp twice must not.
+    let dir = temp_dir();
+    let height = dir.path().join("ramp.png");
+    image::ImageBuffer::from_fn(32, 32, |x, _| image::Luma([(x * 8) as u8]))
+        .save(&height)
+        .unwrap();
+    let render = |edge: &str, name: &str| {
+        let out = dir.path().join(name);
+        run_ok(&[
+            "preview",
+            "--height",
+            s(&height),
+            "-o",
+            s(&out),
+            "--size",
+            "64",
+            "--view-angle",
+            "0",
+            "--method",
+            "none",
+            "--edge",
+            edge,
+        ]);
+        std::fs::read(&out).unwrap()
+    };
+    let wrap = render("wrap", "wrap.png");
+    let clamp = render("clamp", "clamp.png");
+    assert_ne!(wrap, clamp);
+    assert_eq!(clamp, render("clamp", "clamp2.png"));
+    assert_eq!(
+        run(&[
+            "preview",
+            "--height",
+            s(&height),
+            "-o",
+            "x.png",
+            "--edge",
+            "bogus"
+        ])
+        .status
+        .code(),
+        Some(2)
+    );
+}

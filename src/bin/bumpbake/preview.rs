@@ -115,6 +115,10 @@ pub struct Args {
     /// shading matches the parallax geometry).
     #[arg(long)]
     pub strength: Option<f32>,
+    /// Edge mode of a normal map computed from --height: wrap (default, as the preview samples
+    /// textures), clamp or mirror.
+    #[arg(long, default_value = "wrap", value_parser = parse_edge)]
+    pub edge: bumpbake::EdgeMode,
     /// Channel holding the height in colour height maps: luma, r, g, b, a, avg.
     #[arg(long, default_value = "luma", value_parser = parse_channel)]
     pub channel: HeightChannel,
@@ -149,6 +153,10 @@ fn parse_shape(s: &str) -> Result<Shape, String> {
 fn parse_method(s: &str) -> Result<Method, String> {
     s.parse()
 }
+fn parse_edge(s: &str) -> Result<bumpbake::EdgeMode, String> {
+    s.parse()
+}
+
 fn parse_filter(s: &str) -> Result<Filter, String> {
     s.parse()
 }
@@ -375,6 +383,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let options = NormalOptions {
                 filter: args.filter,
                 strength: args.strength.unwrap_or(args.scale * h.width() as f32),
+                edge: args.edge,
                 depth: args.depth,
                 ..NormalOptions::default()
             };
