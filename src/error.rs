@@ -83,13 +83,6 @@ pub enum Error {
         count: u64,
         first: Vec<(usize, usize)>,
     },
-    /// Any library error, attributed to a file it concerns.
-    #[error("{}: {source}", path.display())]
-    WithPath {
-        path: PathBuf,
-        #[source]
-        source: Box<Error>,
-    },
 }
 
 /// Texel coordinates as "(x 3, y 4), (x 5, y 0)", the form every message uses.
@@ -102,12 +95,13 @@ pub fn format_coords(coords: &[(usize, usize)]) -> String {
 }
 
 impl Error {
-    /// Attributes an error that does not name a file to `path`.
+    /// Attributes an error that does not name a file to `path`: a problem found in a file's
+    /// content reads "path: problem". Errors that already name their file are kept.
     pub fn with_path(self, path: impl Into<PathBuf>) -> Error {
         match self {
-            Error::InvalidOption(_) => Error::WithPath {
+            Error::InvalidOption(reason) => Error::Unsupported {
                 path: path.into(),
-                source: Box::new(self),
+                reason,
             },
             other => other,
         }
