@@ -736,6 +736,106 @@ pub fn write_image(image: &OutputImage, path: &Path) -> Result<()> {
     write_atomically(path, |file| encode_into(image, format, path, file))
 }
 
+/// Temporary files are created private (0600); an output gets the permissions of the file it
+/// replaces, or the usual 0644 for a new file, so build farms and other users can read it.
+fn set_output_mode(file: &fs::File, path: &Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = fs::metadata(path)
+            .map(|m| m.permissions().mode() & 0o7777)
+            .unwrap_or(0o644);
+        file.set_permissions(fs::Permissions::from_mode(mode))?;
+    }
+    #[cfg(not(unix))]
+    let _ = (file, path);
+    Ok(())
+}
+
+fn output_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Writes every `(path, bytes)` or none, for commands with several outputs. Each file is written,
+/// given its mode and synced to a temporary file beside its target first (a failure there leaves
+/// nothing); then each existing target is moved aside and the temporary file renamed into place.
+/// If a step fails, the targets this call renamed are removed and the moved-aside files put back,
+/// so the disk is as it was; on success the moved-aside files are deleted.
+pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
+    let mut staged = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let io_err = |source| Error::Io {
+            path: path.clone(),
+            source,
+        };
+        let mut temp = tempfile::Builder::new()
+            .prefix(".bumpbake-")
+            .suffix(".tmp")
+            .tempfile_in(output_dir(&path))
+            .map_err(io_err)?;
+        temp.write_all(&bytes).map_err(io_err)?;
+        set_output_mode(temp.as_file(), &path).map_err(io_err)?;
+        temp.as_file().sync_all().map_err(io_err)?;
+        staged.push((path, temp.into_temp_path()));
+    }
+    // Puts a moved-aside file back over `target`.
+    let restore = |target: &Path, backup: tempfile::TempPath| {
+        if fs::rename(&backup, target).is_ok() {
+            // Renamed away: its drop must not delete the (now restored) target's old path.
+            let _ = backup.keep();
+        }
+    };
+    // (target, what it held before, if anything)
+    let mut done: Vec<(PathBuf, Option<tempfile::TempPath>)> = Vec::with_capacity(staged.len());
+    let undo = |done: &mut Vec<(PathBuf, Option<tempfile::TempPath>)>| {
+        for (target, backup) in done.drain(..).rev() {
+            let _ = fs::remove_file(&target);
+            if let Some(backup) = backup {
+                restore(&target, backup);
+            }
+        }
+    };
+    for (path, temp) in staged {
+        let io_err = |source| Error::Io {
+            path: path.clone(),
+            source,
+        };
+        let existing = fs::symlink_metadata(&path)
+            .map(|m| m.is_file())
+            .unwrap_or(false);
+        let backup = if existing {
+            let moved = tempfile::Builder::new()
+                .prefix(".bumpbake-backup-")
+                .suffix(".tmp")
+                .tempfile_in(output_dir(&path))
+                .map(|t| t.into_temp_path())
+                .and_then(|backup| fs::rename(&path, &backup).map(|()| backup));
+            match moved {
+                Ok(backup) => Some(backup),
+                Err(e) => {
+                    undo(&mut done);
+                    return Err(io_err(e));
+                }
+            }
+        } else {
+            None
+        };
+        if let Err(e) = temp.persist(&path) {
+            if let Some(backup) = backup {
+                restore(&path, backup);
+            }
+            undo(&mut done);
+            return Err(io_err(e.error));
+        }
+        done.push((path, backup));
+    }
+    // Success: dropping the moved-aside files deletes them.
+    Ok(())
+}
+
 /// Runs `write` on a temporary file in `path`'s directory and renames it to `path` on success.
 pub fn write_atomically(
     path: &Path,
@@ -745,10 +845,7 @@ pub fn write_atomically(
         path: path.to_owned(),
         source,
     };
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
-        _ => PathBuf::from("."),
-    };
+    let dir = output_dir(path);
     let temp = tempfile::Builder::new()
         .prefix(".bumpbake-")
         .suffix(".tmp")
@@ -759,17 +856,7 @@ pub fn write_atomically(
     // On any error `temp_path` is dropped here, which deletes the partial file.
     write(&mut writer)?;
     let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
-    // Temporary files are created private (0600); an output gets the permissions of the file it
-    // replaces, or the usual 0644 for a new file, so build farms and other users can read it.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = fs::metadata(path)
-            .map(|m| m.permissions().mode() & 0o7777)
-            .unwrap_or(0o644);
-        file.set_permissions(fs::Permissions::from_mode(mode))
-            .map_err(io_err)?;
-    }
+    set_output_mode(&file, path).map_err(io_err)?;
     file.sync_all().map_err(io_err)?;
     drop(file);
     temp_path.persist(path).map_err(|e| io_err(e.error))?;
@@ -879,8 +966,8 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
 
 /// Writes an 8-bit RGB PNG whose rows are produced in bands by `produce(rows, bytes)` (3 bytes a
 /// texel), atomically. Producing band k + 1 runs in parallel with compressing band k (rayon's
-/// `join`), so the caller's work hides behind the sequential encoder. The file is byte-identical
-/// to [`write_image`] of the same pixels.
+/// `join`), so the caller's work hides behind the sequential encoder. The pixels are those
+/// [`write_image`] writes (the bytes differ: the stream is cut into smaller IDAT chunks).
 pub fn write_png_rgb8_bands(
     path: &Path,
     width: usize,
@@ -933,6 +1020,8 @@ pub fn write_png_rgb8_bands(
             std::mem::swap(&mut current, &mut next);
         }
         stream.finish().map_err(encode_err)?;
+        // Writes the end chunk and reports its errors (a dropped writer would swallow them).
+        writer.finish().map_err(encode_err)?;
         Ok(())
     })
 }

@@ -262,8 +262,8 @@ fn unit_density_rows<T, R>(
 /// Computes the 8-bit RGB normal map of `heights` and writes it to the PNG file `path`
 /// (atomically, as [`crate::io::write_image`]), overlapping the kernel with PNG encoding: while
 /// one band of rows is compressed, the next is computed. PNG encoding is sequential and costs
-/// more than the kernel on two cores, so the kernel's time is mostly hidden. The bytes are
-/// identical to encoding [`height_to_normals_rgb8`]'s result. Density other than 1 computes the
+/// more than the kernel on two cores, so the kernel's time is mostly hidden. The pixels are
+/// those of [`height_to_normals_rgb8`]; the bytes do not depend on the thread count. Density other than 1 computes the
 /// whole map first (its gradient planes span the map).
 pub fn write_normal_png_rgb8(
     heights: &HeightMap,

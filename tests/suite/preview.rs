@@ -987,6 +987,35 @@ fn cli_writes_every_output_or_none() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("sheet.png"));
     nothing_left("directory in the way");
 
+    // The same failure when the other two outputs already exist: they hold their old bytes
+    // afterwards, not this run's and not nothing.
+    std::fs::write(&out, b"old picture").unwrap();
+    std::fs::write(&err, b"old error map").unwrap();
+    let o = with(&[
+        "-o",
+        s(&out),
+        "--error-out",
+        s(&err),
+        "--sheet",
+        s(&blocker),
+        "--cell",
+        "8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(std::fs::read(&out).unwrap(), b"old picture");
+    assert_eq!(std::fs::read(&err).unwrap(), b"old error map");
+    let stray: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(
+        stray.is_empty(),
+        "temporary or backup files left: {stray:?}"
+    );
+    std::fs::remove_file(&out).unwrap();
+    std::fs::remove_file(&err).unwrap();
+
     // Two outputs naming one file (spelt differently).
     let same = dir.path().join(".").join("out.png");
     let o = with(&["-o", s(&out), "--error-out", s(&same)]);
@@ -1178,4 +1207,34 @@ fn cli_edge_mode_reaches_the_computed_normals() {
         .code(),
         Some(2)
     );
+}
+
+#[cfg(unix)]
+#[test]
+fn cli_outputs_are_readable_by_others() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir();
+    let out = dir.path().join("view.png");
+    let sheet = dir.path().join("sheet.png");
+    run_ok(&[
+        "preview",
+        "--size",
+        "8",
+        "-o",
+        s(&out),
+        "--sheet",
+        s(&sheet),
+        "--sheet-angles",
+        "0",
+        "--cell",
+        "8",
+    ]);
+    for p in [&out, &sheet] {
+        assert_eq!(
+            std::fs::metadata(p).unwrap().permissions().mode() & 0o777,
+            0o644,
+            "{}",
+            p.display()
+        );
+    }
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use bumpbake::io::{decode_image, Limits, OutputImage, Samples};
+use bumpbake::io::{decode_image, read_height, HeightChannel, Limits, OutputImage, Samples};
 use proptest::prelude::*;
 
 fn valid_file(ext: &str) -> Vec<u8> {
@@ -19,11 +19,19 @@ fn valid_file(ext: &str) -> Vec<u8> {
     bumpbake::io::encode_image(&image, Path::new(&format!("x.{ext}"))).unwrap()
 }
 
+/// Both readers: the in-memory decoder, and `read_height` on a file (the streamed PNG path that
+/// `height2normal` uses).
 fn decodes_or_names_the_file(bytes: &[u8], name: &str) {
     let limits = Limits {
         max_pixels: 1 << 20,
     };
     if let Err(err) = decode_image(bytes, Path::new(name), &limits) {
+        assert!(err.to_string().contains(name), "{err}");
+    }
+    let dir = crate::util::temp_dir();
+    let path = dir.path().join(name);
+    std::fs::write(&path, bytes).unwrap();
+    if let Err(err) = read_height(&path, HeightChannel::Luma, &limits) {
         assert!(err.to_string().contains(name), "{err}");
     }
 }
@@ -32,6 +40,7 @@ fn decodes_or_names_the_file(bytes: &[u8], name: &str) {
 fn every_truncation_of_valid_files_is_handled() {
     for ext in ["png", "tif", "exr"] {
         let bytes = valid_file(ext);
+        assert!(decode_image(&bytes, Path::new(&format!("ok.{ext}")), &Limits::default()).is_ok());
         for len in 0..bytes.len() {
             decodes_or_names_the_file(&bytes[..len], &format!("cut.{ext}"));
         }

@@ -7,7 +7,6 @@
 //!
 //! The error map and the error statistics are measured at pixel centres, whatever --spp.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -244,43 +243,6 @@ fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Option<PathBuf>]) -> anyh
     Ok(())
 }
 
-/// Writes every `(path, bytes)` or none: each is written and synced to a temporary file beside
-/// its target first (a failure there leaves nothing), then the temporary files are renamed into
-/// place; if a rename fails, the targets already renamed by this call are removed.
-fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> anyhow::Result<()> {
-    let mut staged = Vec::with_capacity(files.len());
-    for (path, bytes) in files {
-        let io_err = |source| bumpbake::Error::Io {
-            path: path.clone(),
-            source,
-        };
-        let mut temp = tempfile::Builder::new()
-            .prefix(".bumpbake-")
-            .suffix(".tmp")
-            .tempfile_in(output_dir(&path))
-            .map_err(io_err)?;
-        temp.write_all(&bytes).map_err(io_err)?;
-        temp.as_file().sync_all().map_err(io_err)?;
-        staged.push((path, temp));
-    }
-    let mut done: Vec<PathBuf> = Vec::with_capacity(staged.len());
-    // On an error the temporary files not yet renamed are dropped with the iterator: deleted.
-    for (path, temp) in staged {
-        if let Err(e) = temp.persist(&path) {
-            for written in &done {
-                let _ = std::fs::remove_file(written);
-            }
-            return Err(bumpbake::Error::Io {
-                path,
-                source: e.error,
-            }
-            .into());
-        }
-        done.push(path);
-    }
-    Ok(())
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let summary = Summary::start();
     if args.output.is_none() && args.sheet.is_none() && args.error_out.is_none() {
@@ -469,7 +431,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Ok((render_ms, error))
     })?;
-    write_all_or_none(files)?;
+    io::write_all_or_none(files)?;
     if capped > 0 {
         eprintln!(
             "bumpbake: warning: {capped} exact-walk ray(s) stopped at the cap of {} texel cells and \
