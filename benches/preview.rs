@@ -3,9 +3,9 @@
 
 use std::f64::consts::TAU;
 
+use bumpbake::preview::{error_stats, rgb8_image, texcoord_errors, to_srgb8};
 use bumpbake::{
-    error_stats, io, render, rgb8_image, texcoord_errors, to_srgb8, HeightField, HeightMap, Method,
-    NormalOptions, ParallaxOptions, Scene, Textures,
+    io, render, HeightField, HeightMap, Method, NormalOptions, ParallaxOptions, Scene, Textures,
 };
 
 use crate::harness::{median_time, mpx_per_s, ms, Table};
@@ -58,8 +58,8 @@ pub fn run() {
         };
         let textures = Textures {
             height: HeightField::new(&map, false),
-            normal: bumpbake::normals_from_height(&map, &options).expect("normals"),
-            color: bumpbake::checker_texture(),
+            normal: bumpbake::preview::normals_from_height(&map, &options).expect("normals"),
+            color: bumpbake::preview::checker_texture(),
         };
         let picture = to_srgb8(&render(&textures, &scene(n, Method::Pom)).expect("render"));
         io::write_image(&rgb8_image(picture), &tmp).expect("write");
@@ -82,8 +82,8 @@ pub fn run() {
     };
     let textures = Textures {
         height: HeightField::new(&map, false),
-        normal: bumpbake::normals_from_height(&map, &options).expect("normals"),
-        color: bumpbake::checker_texture(),
+        normal: bumpbake::preview::normals_from_height(&map, &options).expect("normals"),
+        color: bumpbake::preview::checker_texture(),
     };
     let mut table = Table::new(
         &format!(

@@ -64,7 +64,7 @@ pub struct CheckOptions {
     /// Read x and y only and reconstruct z (two-channel maps stored as RGB). Default off; always
     /// on for two-channel images.
     pub reconstruct_z: bool,
-    /// Largest accepted | |v| - 1 |. Default `None`: [`default_unit_tolerance`].
+    /// Largest accepted | |v| - 1 |. Default `None`: `default_unit_tolerance` (sqrt(3) / (2^bits - 1), or 1e-3 for floats).
     pub unit_tolerance: Option<f64>,
 }
 

@@ -16,12 +16,12 @@ mod check;
 mod error;
 mod grid;
 mod normals;
-mod parallax;
-mod preview;
 mod stencil;
 
 pub mod codec;
 pub mod io;
+pub mod parallax;
+pub mod preview;
 pub mod procedural;
 
 pub use check::{check_map, Check, CheckOptions, CheckReport, FlatColour};
@@ -36,18 +36,7 @@ pub use normals::{
     check_finite_heights, height_to_normals, height_to_normals_rgb8, normal_from_slopes,
     write_normal_png_rgb8, HeightToNormals, NormalOptions,
 };
-pub use parallax::{
-    exact, from_tangent, march, offset_limited, parallax, ray_slope, sample_count, shadowed_exact,
-    shadowed_march, texel_distance, to_tangent, trace, HeightField, Hit, Method, ParallaxOptions,
-    MAX_CELLS, MAX_REFINE, MAX_SAMPLES, MAX_SCALE, MIN_VZ,
-};
-pub use parallax::{exact_walk, shadowed_exact_walk, trace_walk, ExactWalk};
-pub use preview::{
-    checker_texture, color_texture, contact_sheet, direction_from_angles, draw_text, error_stats,
-    heat_map, heat_top, linear_to_srgb, normal_texture, normals_from_height, render, rgb8_image,
-    srgb_to_linear, texcoord_errors, text_width, to_srgb8, ErrorStats, Light, Scene, Shape,
-    SheetCell, Texture, Textures, HEAT_FLOOR, MAX_SIDE, MAX_VIEW_ANGLE,
-};
-pub use preview::{render_counted, texcoord_errors_counted};
+pub use parallax::{exact, trace, HeightField, Method, ParallaxOptions};
+pub use preview::{render, Scene, Textures};
 pub use procedural::{Pattern, PatternNormals, PatternOptions};
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};

@@ -438,7 +438,7 @@ pub fn check_finite_heights(heights: &HeightMap) -> Result<()> {
     )))
 }
 
-/// A height map with its kernel options, as a [`NormalSource`] for [`crate::codec::encode_normal_image`].
+/// A height map with its kernel options, as a [`NormalSource`](crate::codec::NormalSource) for [`crate::codec::encode_normal_image`].
 pub struct HeightToNormals<'a> {
     /// The heights.
     pub heights: &'a HeightMap,

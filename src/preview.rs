@@ -18,7 +18,7 @@
 //! averaging distances over sub-pixel rays would blur a thin feature's error into its neighbours
 //! while multiplying the cost of the exact reference by `spp`.
 //!
-//! Rays of the exact walk that stop at [`MAX_CELLS`](crate::MAX_CELLS) cells are counted
+//! Rays of the exact walk that stop at [`MAX_CELLS`](crate::parallax::MAX_CELLS) cells are counted
 //! ([`render_counted`], [`texcoord_errors_counted`], [`SheetCell::exact_capped_rays`]): their
 //! answer is the fallback, not the intersection.
 
@@ -536,7 +536,7 @@ pub fn render(textures: &Textures, scene: &Scene) -> Result<Grid<Vec3>> {
 }
 
 /// [`render`], also counting the exact walks (eye rays under [`Method::Exact`], and their shadow
-/// rays with [`Scene::shadows`]) that stopped at [`MAX_CELLS`](crate::MAX_CELLS) cells and so returned
+/// rays with [`Scene::shadows`]) that stopped at [`MAX_CELLS`](crate::parallax::MAX_CELLS) cells and so returned
 /// the fallback instead of the intersection.
 pub fn render_counted(textures: &Textures, scene: &Scene) -> Result<(Grid<Vec3>, u64)> {
     scene.validate()?;
@@ -581,7 +581,7 @@ pub fn texcoord_errors(textures: &Textures, scene: &Scene) -> Result<Grid<Option
 }
 
 /// [`texcoord_errors`], also counting the exact reference walks that stopped at
-/// [`MAX_CELLS`](crate::MAX_CELLS) cells (their pixels' errors are then measured against the fallback).
+/// [`MAX_CELLS`](crate::parallax::MAX_CELLS) cells (their pixels' errors are then measured against the fallback).
 ///
 /// When the scene's method is itself [`Method::Exact`], the error is 0 by construction (the
 /// same deterministic function of the same ray) and no ray is traced: an optimisation only;

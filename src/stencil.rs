@@ -187,7 +187,7 @@ pub enum EdgeMode {
     Wrap,
     /// The border texel repeats (GL_CLAMP_TO_EDGE).
     Clamp,
-    /// The map is mirrored, border texel included (GL_MIRRORED_REPEAT: h[-1] = h[0], h[-2] = h[1]).
+    /// The map is mirrored, border texel included (GL_MIRRORED_REPEAT: `h[-1] = h[0]`, `h[-2] = h[1]`).
     Mirror,
 }
 

@@ -3,11 +3,13 @@
 //! grazing extremes, CLI.
 
 use bumpbake::io::{ColorTags, Format, RawImage, Samples};
+use bumpbake::parallax::{exact_walk, texel_distance, MAX_CELLS, MIN_VZ};
+use bumpbake::preview::{
+    direction_from_angles, texcoord_errors, texcoord_errors_counted, Light, Shape, Texture,
+};
 use bumpbake::{
-    codec, direction_from_angles, exact, exact_walk, height_to_normals, render, texcoord_errors,
-    texcoord_errors_counted, texel_distance, trace, Convention, Grid, HeightField, HeightMap,
-    Light, Method, NormalOptions, ParallaxOptions, Scene, Shape, Texture, Textures, Vec3,
-    MAX_CELLS, MIN_VZ,
+    codec, exact, height_to_normals, render, trace, Convention, Grid, HeightField, HeightMap,
+    Method, NormalOptions, ParallaxOptions, Scene, Textures, Vec3,
 };
 use glam::{DVec3, Vec2};
 
@@ -230,7 +232,7 @@ fn bumpy_textures() -> Textures {
     Textures {
         height: HeightField::new(&heights, false),
         normal: Texture::from_grid(&normal),
-        color: bumpbake::checker_texture(),
+        color: bumpbake::preview::checker_texture(),
     }
 }
 
@@ -326,8 +328,8 @@ fn exact_agrees_with_the_densest_relief_march_on_a_smooth_field() {
     );
     let (scale, bias) = (0.05, 0.025);
     let dense = ParallaxOptions {
-        refine: bumpbake::MAX_REFINE,
-        ..options(Method::Relief, scale, bias, bumpbake::MAX_SAMPLES)
+        refine: bumpbake::parallax::MAX_REFINE,
+        ..options(Method::Relief, scale, bias, bumpbake::parallax::MAX_SAMPLES)
     };
     let mut worst = 0.0f32;
     for i in 0..150 {
@@ -492,7 +494,7 @@ fn a_bump_lit_from_the_upper_left_is_bright_on_its_upper_left_in_both_convention
     };
     let render_with = |map: Convention, flag: Convention| {
         let textures = Textures {
-            normal: bumpbake::normal_texture(&bump_normal_image(map), flag).unwrap(),
+            normal: bumpbake::preview::normal_texture(&bump_normal_image(map), flag).unwrap(),
             ..white_flat(HeightField::flat(0.5))
         };
         render(&textures, &scene).unwrap()
@@ -618,7 +620,9 @@ fn grazing_sweep_stays_finite_with_bounded_work() {
         ..scene.clone()
     };
     assert_eq!(
-        bumpbake::render_counted(&textures, &exact_scene).unwrap().1,
+        bumpbake::preview::render_counted(&textures, &exact_scene)
+            .unwrap()
+            .1,
         1
     );
     // Every ray at most 85 degrees from the normal (camera at 80, field of view 10): none capped.
@@ -1137,28 +1141,30 @@ fn shadows_of_a_wall_end_where_the_light_ray_clears_its_top() {
         (1.05 * critical, false),
         (1.5 * critical, false),
     ] {
-        let hit = bumpbake::Hit {
+        let hit = bumpbake::parallax::Hit {
             uv: Vec2::new((crest - x) as f32, 0.5),
             z: 0.0,
         };
         assert_eq!(
-            bumpbake::shadowed_exact(&field, scale, 0.0, hit, l),
+            bumpbake::parallax::shadowed_exact(&field, scale, 0.0, hit, l),
             shadowed,
             "exact at x = {x}"
         );
         assert_eq!(
-            bumpbake::shadowed_march(&field, scale, 0.0, 2048, hit, l),
+            bumpbake::parallax::shadowed_march(&field, scale, 0.0, 2048, hit, l),
             shadowed,
             "march at x = {x}"
         );
     }
     // A light below the polygon shadows everything.
     let below = Vec3::new(0.5, 0.0, -0.1).normalize();
-    let hit = bumpbake::Hit {
+    let hit = bumpbake::parallax::Hit {
         uv: Vec2::new(0.1, 0.5),
         z: 0.0,
     };
-    assert!(bumpbake::shadowed_exact(&field, scale, 0.0, hit, below));
+    assert!(bumpbake::parallax::shadowed_exact(
+        &field, scale, 0.0, hit, below
+    ));
 }
 
 #[test]

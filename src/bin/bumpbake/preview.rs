@@ -12,9 +12,9 @@ use std::time::Instant;
 
 use anyhow::bail;
 use bumpbake::io::{self, HeightChannel};
+use bumpbake::preview::{Light, Shape};
 use bumpbake::{
-    Convention, Filter, HeightField, Light, Method, NormalOptions, ParallaxOptions, Scene, Shape,
-    Textures, Vec3,
+    Convention, Filter, HeightField, Method, NormalOptions, ParallaxOptions, Scene, Textures, Vec3,
 };
 use clap::Args as ClapArgs;
 use serde_json::json;
@@ -272,7 +272,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let light = match args.light_point {
         Some(p) => Light::Point(p),
-        None => Light::Directional(bumpbake::direction_from_angles(
+        None => Light::Directional(bumpbake::preview::direction_from_angles(
             args.light_angle,
             args.light_azimuth,
         )),
@@ -311,11 +311,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(a) = args
             .sheet_angles
             .iter()
-            .find(|a| !(0.0..=bumpbake::MAX_VIEW_ANGLE).contains(*a))
+            .find(|a| !(0.0..=bumpbake::preview::MAX_VIEW_ANGLE).contains(*a))
         {
             bail!(
                 "--sheet-angles: {a} is outside 0..={} degrees",
-                bumpbake::MAX_VIEW_ANGLE
+                bumpbake::preview::MAX_VIEW_ANGLE
             );
         }
         // The cells alone, before anything is allocated (u128: no overflow for any list length).
@@ -339,7 +339,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let normal = match (&args.normal, &heights) {
         (Some(path), _) => {
             let image = io::read_image(path, &limits)?;
-            bumpbake::normal_texture(&image, args.convention).map_err(|e| e.with_path(path))?
+            bumpbake::preview::normal_texture(&image, args.convention)
+                .map_err(|e| e.with_path(path))?
         }
         (None, Some(h)) => {
             let options = NormalOptions {
@@ -350,13 +351,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 ..NormalOptions::default()
             };
             let path = args.height.as_deref().unwrap_or(Path::new(""));
-            bumpbake::normals_from_height(h, &options).map_err(|e| e.with_path(path))?
+            bumpbake::preview::normals_from_height(h, &options).map_err(|e| e.with_path(path))?
         }
-        (None, None) => bumpbake::Texture::constant(Vec3::Z),
+        (None, None) => bumpbake::preview::Texture::constant(Vec3::Z),
     };
     let color = match &args.color {
-        Some(path) => bumpbake::color_texture(&io::read_image(path, &limits)?),
-        None => bumpbake::checker_texture(),
+        Some(path) => bumpbake::preview::color_texture(&io::read_image(path, &limits)?),
+        None => bumpbake::preview::checker_texture(),
     };
     let height = match &heights {
         Some(h) => HeightField::new(h, args.depth),
@@ -377,31 +378,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut render_ms = None;
         if let Some(path) = &args.output {
             let start = Instant::now();
-            let (linear, c) = bumpbake::render_counted(&textures, &scene)?;
-            let picture = bumpbake::to_srgb8(&linear);
+            let (linear, c) = bumpbake::preview::render_counted(&textures, &scene)?;
+            let picture = bumpbake::preview::to_srgb8(&linear);
             render_ms = Some(start.elapsed().as_secs_f64() * 1e3);
             capped += c;
             files.push((
                 path.clone(),
-                io::encode_image(&bumpbake::rgb8_image(picture), path)?,
+                io::encode_image(&bumpbake::preview::rgb8_image(picture), path)?,
             ));
         }
         let mut error = None;
         if args.error_out.is_some() || args.run.json {
-            let (errors, c) = bumpbake::texcoord_errors_counted(&textures, &scene)?;
+            let (errors, c) = bumpbake::preview::texcoord_errors_counted(&textures, &scene)?;
             capped += c;
-            let stats = bumpbake::error_stats(&errors);
+            let stats = bumpbake::preview::error_stats(&errors);
             if let Some(path) = &args.error_out {
-                let map = bumpbake::heat_map(&errors);
+                let map = bumpbake::preview::heat_map(&errors);
                 files.push((
                     path.clone(),
-                    io::encode_image(&bumpbake::rgb8_image(map), path)?,
+                    io::encode_image(&bumpbake::preview::rgb8_image(map), path)?,
                 ));
             }
             error = Some(stats);
         }
         if let Some(path) = &args.sheet {
-            let (sheet, cells) = bumpbake::contact_sheet(
+            let (sheet, cells) = bumpbake::preview::contact_sheet(
                 &textures,
                 &scene,
                 &args.sheet_methods,
@@ -410,7 +411,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )?;
             files.push((
                 path.clone(),
-                io::encode_image(&bumpbake::rgb8_image(sheet), path)?,
+                io::encode_image(&bumpbake::preview::rgb8_image(sheet), path)?,
             ));
             capped += cells.iter().map(|c| c.exact_capped_rays).sum::<u64>();
             let cells: Vec<_> = cells
@@ -437,7 +438,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "bumpbake: warning: {capped} exact-walk ray(s) stopped at the cap of {} texel cells and \
              fell back to the bottom of the height range, so the exact picture and the error \
              reference are not exact there; lower --view-angle or --scale, or use a smaller map",
-            bumpbake::MAX_CELLS
+            bumpbake::parallax::MAX_CELLS
         );
     }
 
