@@ -226,13 +226,13 @@ fn end_to_end(heights: &HeightMap) {
     });
     let encode_only = median_time(5, || io::write_image(&normals, &output).unwrap());
     let banded_only = median_time(5, || {
-        bumpbake::write_normal_png_rgb8(heights, &options, &output).unwrap()
+        bumpbake::write_normal_png_rgb8(heights, &options, &output, &Default::default()).unwrap()
     });
     // The whole run as the CLI does it: streamed PNG heights, the kernel overlapped with PNG
     // compression band by band.
     let whole = median_time(5, || {
         let (h, _) = io::read_height(&input, HeightChannel::Luma, &limits).unwrap();
-        bumpbake::write_normal_png_rgb8(&h, &options, &output).unwrap();
+        bumpbake::write_normal_png_rgb8(&h, &options, &output, &Default::default()).unwrap();
     });
     // The CLI process itself, for its wall time and peak memory.
     let bin = env!("CARGO_BIN_EXE_bumpbake");
@@ -305,6 +305,29 @@ fn end_to_end(heights: &HeightMap) {
         ms(cli_median),
         format!("{:.2}", cli_median.as_secs_f64() / io_only.as_secs_f64()),
     ]);
+    table.print();
+
+    // The PNG compression trade for the same normal map.
+    let mut table = Table::new(
+        &format!(
+            "PNG compression of the {n} x {n} 8-bit normal map (encode and write, median of 3)"
+        ),
+        &["--png-compression", "ms", "MiB"],
+    );
+    for (name, level) in [
+        ("fast (default)", io::PngCompression::Fast),
+        ("balanced", io::PngCompression::Balanced),
+        ("high", io::PngCompression::High),
+    ] {
+        let write = io::WriteOptions {
+            png_compression: level,
+        };
+        let t = median_time(3, || {
+            io::write_image_with(&normals, &output, &write).unwrap()
+        });
+        let mib = std::fs::metadata(&output).unwrap().len() as f64 / (1 << 20) as f64;
+        table.row(vec![name.into(), ms(t), format!("{mib:.1}")]);
+    }
     table.print();
 }
 

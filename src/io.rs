@@ -683,6 +683,49 @@ impl OutputFormat {
     }
 }
 
+/// How hard PNG outputs are compressed: the trade between writing time and file size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PngCompression {
+    /// fdeflate's fast mode: several times faster than zlib's default level, larger files.
+    #[default]
+    Fast,
+    /// A balance of speed and size (png's default).
+    Balanced,
+    /// The smallest files, the slowest.
+    High,
+}
+
+impl PngCompression {
+    fn to_png(self) -> png::Compression {
+        match self {
+            PngCompression::Fast => png::Compression::Fast,
+            PngCompression::Balanced => png::Compression::Balanced,
+            PngCompression::High => png::Compression::High,
+        }
+    }
+}
+
+impl std::str::FromStr for PngCompression {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "fast" => Ok(PngCompression::Fast),
+            "balanced" => Ok(PngCompression::Balanced),
+            "high" => Ok(PngCompression::High),
+            _ => Err(format!(
+                "unknown PNG compression '{s}' (fast, balanced or high)"
+            )),
+        }
+    }
+}
+
+/// Options of the writers. `Default` gives the documented defaults.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct WriteOptions {
+    /// PNG compression. Default [`PngCompression::Fast`].
+    pub png_compression: PngCompression,
+}
+
 /// An image to write: `channels` interleaved samples per texel (1, 2, 3 or 4).
 ///
 /// PNG and TIFF have no two-channel colour type for x + y, so a two-channel image is written to
@@ -723,17 +766,31 @@ pub fn ensure_distinct(input: &Path, output: &Path) -> Result<()> {
 
 /// Encodes `image` in the format of `path`'s extension into memory.
 pub fn encode_image(image: &OutputImage, path: &Path) -> Result<Vec<u8>> {
+    encode_image_with(image, path, &WriteOptions::default())
+}
+
+/// [`encode_image`] with writer options.
+pub fn encode_image_with(
+    image: &OutputImage,
+    path: &Path,
+    options: &WriteOptions,
+) -> Result<Vec<u8>> {
     let format = OutputFormat::from_path(path)?;
     let mut bytes = Cursor::new(Vec::new());
-    encode_into(image, format, path, &mut bytes)?;
+    encode_into(image, format, path, options, &mut bytes)?;
     Ok(bytes.into_inner())
 }
 
 /// Writes `image` to `path` atomically: to a temporary file beside it, renamed when complete.
 /// A failed write leaves no file behind.
 pub fn write_image(image: &OutputImage, path: &Path) -> Result<()> {
+    write_image_with(image, path, &WriteOptions::default())
+}
+
+/// [`write_image`] with writer options.
+pub fn write_image_with(image: &OutputImage, path: &Path, options: &WriteOptions) -> Result<()> {
     let format = OutputFormat::from_path(path)?;
-    write_atomically(path, |file| encode_into(image, format, path, file))
+    write_atomically(path, |file| encode_into(image, format, path, options, file))
 }
 
 /// Temporary files are created private (0600); an output gets the permissions of the file it
@@ -867,6 +924,7 @@ fn encode_into<W: Write + std::io::Seek>(
     image: &OutputImage,
     format: OutputFormat,
     path: &Path,
+    options: &WriteOptions,
     out: &mut W,
 ) -> Result<()> {
     let expected = image.width * image.height * image.channels;
@@ -880,7 +938,7 @@ fn encode_into<W: Write + std::io::Seek>(
         )));
     }
     match format {
-        OutputFormat::Png => encode_png(image, path, out),
+        OutputFormat::Png => encode_png(image, path, options.png_compression, out),
         OutputFormat::Tiff => encode_tiff(image, path, out),
         OutputFormat::Exr => encode_exr(image, path, out),
     }
@@ -925,7 +983,12 @@ enum IntegerSamples<'a> {
     U16(std::borrow::Cow<'a, [u16]>),
 }
 
-fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result<()> {
+fn encode_png<W: Write>(
+    image: &OutputImage,
+    path: &Path,
+    compression: PngCompression,
+    out: &mut W,
+) -> Result<()> {
     let encode_err = |e: png::EncodingError| Error::Encode {
         path: path.to_owned(),
         source: image::ImageError::Encoding(image::error::EncodingError::new(
@@ -955,9 +1018,9 @@ fn encode_png<W: Write>(image: &OutputImage, path: &Path, out: &mut W) -> Result
     let mut encoder = png::Encoder::new(out, image.width as u32, image.height as u32);
     encoder.set_color(color);
     encoder.set_depth(depth);
-    // fdeflate-based: several times faster than zlib's default level; files are larger (up to
-    // 80 % on smooth normal maps, see the README's Peers section): speed is chosen over size.
-    encoder.set_compression(png::Compression::Fast);
+    // Fast (the default) is fdeflate-based: several times faster than zlib's default level, with
+    // files up to 80 % larger on smooth normal maps (README, Peers); `High` trades back.
+    encoder.set_compression(compression.to_png());
     let mut writer = encoder.write_header().map_err(encode_err)?;
     writer.write_image_data(&bytes).map_err(encode_err)?;
     writer.finish().map_err(encode_err)?;
@@ -973,6 +1036,7 @@ pub fn write_png_rgb8_bands(
     width: usize,
     height: usize,
     band_rows: usize,
+    compression: PngCompression,
     produce: impl Fn(std::ops::Range<usize>, &mut [u8]) + Sync,
 ) -> Result<()> {
     if OutputFormat::from_path(path)? != OutputFormat::Png {
@@ -994,7 +1058,7 @@ pub fn write_png_rgb8_bands(
         let mut encoder = png::Encoder::new(file, width as u32, height as u32);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
-        encoder.set_compression(png::Compression::Fast);
+        encoder.set_compression(compression.to_png());
         let mut writer = encoder.write_header().map_err(encode_err)?;
         let mut stream = writer.stream_writer().map_err(encode_err)?;
         let mut current = vec![0u8; band_rows * width * 3];

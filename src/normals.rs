@@ -269,6 +269,7 @@ pub fn write_normal_png_rgb8(
     heights: &HeightMap,
     options: &NormalOptions,
     path: &std::path::Path,
+    write: &crate::io::WriteOptions,
 ) -> Result<()> {
     options.validate()?;
     check_finite_heights(heights)?;
@@ -281,11 +282,12 @@ pub fn write_normal_png_rgb8(
             channels: 3,
             samples: crate::io::Samples::U8(grid.into_vec().into_flattened()),
         };
-        return crate::io::write_image(&image, path);
+        return crate::io::write_image_with(&image, path, write);
     }
     // Bands of about 1 MiB of output keep both stages busy without holding the whole map.
     let band_rows = ((1 << 20) / (3 * width)).clamp(1, height);
-    crate::io::write_png_rgb8_bands(path, width, height, band_rows, |rows, out| {
+    let compression = write.png_compression;
+    crate::io::write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
         let (texels, _) = out.as_chunks_mut::<3>();
         unit_density_rows(heights, options, &PlanarRgb8, rows.start, texels);
     })

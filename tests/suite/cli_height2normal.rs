@@ -643,3 +643,52 @@ fn streamed_png_heights_equal_the_whole_image_decode() {
     let err = io::read_height(&cut, HeightChannel::Luma, &Limits::default()).unwrap_err();
     assert!(err.to_string().contains("cut.png"), "{err}");
 }
+
+#[test]
+fn png_compression_trades_size_for_time_with_the_same_pixels() {
+    let dir = temp_dir();
+    let input = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/sine-16bit.png");
+    let mut sizes = Vec::new();
+    let mut pixels = Vec::new();
+    for level in ["fast", "balanced", "high"] {
+        for bits in ["8", "16"] {
+            let out = dir.path().join(format!("n-{level}-{bits}.png"));
+            run_ok(&[
+                "height2normal",
+                input,
+                "-o",
+                s(&out),
+                "--strength",
+                "8",
+                "--bits",
+                bits,
+                "--png-compression",
+                level,
+            ]);
+            if bits == "8" {
+                sizes.push(fs::metadata(&out).unwrap().len());
+                pixels.push(rgb8(&out));
+            }
+        }
+    }
+    assert!(
+        pixels.iter().all(|p| *p == pixels[0]),
+        "compression changed pixels"
+    );
+    // Deflate at a higher level never does worse than fdeflate's fast mode on a smooth map.
+    assert!(
+        sizes[2] <= sizes[0],
+        "high {} vs fast {} bytes",
+        sizes[2],
+        sizes[0]
+    );
+    let bad = run(&[
+        "height2normal",
+        input,
+        "-o",
+        s(&dir.path().join("x.png")),
+        "--png-compression",
+        "max",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+}

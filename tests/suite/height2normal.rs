@@ -732,7 +732,9 @@ fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| bumpbake::write_normal_png_rgb8(&map, &options, &path))
+                .install(|| {
+                    bumpbake::write_normal_png_rgb8(&map, &options, &path, &Default::default())
+                })
                 .unwrap();
             let Samples::U8(pixels) = read_image(&path, &Limits::default()).unwrap().samples else {
                 panic!("8-bit PNG expected")

@@ -173,7 +173,7 @@ pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
     let out_of_range = reader.scan.out_of_range.count;
     drop(reader);
     drop(image);
-    io::write_image(&out, &args.output)?;
+    io::write_image_with(&out, &args.output, &args.run.write_options())?;
     if args.run.json {
         let mut f = base_fields("encode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
@@ -242,7 +242,7 @@ pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     drop(reader);
     let input_bits = image.samples.bits();
     drop(image);
-    io::write_image(&out, &args.output)?;
+    io::write_image_with(&out, &args.output, &args.run.write_options())?;
     if args.run.json {
         let mut f = base_fields("decode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
@@ -339,7 +339,7 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
     drop(reader);
     let input_bits = image.samples.bits();
     drop(image);
-    io::write_image(&out, &args.output)?;
+    io::write_image_with(&out, &args.output, &args.run.write_options())?;
     if args.run.json {
         let mut f = base_fields("convert", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));

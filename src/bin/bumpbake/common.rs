@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use bumpbake::io::{Limits, OutputFormat};
+use bumpbake::io::{Limits, OutputFormat, PngCompression, WriteOptions};
 use bumpbake::{Bits, Channels, Storage};
 use clap::{Args, ValueEnum};
 
@@ -19,9 +19,24 @@ pub struct RunArgs {
     /// Print a one-line JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
+    /// PNG compression of outputs: fast (default; quickest, largest), balanced, or high
+    /// (smallest, slowest). See the README's Performance section for the measured trade.
+    #[arg(long, default_value = "fast", value_parser = parse_png_compression)]
+    pub png_compression: PngCompression,
+}
+
+fn parse_png_compression(s: &str) -> Result<PngCompression, String> {
+    s.parse()
 }
 
 impl RunArgs {
+    /// The writer options.
+    pub fn write_options(&self) -> WriteOptions {
+        WriteOptions {
+            png_compression: self.png_compression,
+        }
+    }
+
     /// The decode limits.
     pub fn limits(&self) -> Limits {
         Limits {

@@ -112,6 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     &heights,
                     &options,
                     &args.output,
+                    &args.run.write_options(),
                 )?)
             })?;
             (8, 3)
@@ -125,7 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Ok(bumpbake::encode_normal_image(&source, storage, channels)?)
             })?;
             drop(heights);
-            io::write_image(&image, &args.output)?;
+            io::write_image_with(&image, &args.output, &args.run.write_options())?;
             (image.samples.bits(), image.channels)
         }
     };

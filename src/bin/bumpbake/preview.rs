@@ -384,7 +384,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             capped += c;
             files.push((
                 path.clone(),
-                io::encode_image(&bumpbake::preview::rgb8_image(picture), path)?,
+                io::encode_image_with(
+                    &bumpbake::preview::rgb8_image(picture),
+                    path,
+                    &args.run.write_options(),
+                )?,
             ));
         }
         let mut error = None;
@@ -396,7 +400,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let map = bumpbake::preview::heat_map(&errors);
                 files.push((
                     path.clone(),
-                    io::encode_image(&bumpbake::preview::rgb8_image(map), path)?,
+                    io::encode_image_with(
+                        &bumpbake::preview::rgb8_image(map),
+                        path,
+                        &args.run.write_options(),
+                    )?,
                 ));
             }
             error = Some(stats);
@@ -411,7 +419,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )?;
             files.push((
                 path.clone(),
-                io::encode_image(&bumpbake::preview::rgb8_image(sheet), path)?,
+                io::encode_image_with(
+                    &bumpbake::preview::rgb8_image(sheet),
+                    path,
+                    &args.run.write_options(),
+                )?,
             ));
             capped += cells.iter().map(|c| c.exact_capped_rays).sum::<u64>();
             let cells: Vec<_> = cells

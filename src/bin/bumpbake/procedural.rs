@@ -289,9 +289,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         Ok((image, heights))
     })?;
-    io::write_image(&image, &common.output)?;
+    io::write_image_with(&image, &common.output, &common.run.write_options())?;
     if let (Some(h), Some(path)) = (&heights, &common.height_out) {
-        io::write_image(h, path)?;
+        io::write_image_with(h, path, &common.run.write_options())?;
     }
 
     if common.run.json {
