@@ -44,6 +44,20 @@ fn scene(n: usize, method: Method) -> Scene {
     }
 }
 
+/// The texture set the preview builds from a height map alone: normals from height2normal's
+/// kernel at strength scale x width (the preview's default), a checker as colour.
+fn textures(map: &HeightMap) -> Textures {
+    let options = NormalOptions {
+        strength: 0.05 * map.width() as f32,
+        ..NormalOptions::default()
+    };
+    Textures {
+        height: HeightField::new(map, false),
+        normal: bumpbake::preview::normals_from_height(map, &options).expect("normals"),
+        color: bumpbake::preview::checker_texture(),
+    }
+}
+
 pub fn run() {
     let n = size();
     let map = heights(n);
@@ -52,15 +66,7 @@ pub fn run() {
 
     // End to end: normals from the height, the render, sRGB, PNG encode and atomic write.
     let end_to_end = median_time(3, || {
-        let options = NormalOptions {
-            strength: 0.05 * n as f32,
-            ..NormalOptions::default()
-        };
-        let textures = Textures {
-            height: HeightField::new(&map, false),
-            normal: bumpbake::preview::normals_from_height(&map, &options).expect("normals"),
-            color: bumpbake::preview::checker_texture(),
-        };
+        let textures = textures(&map);
         let picture = to_srgb8(&render(&textures, &scene(n, Method::Pom)).expect("render"));
         io::write_image(&rgb8_image(picture), &tmp).expect("write");
     });
@@ -76,15 +82,7 @@ pub fn run() {
     ]);
     table.print();
 
-    let options = NormalOptions {
-        strength: 0.05 * n as f32,
-        ..NormalOptions::default()
-    };
-    let textures = Textures {
-        height: HeightField::new(&map, false),
-        normal: bumpbake::preview::normals_from_height(&map, &options).expect("normals"),
-        color: bumpbake::preview::checker_texture(),
-    };
+    let textures = textures(&map);
     let mut table = Table::new(
         &format!(
             "render time and texture-coordinate error vs exact, {n} x {n}, 60 degrees, 32 samples"

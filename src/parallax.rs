@@ -290,15 +290,7 @@ impl HeightField {
     pub fn sample_texel(&self, x: f32, y: f32) -> f32 {
         let (i, tx) = wrap_axis(x, self.width);
         let (j, ty) = wrap_axis(y, self.height);
-        let p = j * self.stride + i;
-        // Two two-texel slices: two bounds checks instead of four.
-        let (lo, hi) = (
-            &self.data[p..p + 2],
-            &self.data[p + self.stride..p + self.stride + 2],
-        );
-        let top = lo[0] + tx * (lo[1] - lo[0]);
-        let bottom = hi[0] + tx * (hi[1] - hi[0]);
-        top + ty * (bottom - top)
+        self.bilerp(i, j, tx, ty)
     }
 
     /// [`HeightField::sample_texel`] for `x` in (-W, 2W) and `y` in (-H, 2H): one period of
@@ -307,7 +299,14 @@ impl HeightField {
     fn sample_near(&self, x: f32, y: f32) -> f32 {
         let (i, tx) = near_axis(x, self.width);
         let (j, ty) = near_axis(y, self.height);
+        self.bilerp(i, j, tx, ty)
+    }
+
+    /// Bilinear blend of the cell whose lower corner is texel (i, j), at fractions (tx, ty).
+    #[inline(always)]
+    fn bilerp(&self, i: usize, j: usize, tx: f32, ty: f32) -> f32 {
         let p = j * self.stride + i;
+        // Two two-texel slices: two bounds checks instead of four.
         let (lo, hi) = (
             &self.data[p..p + 2],
             &self.data[p + self.stride..p + self.stride + 2],

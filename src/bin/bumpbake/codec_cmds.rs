@@ -90,11 +90,51 @@ fn report_replaced(input: &Path, reader: &MapReader<'_>) -> u64 {
     d.count
 }
 
-fn bits_of(arg: BitsArg) -> Bits {
-    match arg {
-        BitsArg::Eight => Bits::Eight,
-        BitsArg::Sixteen => Bits::Sixteen,
-    }
+/// What a transcode produced, for the JSON summary.
+struct Transcoded {
+    width: usize,
+    height: usize,
+    bits: u32,
+    channels: usize,
+    /// Texels without a direction replaced with +Z (`--on-degenerate flat`).
+    degenerate_replaced: u64,
+    /// Float texels outside [-1, 1] stored as directions (`--renormalize`).
+    out_of_range: u64,
+}
+
+/// The step `encode`, `decode` and `convert` share: read the map's vectors with `options`
+/// (refusing degenerate and out-of-range texels unless told otherwise), store them as
+/// `storage`/`channels` with `quantize`, write atomically.
+#[allow(clippy::too_many_arguments)] // the three commands' differences, spelled out
+fn transcode(
+    image: RawImage,
+    input: &Path,
+    options: MapOptions,
+    storage: Storage,
+    channels: Channels,
+    quantize: Quantize,
+    output: &Path,
+    run: &RunArgs,
+) -> anyhow::Result<Transcoded> {
+    let reader = MapReader::new(&image, input, options)?;
+    let out = run.install(|| {
+        Ok(bumpbake::encode_normal_image_with(
+            &reader, storage, channels, quantize,
+        )?)
+    })?;
+    let degenerate_replaced = report_replaced(input, &reader);
+    let out_of_range = reader.scan.out_of_range.count;
+    drop(reader);
+    drop(image);
+    io::write_image_with(&out, output, &run.write_options())?;
+    Ok(Transcoded {
+        width: out.width,
+        height: out.height,
+        bits: out.samples.bits(),
+        channels: out.channels,
+        degenerate_replaced,
+        out_of_range,
+    })
 }
 
 fn is_float(image: &RawImage) -> bool {
@@ -163,27 +203,26 @@ pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
         on_degenerate: args.repair.on_degenerate.into(),
         ..MapOptions::default()
     };
-    let reader = MapReader::new(&image, &args.input, options)?;
-    let out = args.run.install(|| {
-        Ok(bumpbake::encode_normal_image_with(
-            &reader, storage, channels, quantize,
-        )?)
-    })?;
-    let replaced = report_replaced(&args.input, &reader);
-    let out_of_range = reader.scan.out_of_range.count;
-    drop(reader);
-    drop(image);
-    io::write_image_with(&out, &args.output, &args.run.write_options())?;
+    let out = transcode(
+        image,
+        &args.input,
+        options,
+        storage,
+        channels,
+        quantize,
+        &args.output,
+        &args.run,
+    )?;
     if args.run.json {
         let mut f = base_fields("encode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
         f.insert("height".into(), json!(out.height));
-        f.insert("bits".into(), json!(out.samples.bits()));
+        f.insert("bits".into(), json!(out.bits));
         f.insert("channels".into(), json!(out.channels));
         f.insert("convention".into(), json!(args.convention.name()));
         f.insert("quantize".into(), json!(quantize.name()));
-        f.insert("degenerate_replaced".into(), json!(replaced));
-        f.insert("out_of_range_renormalized".into(), json!(out_of_range));
+        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
+        f.insert("out_of_range_renormalized".into(), json!(out.out_of_range));
         summary.print(f);
     }
     Ok(())
@@ -230,19 +269,17 @@ pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         on_degenerate: args.repair.on_degenerate.into(),
         ..MapOptions::default()
     };
-    let reader = MapReader::new(&image, &args.input, options)?;
-    let out = args.run.install(|| {
-        Ok(bumpbake::encode_normal_image(
-            &reader,
-            Storage::Float,
-            Channels::Rgb,
-        )?)
-    })?;
-    let replaced = report_replaced(&args.input, &reader);
-    drop(reader);
     let input_bits = image.samples.bits();
-    drop(image);
-    io::write_image_with(&out, &args.output, &args.run.write_options())?;
+    let out = transcode(
+        image,
+        &args.input,
+        options,
+        Storage::Float,
+        Channels::Rgb,
+        Quantize::Round,
+        &args.output,
+        &args.run,
+    )?;
     if args.run.json {
         let mut f = base_fields("decode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
@@ -250,7 +287,7 @@ pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         f.insert("input_bits".into(), json!(input_bits));
         f.insert("convention".into(), json!(args.convention.name()));
         f.insert("reconstruct_z".into(), json!(args.reconstruct_z));
-        f.insert("degenerate_replaced".into(), json!(replaced));
+        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
         summary.print(f);
     }
     Ok(())
@@ -305,13 +342,12 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
     let image = io::read_image(&args.input, &args.run.limits())?;
     let xy = bumpbake::codec::reads_xy(&image, args.reconstruct_z);
     let bits = match (args.bits, &image.samples) {
-        (Some(b), _) => bits_of(b),
+        (Some(b), _) => b.into(),
         (None, Samples::U16(_)) => Bits::Sixteen,
         (None, _) => Bits::Eight,
     };
     let channels = match args.channels {
-        Some(ChannelsArg::Rg) => Channels::Rg,
-        Some(ChannelsArg::Rgb) => Channels::Rgb,
+        Some(arg) => arg.into(),
         None if xy => Channels::Rg,
         None => Channels::Rgb,
     };
@@ -326,33 +362,30 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
         accept_out_of_range: args.repair.renormalize,
         on_degenerate: args.repair.on_degenerate.into(),
     };
-    let reader = MapReader::new(&image, &args.input, options)?;
-    let out = args.run.install(|| {
-        Ok(bumpbake::encode_normal_image_with(
-            &reader,
-            Storage::Unorm(bits),
-            channels,
-            quantize,
-        )?)
-    })?;
-    let replaced = report_replaced(&args.input, &reader);
-    drop(reader);
     let input_bits = image.samples.bits();
-    drop(image);
-    io::write_image_with(&out, &args.output, &args.run.write_options())?;
+    let out = transcode(
+        image,
+        &args.input,
+        options,
+        Storage::Unorm(bits),
+        channels,
+        quantize,
+        &args.output,
+        &args.run,
+    )?;
     if args.run.json {
         let mut f = base_fields("convert", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
         f.insert("height".into(), json!(out.height));
         f.insert("input_bits".into(), json!(input_bits));
-        f.insert("bits".into(), json!(out.samples.bits()));
+        f.insert("bits".into(), json!(out.bits));
         f.insert("channels".into(), json!(out.channels));
         f.insert("from".into(), json!(args.from.name()));
         f.insert("to".into(), json!(to.name()));
         f.insert("invert_x".into(), json!(args.invert_x));
         f.insert("renormalize".into(), json!(options.normalize));
         f.insert("quantize".into(), json!(quantize.name()));
-        f.insert("degenerate_replaced".into(), json!(replaced));
+        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
         summary.print(f);
     }
     Ok(())

@@ -75,6 +75,24 @@ pub enum ChannelsArg {
     Rg,
 }
 
+impl From<BitsArg> for Bits {
+    fn from(arg: BitsArg) -> Bits {
+        match arg {
+            BitsArg::Eight => Bits::Eight,
+            BitsArg::Sixteen => Bits::Sixteen,
+        }
+    }
+}
+
+impl From<ChannelsArg> for Channels {
+    fn from(arg: ChannelsArg) -> Channels {
+        match arg {
+            ChannelsArg::Rgb => Channels::Rgb,
+            ChannelsArg::Rg => Channels::Rg,
+        }
+    }
+}
+
 /// Layout of a normal-map output file.
 #[derive(Args, Debug, Clone)]
 pub struct NormalOutputArgs {
@@ -92,15 +110,9 @@ impl NormalOutputArgs {
     pub fn layout(&self, path: &Path) -> bumpbake::Result<(Storage, Channels)> {
         let storage = match OutputFormat::from_path(path)? {
             OutputFormat::Exr => Storage::Float,
-            OutputFormat::Png | OutputFormat::Tiff => Storage::Unorm(match self.bits {
-                BitsArg::Eight => Bits::Eight,
-                BitsArg::Sixteen => Bits::Sixteen,
-            }),
+            OutputFormat::Png | OutputFormat::Tiff => Storage::Unorm(self.bits.into()),
         };
-        let channels = match self.channels {
-            ChannelsArg::Rgb => Channels::Rgb,
-            ChannelsArg::Rg => Channels::Rg,
-        };
+        let channels = self.channels.into();
         Ok((storage, channels))
     }
 }
