@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use bumpbake::codec::unorm_to_vector;
-use bumpbake::io::{Format, OutputImage, RawImage, Samples};
+use bumpbake::image::{Format, OutputImage, RawImage, Samples};
 use bumpbake::{
     encode_normal_image, encode_normal_image_with, Bits, Channels, Grid, MapOptions, MapReader,
     Quantize, Storage, Vec3,
@@ -104,14 +104,15 @@ pub fn run() {
             let image = encode();
             let slowdown = t_enc.as_secs_f64() / *round_time.get_or_insert(t_enc.as_secs_f64());
             let (mean, max) = angles(&normals, &image, bits);
-            let raw = RawImage {
-                width: image.width,
-                height: image.height,
-                channels: 3,
-                samples: image.samples,
-                format: Format::Png,
-                tags: Default::default(),
-            };
+            let raw = RawImage::new(
+                image.width,
+                image.height,
+                3,
+                image.samples,
+                Format::Png,
+                Default::default(),
+            )
+            .expect("a consistent image");
             let options = MapOptions {
                 normalize: true,
                 ..MapOptions::default()

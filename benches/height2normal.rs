@@ -7,7 +7,8 @@ use std::process::Command;
 use std::time::Instant;
 
 use bumpbake::codec::encode_rgb8;
-use bumpbake::io::{self, HeightChannel, Limits, OutputImage, Samples};
+use bumpbake::image::{OutputImage, Samples};
+use bumpbake::io::{self, HeightChannel, Limits};
 use bumpbake::{
     encode_normal_image, height_to_normals, Channels, EdgeMode, Filter, Grid, HeightMap,
     HeightToNormals, NormalOptions, Storage, Vec3,

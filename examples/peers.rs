@@ -16,7 +16,8 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use bumpbake::io::{self, Limits, OutputImage, RawImage, Samples};
+use bumpbake::image::{OutputImage, RawImage, Samples};
+use bumpbake::io::{self, Limits};
 
 fn read(path: &str) -> Result<RawImage, String> {
     io::read_image(Path::new(path), &Limits::default()).map_err(|e| e.to_string())
@@ -24,14 +25,14 @@ fn read(path: &str) -> Result<RawImage, String> {
 
 fn to8(input: &str, output: &str) -> Result<(), String> {
     let image = read(input)?;
-    if image.channels != 1 {
+    if image.channels() != 1 {
         return Err(format!(
             "{input}: {} channels, expected a grey map",
-            image.channels
+            image.channels()
         ));
     }
-    let samples = match image.samples {
-        Samples::U8(v) => v,
+    let samples = match image.samples() {
+        Samples::U8(v) => v.clone(),
         // 65535 / 255 = 257, so q / 257 is the code's exact position on the 8-bit scale.
         Samples::U16(v) => v
             .iter()
@@ -43,8 +44,8 @@ fn to8(input: &str, output: &str) -> Result<(), String> {
             .collect(),
     };
     let out = OutputImage {
-        width: image.width,
-        height: image.height,
+        width: image.width(),
+        height: image.height(),
         channels: 1,
         samples: Samples::U8(samples),
     };
@@ -57,18 +58,21 @@ fn to8(input: &str, output: &str) -> Result<(), String> {
 /// the quantiser.
 fn rgb8(path: &str) -> Result<(usize, usize, Vec<u8>), String> {
     let image = read(path)?;
-    let v = match image.samples {
-        Samples::U8(v) => v,
+    let v = match image.samples() {
+        Samples::U8(v) => v.clone(),
         Samples::U16(_) => return Err(format!("{path}: 16-bit, expected 8-bit or float")),
         Samples::F32(v) => v.iter().map(|&n| ((n * 0.5 + 0.5) * 255.0) as u8).collect(),
     };
-    if image.channels < 3 {
-        return Err(format!("{path}: {} channels, expected RGB", image.channels));
+    if image.channels() < 3 {
+        return Err(format!(
+            "{path}: {} channels, expected RGB",
+            image.channels()
+        ));
     }
     // Keep R, G, B (the peer may write an alpha channel).
-    let c = image.channels;
+    let c = image.channels();
     let rgb = v.chunks_exact(c).flat_map(|p| [p[0], p[1], p[2]]).collect();
-    Ok((image.width, image.height, rgb))
+    Ok((image.width(), image.height(), rgb))
 }
 
 fn compare(a: &str, b: &str) -> Result<(), String> {

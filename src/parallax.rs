@@ -37,7 +37,7 @@
 use glam::{DVec2, Vec2, Vec3};
 
 use crate::error::{Error, Result};
-use crate::grid::HeightMap;
+use crate::image::HeightMap;
 
 /// The smallest `v.z` (and light `l.z`) used: cos(89.99 degrees). Below it, the one-sample
 /// offset `h_sb * v.xy / v.z` would grow without bound (the lecture's "Problem?").

@@ -26,8 +26,8 @@ use rayon::prelude::*;
 
 use crate::codec::Convention;
 use crate::error::{Error, Result};
-use crate::grid::{Grid, HeightMap};
-use crate::normals::normal_from_slopes;
+use crate::heights::normal_from_slopes;
+use crate::image::{Grid, HeightMap};
 
 use std::f64::consts::{PI, TAU};
 

@@ -4,7 +4,8 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use bumpbake::io::{self, HeightChannel, Limits, Samples};
+use bumpbake::image::Samples;
+use bumpbake::io::{self, HeightChannel, Limits};
 use image::{ImageBuffer, Luma, LumaA, Rgb, Rgba};
 
 use crate::util::{files_in, run, run_ok, s, temp_dir};
@@ -93,7 +94,7 @@ fn write_exr(path: &Path, channels: usize) {
             vec![h; channels]
         })
         .collect();
-    let image = io::OutputImage {
+    let image = bumpbake::image::OutputImage {
         width: W as usize,
         height: H as usize,
         channels,
@@ -102,13 +103,13 @@ fn write_exr(path: &Path, channels: usize) {
     io::write_image(&image, path).unwrap();
 }
 
-fn decode(path: &Path) -> io::RawImage {
+fn decode(path: &Path) -> bumpbake::image::RawImage {
     io::read_image(path, &Limits::default()).unwrap()
 }
 
 fn rgb8(path: &Path) -> Vec<u8> {
-    match decode(path).samples {
-        Samples::U8(v) => v,
+    match decode(path).samples() {
+        Samples::U8(v) => v.to_vec(),
         other => panic!("expected 8-bit samples, got {} bits", other.bits()),
     }
 }
@@ -184,7 +185,7 @@ fn sixteen_bit_heights_are_not_squeezed_through_8_bits() {
         "1000",
     ]);
     let img = decode(&out);
-    let Samples::F32(v) = img.samples else {
+    let Samples::F32(v) = img.samples() else {
         panic!("float output expected")
     };
     // Slope per texel: 1000 * 8 / 65535; every interior texel shows it (8-bit input would not).
@@ -221,11 +222,11 @@ fn every_output_format_and_layout() {
     let exr = go(&out("d.exr"), &[]);
     let rg8 = go(&out("e.png"), &["--channels", "rg"]);
     let rgexr = go(&out("f.exr"), &["--channels", "rg"]);
-    assert_eq!((png8.channels, png8.samples.bits()), (3, 8));
-    assert_eq!((png16.channels, png16.samples.bits()), (3, 16));
-    assert_eq!(png16.samples, tif16.samples);
-    assert_eq!((exr.channels, exr.samples.bits()), (3, 32));
-    assert_eq!(rgexr.channels, 2);
+    assert_eq!((png8.channels(), png8.samples().bits()), (3, 8));
+    assert_eq!((png16.channels(), png16.samples().bits()), (3, 16));
+    assert_eq!(png16.samples(), tif16.samples());
+    assert_eq!((exr.channels(), exr.samples().bits()), (3, 32));
+    assert_eq!(rgexr.channels(), 2);
     let n = (W * H) as usize;
     for i in 0..n {
         // Every storage holds the same unit normal, within its quantisation.
@@ -633,7 +634,7 @@ fn streamed_png_heights_equal_the_whole_image_decode() {
             let (streamed, info) = io::read_height(path, channel, &Limits::default()).unwrap();
             let whole = io::height_from_image(&decode(path), channel).unwrap();
             assert_eq!(streamed, whole, "{name} {channel:?}");
-            assert_eq!(info.bits, decode(path).samples.bits(), "{name}");
+            assert_eq!(info.bits, decode(path).samples().bits(), "{name}");
         }
     }
     // A truncated PNG fails on the streamed path too, naming the file.

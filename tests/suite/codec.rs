@@ -7,7 +7,8 @@ use bumpbake::codec::{
     best_fit_codes, code_to_component, component_to_code, direction, encode_rg8, encode_rgb16,
     encode_rgb16_best_fit, encode_rgb8, encode_rgb8_best_fit, reconstruct_z, unorm_to_vector,
 };
-use bumpbake::io::{self, Format, Limits, OutputImage, RawImage, Samples};
+use bumpbake::image::{Format, OutputImage, RawImage, Samples};
+use bumpbake::io::{self, Limits};
 use bumpbake::{
     check_map, Bits, Channels, Check, CheckOptions, Convention, MapOptions, MapReader, Storage,
     Vec3,
@@ -243,14 +244,15 @@ fn two_channel_error_is_bounded_above_z_one_half() {
 // Conventions through the map reader
 
 fn raw(width: usize, height: usize, channels: usize, samples: Samples) -> RawImage {
-    RawImage {
+    RawImage::new(
         width,
         height,
         channels,
         samples,
-        format: Format::Png,
-        tags: Default::default(),
-    }
+        Format::Png,
+        Default::default(),
+    )
+    .expect("REASON")
 }
 
 fn all_8bit_colours() -> RawImage {
@@ -274,7 +276,7 @@ fn opengl_directx_opengl_is_the_identity_on_every_8bit_code() {
         ..MapOptions::default()
     };
     let dx = transcode(&image, to_dx, Bits::Eight, Channels::Rgb);
-    let (Samples::U8(orig), Samples::U8(flipped)) = (&image.samples, &dx.samples) else {
+    let (Samples::U8(orig), Samples::U8(flipped)) = (&image.samples(), &dx.samples) else {
         panic!("8-bit samples expected");
     };
     // Green negated in [-1, 1] is 255 - g in codes; red and blue untouched.
@@ -289,7 +291,7 @@ fn opengl_directx_opengl_is_the_identity_on_every_8bit_code() {
         ..MapOptions::default()
     };
     let gl = transcode(&dx_image, back, Bits::Eight, Channels::Rgb);
-    assert!(gl.samples == image.samples);
+    assert!(gl.samples == *image.samples());
 }
 
 #[test]
@@ -317,11 +319,11 @@ fn convention_round_trip_and_bit_depth_at_16_bits() {
         Bits::Sixteen,
         Channels::Rgb,
     );
-    assert!(gl.samples == image.samples);
+    assert!(gl.samples == *image.samples());
     // 8 -> 16 bits is q * 257 exactly (65535 / 255 = 257); back to 8 bits restores q.
     let image8 = all_8bit_colours();
     let wide = transcode(&image8, MapOptions::default(), Bits::Sixteen, Channels::Rgb);
-    let (Samples::U8(q8), Samples::U16(q16)) = (&image8.samples, &wide.samples) else {
+    let (Samples::U8(q8), Samples::U16(q16)) = (&image8.samples(), &wide.samples) else {
         panic!()
     };
     assert!(q8
@@ -334,7 +336,7 @@ fn convention_round_trip_and_bit_depth_at_16_bits() {
         Bits::Eight,
         Channels::Rgb,
     );
-    assert!(narrow.samples == image8.samples);
+    assert!(narrow.samples == *image8.samples());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -503,15 +505,15 @@ fn check_finds_truncated_flat_colour_and_black_below_surface() {
 
 fn read_u8(path: &Path) -> (usize, Vec<u8>) {
     let image = io::read_image(path, &Limits::default()).unwrap();
-    match image.samples {
-        Samples::U8(v) => (image.channels, v),
+    match image.samples() {
+        Samples::U8(v) => (image.channels(), v.to_vec()),
         other => panic!("8-bit expected, got {} bits", other.bits()),
     }
 }
 
 fn read_f32(path: &Path) -> Vec<f32> {
-    match io::read_image(path, &Limits::default()).unwrap().samples {
-        Samples::F32(v) => v,
+    match io::read_image(path, &Limits::default()).unwrap().samples() {
+        Samples::F32(v) => v.to_vec(),
         _ => panic!("float expected"),
     }
 }
@@ -615,7 +617,7 @@ fn cli_encode_round_best_fit_convention_and_errors() {
         "best fit {sum_best} vs round {sum_round}"
     );
     let wide = io::read_image(&p("wide.tif"), &Limits::default()).unwrap();
-    assert_eq!(wide.samples.bits(), 16);
+    assert_eq!(wide.samples().bits(), 16);
 
     // Degenerate texels: exit 1 naming count and first texel, no output; flat replaces them.
     let out = run(&["encode", s(&p("degenerate.exr")), "-o", s(&p("deg.png"))]);
@@ -845,7 +847,7 @@ fn cli_convert_is_exact_without_renormalize_and_repairs_with_it() {
     }
     match io::read_image(&p("w.png"), &Limits::default())
         .unwrap()
-        .samples
+        .samples()
     {
         Samples::U16(w) => assert!(w
             .iter()

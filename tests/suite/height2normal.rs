@@ -709,7 +709,8 @@ fn invalid_options_are_errors_not_panics() {
 
 #[test]
 fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
-    use bumpbake::io::{read_image, Limits, Samples};
+    use bumpbake::image::Samples;
+    use bumpbake::io::{read_image, Limits};
     let dir = crate::util::temp_dir();
     // Band height is about 1 MiB of output: 3000 px wide gives 116-row bands, so 401 rows end in
     // a short band; also a single row, a single texel and a density other than 1.
@@ -736,7 +737,8 @@ fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
                     bumpbake::write_normal_png_rgb8(&map, &options, &path, &Default::default())
                 })
                 .unwrap();
-            let Samples::U8(pixels) = read_image(&path, &Limits::default()).unwrap().samples else {
+            let Samples::U8(pixels) = read_image(&path, &Limits::default()).unwrap().into_samples()
+            else {
                 panic!("8-bit PNG expected")
             };
             assert!(

@@ -2,7 +2,7 @@
 //! methods against their formulas, convergence of the marches, shading and TBN, sign conventions,
 //! grazing extremes, CLI.
 
-use bumpbake::io::{ColorTags, Format, RawImage, Samples};
+use bumpbake::image::{ColorTags, Format, RawImage, Samples};
 use bumpbake::parallax::{exact_walk, texel_distance, MAX_CELLS, MIN_VZ};
 use bumpbake::preview::{
     direction_from_angles, texcoord_errors, texcoord_errors_counted, Light, Shape, Texture,
@@ -469,14 +469,15 @@ fn bump_normal_image(convention: Convention) -> RawImage {
         ..NormalOptions::default()
     };
     let codes = height_to_normals(&heights, &options, codec::encode_rgb8).unwrap();
-    RawImage {
-        width: 64,
-        height: 64,
-        channels: 3,
-        samples: Samples::U8(codes.into_vec().into_flattened()),
-        format: Format::Png,
-        tags: ColorTags::default(),
-    }
+    RawImage::new(
+        64,
+        64,
+        3,
+        Samples::U8(codes.into_vec().into_flattened()),
+        Format::Png,
+        ColorTags::default(),
+    )
+    .expect("REASON")
 }
 
 #[test]
@@ -699,7 +700,7 @@ fn write_height_png(path: &std::path::Path, n: usize) {
             * (std::f64::consts::TAU * 2.0 * u).sin()
             * (std::f64::consts::TAU * 2.0 * v).sin()
     });
-    let image = bumpbake::io::OutputImage {
+    let image = bumpbake::image::OutputImage {
         width: n,
         height: n,
         channels: 1,
@@ -757,15 +758,15 @@ fn cli_renders_sheet_error_map_and_json() {
     let limits = bumpbake::io::Limits::default();
     let picture = bumpbake::io::read_image(&out, &limits).unwrap();
     assert_eq!(
-        (picture.width, picture.height, picture.channels),
+        (picture.width(), picture.height(), picture.channels()),
         (40, 30, 3)
     );
     let sheet = bumpbake::io::read_image(&sheet, &limits).unwrap();
     // 7 columns and 4 rows of 32-pixel cells with 4-pixel gaps, plus the label margins.
-    assert!(sheet.width > 7 * 36 && sheet.height > 4 * 36);
+    assert!(sheet.width() > 7 * 36 && sheet.height() > 4 * 36);
     let heat = bumpbake::io::read_image(&err, &limits).unwrap();
-    assert_eq!(heat.width, 40);
-    assert!(heat.height > 30, "the legend strip sits below the map");
+    assert_eq!(heat.width(), 40);
+    assert!(heat.height() > 30, "the legend strip sits below the map");
 }
 
 #[test]
@@ -802,7 +803,7 @@ fn write_raised_png(path: &std::path::Path) {
                 * (std::f64::consts::TAU * 2.0 * u).sin()
                 * (std::f64::consts::TAU * 2.0 * v).sin()
     });
-    let image = bumpbake::io::OutputImage {
+    let image = bumpbake::image::OutputImage {
         width: n,
         height: n,
         channels: 1,
@@ -867,7 +868,7 @@ fn cli_reports_capped_exact_rays() {
     // at most 85 degrees from the normal (camera at 80, field of view 10) none does.
     let dir = temp_dir();
     let height = dir.path().join("wall.png");
-    let image = bumpbake::io::OutputImage {
+    let image = bumpbake::image::OutputImage {
         width: 8,
         height: 8,
         channels: 1,

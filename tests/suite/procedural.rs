@@ -2,7 +2,8 @@
 //! height2normal on the height output within derived truncation bounds, tiling, supersampling,
 //! seeds, CLI.
 
-use bumpbake::io::{read_image, Limits, Samples};
+use bumpbake::image::Samples;
+use bumpbake::io::{read_image, Limits};
 use bumpbake::procedural::{
     sample_heights, sample_normals, Bricks, Bumps, Domes, Noise, NormalScale, Sine,
 };
@@ -190,8 +191,8 @@ fn bumps_reproduce_the_lecture_texel_for_texel() {
     run_ok(&["procedural", "bumps", "-o", s(&png)]);
     let float = read_image(&exr, &Limits::default()).unwrap();
     let eight = read_image(&png, &Limits::default()).unwrap();
-    assert_eq!((float.width, float.height), (512, 512));
-    let Samples::U8(codes) = &eight.samples else {
+    assert_eq!((float.width(), float.height()), (512, 512));
+    let Samples::U8(codes) = &eight.samples() else {
         panic!("8-bit PNG expected")
     };
     let (mut inside, mut worst) = (0, 0.0f64);
@@ -615,10 +616,10 @@ fn cli_writes_every_format_and_the_height_map() {
         args.extend_from_slice(extra);
         run_ok(&args);
         let img = read_image(&out, &Limits::default()).unwrap();
-        assert_eq!((img.width, img.height), (40, 30), "{name}");
-        assert_eq!(img.samples.bits(), bits, "{name}");
+        assert_eq!((img.width(), img.height()), (40, 30), "{name}");
+        assert_eq!(img.samples().bits(), bits, "{name}");
         if name.ends_with(".exr") {
-            assert_eq!(img.channels, channels, "{name}");
+            assert_eq!(img.channels(), channels, "{name}");
         }
     }
 
@@ -659,7 +660,10 @@ fn cli_writes_every_format_and_the_height_map() {
     ]);
     let exr = read_image(&p("h.exr"), &Limits::default()).unwrap();
     let png = read_image(&p("h.png"), &Limits::default()).unwrap();
-    assert_eq!((exr.channels, png.channels, png.samples.bits()), (1, 1, 16));
+    assert_eq!(
+        (exr.channels(), png.channels(), png.samples().bits()),
+        (1, 1, 16)
+    );
     for row in 0..32 {
         for col in 0..32 {
             let h = pattern.height((col as f64 + 0.5) / 32.0, 1.0 - (row as f64 + 0.5) / 32.0);
@@ -710,7 +714,7 @@ fn cli_height_out_through_height2normal_reproduces_the_normals() {
         (strength / 2.0 * k.powi(7) / 140.0 * 2f64.sqrt() + rounding_bound(strength)).to_degrees();
     let mut worst = 0.0f64;
     for i in 0..128 * 128 {
-        let v = |img: &bumpbake::io::RawImage| {
+        let v = |img: &bumpbake::image::RawImage| {
             Vec3::new(img.unit(i, 0), img.unit(i, 1), img.unit(i, 2))
         };
         worst = worst.max(angle_deg(v(&a), v(&b)));

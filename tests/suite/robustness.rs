@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use bumpbake::io::{decode_image, read_height, HeightChannel, Limits, OutputImage, Samples};
+use bumpbake::image::{OutputImage, Samples};
+use bumpbake::io::{decode_image, read_height, HeightChannel, Limits};
 use proptest::prelude::*;
 
 fn valid_file(ext: &str) -> Vec<u8> {

@@ -6,7 +6,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::bail;
-use bumpbake::io::{self, OutputFormat, RawImage, Samples};
+use bumpbake::image::{RawImage, Samples};
+use bumpbake::io::{self, OutputFormat};
 use bumpbake::{
     Bits, Channels, Check, CheckOptions, Convention, Defects, MapOptions, MapReader, OnDegenerate,
     Quantize, Storage,
@@ -138,7 +139,7 @@ fn transcode(
 }
 
 fn is_float(image: &RawImage) -> bool {
-    matches!(image.samples, Samples::F32(_))
+    matches!(image.samples(), Samples::F32(_))
 }
 
 fn base_fields(command: &str, input: &Path, output: Option<&Path>) -> Map<String, Value> {
@@ -191,7 +192,7 @@ pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
         bail!(
             "{}: holds {}-bit colours, not float normals; use `bumpbake convert` for colour maps",
             args.input.display(),
-            image.samples.bits()
+            image.samples().bits()
         );
     }
     let quantize = Quantize::from(args.quantize);
@@ -269,7 +270,7 @@ pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         on_degenerate: args.repair.on_degenerate.into(),
         ..MapOptions::default()
     };
-    let input_bits = image.samples.bits();
+    let input_bits = image.samples().bits();
     let out = transcode(
         image,
         &args.input,
@@ -341,7 +342,7 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
     io::ensure_distinct(&args.input, &args.output)?;
     let image = io::read_image(&args.input, &args.run.limits())?;
     let xy = bumpbake::codec::reads_xy(&image, args.reconstruct_z);
-    let bits = match (args.bits, &image.samples) {
+    let bits = match (args.bits, &image.samples()) {
         (Some(b), _) => b.into(),
         (None, Samples::U16(_)) => Bits::Sixteen,
         (None, _) => Bits::Eight,
@@ -362,7 +363,7 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
         accept_out_of_range: args.repair.renormalize,
         on_degenerate: args.repair.on_degenerate.into(),
     };
-    let input_bits = image.samples.bits();
+    let input_bits = image.samples().bits();
     let out = transcode(
         image,
         &args.input,

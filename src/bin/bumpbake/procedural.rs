@@ -2,7 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use bumpbake::io::{self, OutputFormat, OutputImage, Samples};
+use bumpbake::image::{OutputImage, Samples};
+use bumpbake::io::{self, OutputFormat};
 use bumpbake::procedural::{self, Bricks, Bumps, Domes, Noise, Sine};
 use bumpbake::{Convention, Pattern, PatternNormals, PatternOptions};
 use clap::{Args as ClapArgs, Subcommand};

@@ -8,10 +8,17 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::codec::{quantize8, Convention};
+mod rows;
+mod stencil;
+
+use crate::codec::{Convention, NormalSource};
 use crate::error::{Error, Result};
-use crate::grid::{Grid, HeightMap};
-use crate::stencil::{gradient_row, EdgeMode, Filter, RowScratch};
+use crate::image::{check_finite_heights, Grid, HeightMap, OutputImage, Samples};
+use crate::io::WriteOptions;
+
+use rows::{bilinear_taps, lerp, PerTexel, PlanarRgb8, RowBuffers, RowEncoder};
+use stencil::{gradient_row, RowScratch};
+pub use stencil::{EdgeMode, Filter, Pair, Stencil};
 
 /// Options of the height-to-normal kernel. `Default` gives the documented defaults.
 #[derive(Clone, Debug, PartialEq)]
@@ -269,18 +276,18 @@ pub fn write_normal_png_rgb8(
     heights: &HeightMap,
     options: &NormalOptions,
     path: &std::path::Path,
-    write: &crate::io::WriteOptions,
+    write: &WriteOptions,
 ) -> Result<()> {
     options.validate()?;
     check_finite_heights(heights)?;
     let (width, height) = (heights.width(), heights.height());
     if options.density != 1.0 {
         let grid = height_to_normals_rgb8(heights, options)?;
-        let image = crate::io::OutputImage {
+        let image = OutputImage {
             width,
             height,
             channels: 3,
-            samples: crate::io::Samples::U8(grid.into_vec().into_flattened()),
+            samples: Samples::U8(grid.into_vec().into_flattened()),
         };
         return crate::io::write_image_with(&image, path, write);
     }
@@ -293,153 +300,6 @@ pub fn write_normal_png_rgb8(
     })
 }
 
-/// Per-worker row buffers of the kernel.
-struct RowBuffers {
-    gx: Vec<f32>,
-    gy: Vec<f32>,
-    scratch: RowScratch,
-    normal: NormalRow,
-}
-
-impl RowBuffers {
-    fn new(width: usize) -> RowBuffers {
-        RowBuffers {
-            gx: vec![0.0; width],
-            gy: vec![0.0; width],
-            scratch: RowScratch::default(),
-            normal: NormalRow {
-                x: vec![0.0; width],
-                y: vec![0.0; width],
-                z: vec![0.0; width],
-                fix: Vec::new(),
-            },
-        }
-    }
-}
-
-/// One row of normals as three planes, so normalisation runs as straight-line vector code.
-struct NormalRow {
-    x: Vec<f32>,
-    y: Vec<f32>,
-    z: Vec<f32>,
-    /// Texels whose z is being redone by the exact path.
-    fix: Vec<(usize, f32)>,
-}
-
-impl NormalRow {
-    /// `normalize(kx gx, ky gy, 1)` for the whole row, exact for every slope.
-    #[inline]
-    fn set_from_slopes(&mut self, kx: f32, ky: f32, gx: &[f32], gy: &[f32]) {
-        // Straight-line code over equal-length planes, so it vectorises.
-        let n = gx.len();
-        let (xs, ys, zs, gy) = (
-            &mut self.x[..n],
-            &mut self.y[..n],
-            &mut self.z[..n],
-            &gy[..n],
-        );
-        for i in 0..n {
-            let (a, b) = (kx * gx[i], ky * gy[i]);
-            let inv = 1.0 / (a * a + b * b + 1.0).sqrt();
-            xs[i] = a * inv;
-            ys[i] = b * inv;
-            zs[i] = inv;
-        }
-        // Where the squared length overflowed f32, z came out 0 (or NaN): redo those exactly.
-        // The count is a cheap vector pass; the scan runs only at extreme strengths.
-        if zs.iter().filter(|&&z| z.is_nan() || z <= 0.0).count() == 0 {
-            return;
-        }
-        for (i, z) in self.z.iter().enumerate() {
-            if z.is_nan() || *z <= 0.0 {
-                let n = normal_from_slopes(kx * gx[i], ky * gy[i]);
-                (self.x[i], self.y[i]) = (n.x, n.y);
-                self.fix.push((i, n.z));
-            }
-        }
-        for (i, z) in self.fix.drain(..) {
-            self.z[i] = z;
-        }
-    }
-}
-
-/// Turns a row of normals (as planes) into output texels.
-trait RowEncoder<T>: Sync {
-    fn encode_row(&self, row: &NormalRow, out: &mut [T]);
-}
-
-/// Any per-texel encoder closure.
-struct PerTexel<E>(E);
-
-impl<T, E: Fn(Vec3) -> T + Sync> RowEncoder<T> for PerTexel<E> {
-    #[inline]
-    fn encode_row(&self, row: &NormalRow, out: &mut [T]) {
-        for (o, ((&x, &y), &z)) in out.iter_mut().zip(row.x.iter().zip(&row.y).zip(&row.z)) {
-            *o = (self.0)(Vec3::new(x, y, z));
-        }
-    }
-}
-
-/// 8-bit RGB by planes: quantise blocks of each plane with [`quantize8`] (vector code), then
-/// interleave.
-struct PlanarRgb8;
-
-impl RowEncoder<[u8; 3]> for PlanarRgb8 {
-    #[inline]
-    fn encode_row(&self, row: &NormalRow, out: &mut [[u8; 3]]) {
-        const BLOCK: usize = 64;
-        let mut q = [[0u8; BLOCK]; 3];
-        for (start, out) in (0..out.len()).step_by(BLOCK).zip(out.chunks_mut(BLOCK)) {
-            let n = out.len();
-            for (plane, src) in q.iter_mut().zip([&row.x, &row.y, &row.z]) {
-                let (plane, src) = (&mut plane[..n], &src[start..start + n]);
-                for i in 0..n {
-                    plane[i] = quantize8(src[i]);
-                }
-            }
-            for (i, o) in out.iter_mut().enumerate() {
-                *o = [q[0][i], q[1][i], q[2][i]];
-            }
-        }
-    }
-}
-
-/// The two texels (repeating) and the weight of the second for linear interpolation at texel
-/// coordinate `p` along an axis of `n` texels.
-#[inline]
-fn bilinear_taps(p: f64, n: usize) -> (usize, usize, f32) {
-    let p = p.rem_euclid(n as f64);
-    let i0 = p.floor();
-    let t = (p - i0) as f32;
-    let i0 = (i0 as usize).min(n - 1);
-    (i0, (i0 + 1) % n, t)
-}
-
-#[inline]
-fn lerp(a: f32, b: f32, t: f32) -> f32 {
-    a + t * (b - a)
-}
-
-/// The largest height magnitude accepted (exclusive).
-pub const MAX_HEIGHT: f32 = 1e30;
-
-/// Fails when a height map holds a value that is not finite, naming the count and the first texel.
-/// Heights of magnitude 1e30 and above are refused too: their differences could overflow f32 to
-/// infinity, and infinity minus infinity has no direction.
-pub fn check_finite_heights(heights: &HeightMap) -> Result<()> {
-    let usable = |h: &f32| h.abs() < MAX_HEIGHT;
-    let bad = heights.data().iter().filter(|h| !usable(h)).count();
-    if bad == 0 {
-        return Ok(());
-    }
-    let first = heights.data().iter().position(|h| !usable(h)).unwrap_or(0);
-    Err(Error::InvalidOption(format!(
-        "{bad} height value(s) are not finite or not below 1e30 in magnitude, the first at (x {}, y {})",
-        first % heights.width(),
-        first / heights.width()
-    )))
-}
-
 /// A height map with its kernel options, as a [`NormalSource`](crate::codec::NormalSource) for [`crate::codec::encode_normal_image`].
 pub struct HeightToNormals<'a> {
     /// The heights.
@@ -448,7 +308,7 @@ pub struct HeightToNormals<'a> {
     pub options: &'a NormalOptions,
 }
 
-impl crate::codec::NormalSource for HeightToNormals<'_> {
+impl NormalSource for HeightToNormals<'_> {
     fn produce<T, E>(&self, encode: E) -> Result<Grid<T>>
     where
         T: Copy + Default + Send,

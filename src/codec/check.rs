@@ -6,8 +6,8 @@
 
 use rayon::prelude::*;
 
-use crate::codec::{direction, out_of_range, reads_xy, texel_vector, Defects};
-use crate::io::{ColorTags, Format, RawImage, Samples};
+use super::{direction, out_of_range, reads_xy, texel_vector, Defects};
+use crate::image::{ColorTags, Format, RawImage, Samples};
 
 /// The tests `check` can gate on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -164,26 +164,26 @@ struct RowStats {
 pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<CheckReport> {
     crate::codec::check_normal_layout(image)?;
     let xy = reads_xy(image, options.reconstruct_z);
-    let bits = image.samples.bits();
+    let bits = image.samples().bits();
     let tolerance = options
         .unit_tolerance
         .unwrap_or_else(|| default_unit_tolerance(bits));
-    let width = image.width;
-    let c = image.channels;
-    let max_code: Option<u32> = match image.samples {
+    let width = image.width();
+    let c = image.channels();
+    let max_code: Option<u32> = match image.samples() {
         Samples::U8(_) => Some(255),
         Samples::U16(_) => Some(65535),
         Samples::F32(_) => None,
     };
     let float = max_code.is_none();
     let code = |i: usize, k: usize| -> u32 {
-        match &image.samples {
+        match &image.samples() {
             Samples::U8(v) => u32::from(v[i * c + k]),
             Samples::U16(v) => u32::from(v[i * c + k]),
             Samples::F32(_) => 0,
         }
     };
-    let rows: Vec<RowStats> = (0..image.height)
+    let rows: Vec<RowStats> = (0..image.height())
         .into_par_iter()
         .map(|y| {
             let mut r = RowStats {
@@ -279,10 +279,10 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
     });
     Ok(CheckReport {
         width,
-        height: image.height,
+        height: image.height(),
         bits,
         channels: c,
-        format: image.format,
+        format: image.format(),
         reconstructed_z: xy,
         length_min,
         length_mean,
@@ -292,7 +292,7 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
         degenerate: total.degenerate,
         below_surface: total.below,
         out_of_range: total.range,
-        tags: image.tags.clone(),
+        tags: image.tags().clone(),
         flat,
     })
 }
@@ -314,14 +314,15 @@ mod tests {
         let samples: Vec<u8> = (0..64 * 64 * 3)
             .map(|i: u32| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
             .collect();
-        let image = RawImage {
-            width: 64,
-            height: 64,
-            channels: 3,
-            samples: Samples::U8(samples),
-            format: Format::Png,
-            tags: ColorTags::default(),
-        };
+        let image = RawImage::new(
+            64,
+            64,
+            3,
+            Samples::U8(samples),
+            Format::Png,
+            ColorTags::default(),
+        )
+        .unwrap();
         let on = |threads| {
             rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -336,14 +337,15 @@ mod tests {
 
     #[test]
     fn grey_images_are_not_normal_maps() {
-        let image = RawImage {
-            width: 2,
-            height: 1,
-            channels: 1,
-            samples: Samples::U8(vec![0, 255]),
-            format: Format::Png,
-            tags: ColorTags::default(),
-        };
+        let image = RawImage::new(
+            2,
+            1,
+            1,
+            Samples::U8(vec![0, 255]),
+            Format::Png,
+            ColorTags::default(),
+        )
+        .unwrap();
         assert!(check_map(&image, &CheckOptions::default()).is_err());
     }
 }

@@ -27,9 +27,8 @@ use rayon::prelude::*;
 
 use crate::codec::{code_to_component, direction, reconstruct_z, Convention};
 use crate::error::{Error, Result};
-use crate::grid::{Grid, HeightMap};
-use crate::io::{OutputImage, RawImage, Samples};
-use crate::normals::{height_to_normals, NormalOptions};
+use crate::heights::{height_to_normals, NormalOptions};
+use crate::image::{Grid, HeightMap, OutputImage, RawImage, Samples};
 use crate::parallax::{
     self, sample_count, shadowed_exact_walk, shadowed_march, texel_distance, to_tangent, wrap_axis,
     HeightField, Method, ParallaxOptions,
@@ -118,22 +117,22 @@ pub fn linear_to_srgb(c: f32) -> f32 {
 /// A colour map from a decoded image: integer samples are sRGB-encoded and decoded to linear,
 /// float (OpenEXR) samples are linear already. Grey images give grey; alpha is ignored.
 pub fn color_texture(image: &RawImage) -> Texture {
-    let float = matches!(image.samples, Samples::F32(_));
-    let lut: Vec<f32> = match image.samples {
+    let float = matches!(image.samples(), Samples::F32(_));
+    let lut: Vec<f32> = match image.samples() {
         Samples::U8(_) => (0..256).map(|q| srgb_to_linear(q as f32 / 255.0)).collect(),
         _ => Vec::new(),
     };
-    let grey = image.channels <= 2;
+    let grey = image.channels() <= 2;
     let channel = |i: usize, c: usize| -> f32 {
         let c = if grey { 0 } else { c };
-        match &image.samples {
-            Samples::U8(v) => lut[usize::from(v[i * image.channels + c])],
+        match &image.samples() {
+            Samples::U8(v) => lut[usize::from(v[i * image.channels() + c])],
             _ if float => image.unit(i, c),
             _ => srgb_to_linear(image.unit(i, c)),
         }
     };
-    let grid = Grid::from_fn(image.width, image.height, |x, y| {
-        let i = y * image.width + x;
+    let grid = Grid::from_fn(image.width(), image.height(), |x, y| {
+        let i = y * image.width() + x;
         Vec3::new(channel(i, 0), channel(i, 1), channel(i, 2))
     })
     .unwrap_or_else(|_| Grid::from_vec(1, 1, vec![Vec3::splat(0.5)]).expect("1 x 1"));
@@ -157,14 +156,14 @@ pub fn checker_texture() -> Texture {
 /// codes through [`code_to_component`], floats as stored), +Y up after the `convention` flip,
 /// z reconstructed for two-channel images. Texels without a direction become +Z.
 pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Texture> {
-    if image.channels < 2 {
+    if image.channels() < 2 {
         return Err(Error::InvalidOption(
             "a normal map needs at least two channels (x, y), got a grey image".into(),
         ));
     }
     let component = |i: usize, c: usize| -> f32 {
-        let k = i * image.channels + c;
-        match &image.samples {
+        let k = i * image.channels() + c;
+        match &image.samples() {
             Samples::U8(v) => code_to_component(u32::from(v[k]), 255.0),
             Samples::U16(v) => code_to_component(u32::from(v[k]), 65535.0),
             Samples::F32(v) => v[k],
@@ -174,10 +173,10 @@ pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Textur
         Convention::OpenGl => 1.0,
         Convention::DirectX => -1.0,
     };
-    let grid = Grid::from_fn(image.width, image.height, |x, y| {
-        let i = y * image.width + x;
+    let grid = Grid::from_fn(image.width(), image.height(), |x, y| {
+        let i = y * image.width() + x;
         let (nx, ny) = (component(i, 0), flip * component(i, 1));
-        let nz = if image.channels == 2 {
+        let nz = if image.channels() == 2 {
             reconstruct_z(nx, ny)
         } else {
             component(i, 2)

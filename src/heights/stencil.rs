@@ -250,7 +250,7 @@ pub(crate) struct RowScratch {
 /// per texel. The derivative taps are applied in pairs, the smoothing afterwards.
 #[allow(clippy::too_many_arguments)] // a hot row kernel: plain slices, no struct to build per row
 pub(crate) fn gradient_row(
-    heights: &crate::grid::HeightMap,
+    heights: &crate::image::HeightMap,
     y: usize,
     stencil: &Stencil,
     edge: EdgeMode,

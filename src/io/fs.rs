@@ -1,0 +1,158 @@
+//! Filesystem safety, in one place: outputs written to a temporary file beside the target and
+//! renamed when complete, sets of outputs written all or none, and the one answer to "do these
+//! two paths name the same file?".
+
+use std::fs;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Fails when `output` names the same file as `input` (also through links).
+pub fn ensure_distinct(input: &Path, output: &Path) -> Result<()> {
+    let same = match (fs::canonicalize(input), fs::canonicalize(output)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    #[cfg(unix)]
+    let same = same || {
+        use std::os::unix::fs::MetadataExt;
+        match (fs::metadata(input), fs::metadata(output)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    };
+    if same {
+        return Err(Error::OutputIsInput {
+            path: output.to_owned(),
+        });
+    }
+    Ok(())
+}
+
+/// Temporary files are created private (0600); an output gets the permissions of the file it
+/// replaces, or the usual 0644 for a new file, so build farms and other users can read it.
+fn set_output_mode(file: &fs::File, path: &Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = fs::metadata(path)
+            .map(|m| m.permissions().mode() & 0o7777)
+            .unwrap_or(0o644);
+        file.set_permissions(fs::Permissions::from_mode(mode))?;
+    }
+    #[cfg(not(unix))]
+    let _ = (file, path);
+    Ok(())
+}
+
+fn output_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Writes every `(path, bytes)` or none, for commands with several outputs. Each file is written,
+/// given its mode and synced to a temporary file beside its target first (a failure there leaves
+/// nothing); then each existing target is moved aside and the temporary file renamed into place.
+/// If a step fails, the targets this call renamed are removed and the moved-aside files put back,
+/// so the disk is as it was; on success the moved-aside files are deleted.
+pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
+    let mut staged = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let io_err = |source| Error::Io {
+            path: path.clone(),
+            source,
+        };
+        let mut temp = tempfile::Builder::new()
+            .prefix(".bumpbake-")
+            .suffix(".tmp")
+            .tempfile_in(output_dir(&path))
+            .map_err(io_err)?;
+        temp.write_all(&bytes).map_err(io_err)?;
+        set_output_mode(temp.as_file(), &path).map_err(io_err)?;
+        temp.as_file().sync_all().map_err(io_err)?;
+        staged.push((path, temp.into_temp_path()));
+    }
+    // Puts a moved-aside file back over `target`.
+    let restore = |target: &Path, backup: tempfile::TempPath| {
+        if fs::rename(&backup, target).is_ok() {
+            // Renamed away: its drop must not delete the (now restored) target's old path.
+            let _ = backup.keep();
+        }
+    };
+    // (target, what it held before, if anything)
+    let mut done: Vec<(PathBuf, Option<tempfile::TempPath>)> = Vec::with_capacity(staged.len());
+    let undo = |done: &mut Vec<(PathBuf, Option<tempfile::TempPath>)>| {
+        for (target, backup) in done.drain(..).rev() {
+            let _ = fs::remove_file(&target);
+            if let Some(backup) = backup {
+                restore(&target, backup);
+            }
+        }
+    };
+    for (path, temp) in staged {
+        let io_err = |source| Error::Io {
+            path: path.clone(),
+            source,
+        };
+        let existing = fs::symlink_metadata(&path)
+            .map(|m| m.is_file())
+            .unwrap_or(false);
+        let backup = if existing {
+            let moved = tempfile::Builder::new()
+                .prefix(".bumpbake-backup-")
+                .suffix(".tmp")
+                .tempfile_in(output_dir(&path))
+                .map(|t| t.into_temp_path())
+                .and_then(|backup| fs::rename(&path, &backup).map(|()| backup));
+            match moved {
+                Ok(backup) => Some(backup),
+                Err(e) => {
+                    undo(&mut done);
+                    return Err(io_err(e));
+                }
+            }
+        } else {
+            None
+        };
+        if let Err(e) = temp.persist(&path) {
+            if let Some(backup) = backup {
+                restore(&path, backup);
+            }
+            undo(&mut done);
+            return Err(io_err(e.error));
+        }
+        done.push((path, backup));
+    }
+    // Success: dropping the moved-aside files deletes them.
+    Ok(())
+}
+
+/// Runs `write` on a temporary file in `path`'s directory and renames it to `path` on success.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<fs::File>) -> Result<()>,
+) -> Result<()> {
+    let io_err = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let dir = output_dir(path);
+    let temp = tempfile::Builder::new()
+        .prefix(".bumpbake-")
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(io_err)?;
+    let (file, temp_path) = temp.into_parts();
+    let mut writer = BufWriter::new(file);
+    // On any error `temp_path` is dropped here, which deletes the partial file.
+    write(&mut writer)?;
+    let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
+    set_output_mode(&file, path).map_err(io_err)?;
+    file.sync_all().map_err(io_err)?;
+    drop(file);
+    temp_path.persist(path).map_err(|e| io_err(e.error))?;
+    Ok(())
+}

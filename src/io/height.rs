@@ -1,0 +1,221 @@
+//! Height extraction: which samples of a decoded file make the height, in one routine shared by
+//! the whole-image path and the streaming PNG path, so both give the same f32 values bit for bit.
+
+use std::fs;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::image::{Format, HeightMap, RawImage, Samples, SourceInfo};
+
+use super::png::{png_error, png_reader};
+use super::{read_image, unsupported, Limits};
+
+/// Which channel of a colour image holds the height.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum HeightChannel {
+    /// Rec. 709 luma of the stored values, 0.2126 R + 0.7152 G + 0.0722 B (no transfer curve is
+    /// undone: heights are linear data). The grey channel of a grey image.
+    #[default]
+    Luma,
+    /// Red.
+    R,
+    /// Green.
+    G,
+    /// Blue.
+    B,
+    /// Alpha.
+    A,
+    /// (R + G + B) / 3, as NVIDIA Texture Tools does.
+    Avg,
+}
+
+impl std::str::FromStr for HeightChannel {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Ok(match s {
+            "luma" => HeightChannel::Luma,
+            "r" => HeightChannel::R,
+            "g" => HeightChannel::G,
+            "b" => HeightChannel::B,
+            "a" => HeightChannel::A,
+            "avg" => HeightChannel::Avg,
+            _ => return Err(format!("unknown channel '{s}' (luma, r, g, b, a or avg)")),
+        })
+    }
+}
+
+/// How the samples of one texel become its height: a single channel copied exactly, or a mix
+/// weighted in channel order. Integer samples map to [0, 1] (value / (2^bits - 1)).
+#[derive(Clone, Copy, Debug)]
+struct Extraction {
+    channels: usize,
+    weights: [f32; 4],
+    /// The channel whose weight is 1, when the height is that channel alone.
+    single: Option<usize>,
+}
+
+impl Extraction {
+    fn new(channel: HeightChannel, channels: usize) -> Result<Extraction> {
+        let weights = match channel {
+            HeightChannel::A if channels == 2 || channels == 4 => {
+                let mut w = [0.0; 4];
+                w[channels - 1] = 1.0;
+                w
+            }
+            HeightChannel::A => {
+                return Err(Error::InvalidOption(
+                    "height channel a: the image has no alpha channel".into(),
+                ))
+            }
+            // Grey images: every colour channel is the grey one.
+            _ if channels <= 2 => [1.0, 0.0, 0.0, 0.0],
+            HeightChannel::R => [1.0, 0.0, 0.0, 0.0],
+            HeightChannel::G => [0.0, 1.0, 0.0, 0.0],
+            HeightChannel::B => [0.0, 0.0, 1.0, 0.0],
+            HeightChannel::Luma => [0.2126, 0.7152, 0.0722, 0.0],
+            HeightChannel::Avg => [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
+        };
+        Ok(Extraction {
+            channels,
+            weights,
+            single: weights.iter().position(|&w| w == 1.0),
+        })
+    }
+
+    /// Appends the heights of the texels in `samples` (whole texels, interleaved) to `out`.
+    #[inline]
+    fn extend<S: Copy>(&self, samples: &[S], unit: impl Fn(S) -> f32, out: &mut Vec<f32>) {
+        let c = self.channels;
+        match self.single {
+            // Grey, the usual height map: a plain loop over a slice, which vectorises.
+            Some(0) if c == 1 => out.extend(samples.iter().map(|&s| unit(s))),
+            Some(k) => out.extend(samples.chunks_exact(c).map(|t| unit(t[k]))),
+            None => out.extend(samples.chunks_exact(c).map(|t| {
+                t.iter()
+                    .zip(&self.weights)
+                    .map(|(&s, &w)| w * unit(s))
+                    .sum::<f32>()
+            })),
+        }
+    }
+
+    /// Appends the heights of `samples` in whichever storage they come.
+    fn extend_samples(&self, samples: SampleSlice<'_>, out: &mut Vec<f32>) {
+        match samples {
+            SampleSlice::U8(v) => self.extend(v, |s| f32::from(s) / 255.0, out),
+            SampleSlice::U16(v) => self.extend(v, |s| f32::from(s) / 65535.0, out),
+            SampleSlice::F32(v) => self.extend(v, |s| s, out),
+        }
+    }
+}
+
+/// A borrowed run of samples.
+#[derive(Clone, Copy)]
+enum SampleSlice<'a> {
+    U8(&'a [u8]),
+    U16(&'a [u16]),
+    F32(&'a [f32]),
+}
+
+/// Extracts the height channel of a decoded image. Integer samples map to [0, 1]; float samples
+/// are taken as they are and must be finite ([`crate::image::check_finite_heights`]).
+pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<HeightMap> {
+    let extraction = Extraction::new(channel, image.channels())?;
+    let mut data = Vec::with_capacity(image.width() * image.height());
+    let slice = match image.samples() {
+        Samples::U8(v) => SampleSlice::U8(v),
+        Samples::U16(v) => SampleSlice::U16(v),
+        Samples::F32(v) => SampleSlice::F32(v),
+    };
+    extraction.extend_samples(slice, &mut data);
+    let map = HeightMap::from_vec(image.width(), image.height(), data)?;
+    crate::image::check_finite_heights(&map)?;
+    Ok(map)
+}
+
+/// The streaming PNG path of [`read_height`]; `None` when the file is not a non-interlaced PNG.
+fn read_png_height_streaming(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+) -> Result<Option<(HeightMap, SourceInfo)>> {
+    use std::io::BufRead;
+    let io_err = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = fs::File::open(path).map_err(io_err)?;
+    let mut buffered = std::io::BufReader::with_capacity(1 << 16, file);
+    if !buffered
+        .fill_buf()
+        .map_err(io_err)?
+        .starts_with(b"\x89PNG\r\n\x1a\n")
+    {
+        return Ok(None);
+    }
+    let (mut reader, tags) = png_reader(buffered, path, limits)?;
+    let info = reader.info();
+    if info.interlaced {
+        return Ok(None);
+    }
+    let (width, height) = (info.width as usize, info.height as usize);
+    let (color, depth) = reader.output_color_type();
+    let c = color.samples();
+    let extraction = Extraction::new(channel, c).map_err(|e| e.with_path(path))?;
+    let sixteen = match depth {
+        png::BitDepth::Sixteen => true,
+        png::BitDepth::Eight => false,
+        other => {
+            return Err(unsupported(
+                path,
+                format!("unexpected PNG bit depth {other:?}"),
+            ))
+        }
+    };
+    let mut data = Vec::with_capacity(width * height);
+    // 16-bit rows arrive big-endian; each is widened into this buffer first (a loop that
+    // vectorises), then goes through the same extraction as a decoded image.
+    let mut wide = vec![0u16; if sixteen { width * c } else { 0 }];
+    for _ in 0..height {
+        let row = reader
+            .next_row()
+            .map_err(|e| png_error(path, e))?
+            .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
+        let row = row.data();
+        if sixteen {
+            for (d, b) in wide.iter_mut().zip(row.chunks_exact(2)) {
+                *d = u16::from_be_bytes([b[0], b[1]]);
+            }
+            extraction.extend_samples(SampleSlice::U16(&wide), &mut data);
+        } else {
+            extraction.extend_samples(SampleSlice::U8(row), &mut data);
+        }
+    }
+    let heights = HeightMap::from_vec(width, height, data)?;
+    let info = SourceInfo {
+        format: Format::Png,
+        bits: if sixteen { 16 } else { 8 },
+        channels: c,
+        tags,
+    };
+    Ok(Some((heights, info)))
+}
+
+/// Reads the height map at `path`. The decoded samples are dropped as soon as the heights are
+/// extracted, so only one copy of the map is alive.
+///
+/// Non-interlaced PNG files, the common case, are streamed: each row is decoded and turned into
+/// f32 heights at once, so neither the file nor its integer samples are held in memory (at
+/// 4096 x 4096, 16-bit, that saves about 100 MiB of page faults and two passes over the data).
+pub fn read_height(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+) -> Result<(HeightMap, SourceInfo)> {
+    if let Some(streamed) = read_png_height_streaming(path, channel, limits)? {
+        return Ok(streamed);
+    }
+    let image = read_image(path, limits)?;
+    let heights = height_from_image(&image, channel).map_err(|e| e.with_path(path))?;
+    Ok((heights, image.info()))
+}

@@ -1,0 +1,263 @@
+//! Reading and writing maps: PNG, TIFF, TGA, JPEG and OpenEXR, with decode limits and atomic writes.
+//!
+//! Decoders work on bytes in memory ([`decode_image`]); [`read_image`] is the thin path wrapper.
+//! Sizes are checked against [`Limits`] from the file's header, before any pixel buffer is
+//! allocated, so a forged header cannot exhaust memory. Outputs go to a temporary file in the
+//! target directory that is renamed over the target only when complete.
+
+mod exr;
+mod fs;
+mod height;
+mod other;
+mod png;
+
+use std::io::{Cursor, Write};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::image::{Format, OutputImage, RawImage, Samples};
+
+pub use fs::{ensure_distinct, write_all_or_none, write_atomically};
+pub use height::{height_from_image, read_height, HeightChannel};
+pub use png::write_png_rgb8_bands;
+
+/// Decode limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// The largest width x height accepted. Default 2^26 (8192 x 8192): an RGBA float image that
+    /// size takes 1 GiB decoded, and the largest maps engines ship are this size.
+    pub max_pixels: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_pixels: 1 << 26,
+        }
+    }
+}
+
+/// Reads and decodes the image at `path`.
+pub fn read_image(path: &Path, limits: &Limits) -> Result<RawImage> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    decode_image(&bytes, path, limits)
+}
+
+/// Decodes an image held in memory; `path` names it in errors and gives the format of files
+/// without a signature (TGA).
+pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawImage> {
+    if bytes.is_empty() {
+        return Err(unsupported(path, "file is empty"));
+    }
+    match detect_format(bytes, path) {
+        Some(Format::Exr) => exr::decode_exr(bytes, path, limits),
+        Some(Format::Png) => png::decode_png(bytes, path, limits),
+        Some(format) => other::decode_with_image_crate(bytes, path, format, limits),
+        None => Err(unsupported(
+            path,
+            "not a recognised image (PNG, TIFF, TGA, JPEG or OpenEXR)",
+        )),
+    }
+}
+
+/// The format of `bytes` from their signature, falling back on the path's extension (TGA has
+/// no signature).
+fn detect_format(bytes: &[u8], path: &Path) -> Option<Format> {
+    if bytes.starts_with(&[0x76, 0x2f, 0x31, 0x01]) {
+        return Some(Format::Exr);
+    }
+    match image::guess_format(bytes) {
+        Ok(image::ImageFormat::Png) => Some(Format::Png),
+        Ok(image::ImageFormat::Tiff) => Some(Format::Tiff),
+        Ok(image::ImageFormat::Jpeg) => Some(Format::Jpeg),
+        _ => Format::from_extension(path),
+    }
+}
+
+pub(crate) fn unsupported(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Unsupported {
+        path: path.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+fn check_size(path: &Path, width: u64, height: u64, limits: &Limits) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(unsupported(
+            path,
+            format!("image has no pixels ({width} x {height})"),
+        ));
+    }
+    if width.saturating_mul(height) > limits.max_pixels {
+        return Err(Error::TooLarge {
+            path: path.to_owned(),
+            width,
+            height,
+            limit: limits.max_pixels,
+        });
+    }
+    Ok(())
+}
+
+/// The formats bumpbake writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// PNG, 8 or 16 bits.
+    Png,
+    /// TIFF, 8 or 16 bits.
+    Tiff,
+    /// OpenEXR, 32-bit float, ZIP compressed, scan lines in increasing order (reproducible bytes).
+    Exr,
+}
+
+impl OutputFormat {
+    /// The output format named by `path`'s extension.
+    pub fn from_path(path: &Path) -> Result<OutputFormat> {
+        match Format::from_extension(path) {
+            Some(Format::Png) => Ok(OutputFormat::Png),
+            Some(Format::Tiff) => Ok(OutputFormat::Tiff),
+            Some(Format::Exr) => Ok(OutputFormat::Exr),
+            _ => Err(Error::UnsupportedOutput {
+                path: path.to_owned(),
+            }),
+        }
+    }
+}
+
+/// How hard PNG outputs are compressed: the trade between writing time and file size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PngCompression {
+    /// fdeflate's fast mode: several times faster than zlib's default level, larger files.
+    #[default]
+    Fast,
+    /// A balance of speed and size (png's default).
+    Balanced,
+    /// The smallest files, the slowest.
+    High,
+}
+
+impl PngCompression {
+    fn to_png(self) -> ::png::Compression {
+        match self {
+            PngCompression::Fast => ::png::Compression::Fast,
+            PngCompression::Balanced => ::png::Compression::Balanced,
+            PngCompression::High => ::png::Compression::High,
+        }
+    }
+}
+
+impl std::str::FromStr for PngCompression {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "fast" => Ok(PngCompression::Fast),
+            "balanced" => Ok(PngCompression::Balanced),
+            "high" => Ok(PngCompression::High),
+            _ => Err(format!(
+                "unknown PNG compression '{s}' (fast, balanced or high)"
+            )),
+        }
+    }
+}
+
+/// Options of the writers. `Default` gives the documented defaults.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct WriteOptions {
+    /// PNG compression. Default [`PngCompression::Fast`].
+    pub png_compression: PngCompression,
+}
+
+/// Encodes `image` in the format of `path`'s extension into memory.
+pub fn encode_image(image: &OutputImage, path: &Path) -> Result<Vec<u8>> {
+    encode_image_with(image, path, &WriteOptions::default())
+}
+
+/// [`encode_image`] with writer options.
+pub fn encode_image_with(
+    image: &OutputImage,
+    path: &Path,
+    options: &WriteOptions,
+) -> Result<Vec<u8>> {
+    let format = OutputFormat::from_path(path)?;
+    let mut bytes = Cursor::new(Vec::new());
+    encode_into(image, format, path, options, &mut bytes)?;
+    Ok(bytes.into_inner())
+}
+
+/// Writes `image` to `path` atomically: to a temporary file beside it, renamed when complete.
+/// A failed write leaves no file behind.
+pub fn write_image(image: &OutputImage, path: &Path) -> Result<()> {
+    write_image_with(image, path, &WriteOptions::default())
+}
+
+/// [`write_image`] with writer options.
+pub fn write_image_with(image: &OutputImage, path: &Path, options: &WriteOptions) -> Result<()> {
+    let format = OutputFormat::from_path(path)?;
+    write_atomically(path, |file| encode_into(image, format, path, options, file))
+}
+
+fn encode_into<W: Write + std::io::Seek>(
+    image: &OutputImage,
+    format: OutputFormat,
+    path: &Path,
+    options: &WriteOptions,
+    out: &mut W,
+) -> Result<()> {
+    let expected = image.width * image.height * image.channels;
+    if image.samples.len() != expected || !(1..=4).contains(&image.channels) {
+        return Err(Error::InvalidOption(format!(
+            "internal: {} samples for a {} x {} x {} image",
+            image.samples.len(),
+            image.width,
+            image.height,
+            image.channels
+        )));
+    }
+    match format {
+        OutputFormat::Png => png::encode_png(image, path, options.png_compression, out),
+        OutputFormat::Tiff => other::encode_tiff(image, path, out),
+        OutputFormat::Exr => exr::encode_exr(image, path, out),
+    }
+}
+
+/// Two-channel images become RGB with blue 0 for formats without a two-channel colour type.
+fn expand_rg<T: Copy + Default>(samples: &[T]) -> Vec<T> {
+    samples
+        .chunks_exact(2)
+        .flat_map(|p| [p[0], p[1], T::default()])
+        .collect()
+}
+
+/// The samples as PNG and TIFF store them: two-channel images widened to RGB with blue 0.
+/// Floats are refused: those formats hold integers here.
+fn integer_samples<'a>(image: &'a OutputImage, path: &Path) -> Result<IntegerSamples<'a>> {
+    use std::borrow::Cow;
+    let widen = image.channels == 2;
+    Ok(match &image.samples {
+        Samples::U8(v) => IntegerSamples::U8(if widen {
+            Cow::Owned(expand_rg(v))
+        } else {
+            Cow::Borrowed(v)
+        }),
+        Samples::U16(v) => IntegerSamples::U16(if widen {
+            Cow::Owned(expand_rg(v))
+        } else {
+            Cow::Borrowed(v)
+        }),
+        Samples::F32(_) => {
+            return Err(Error::InvalidOption(format!(
+                "{}: PNG and TIFF store integers here; write float data to .exr",
+                path.display()
+            )))
+        }
+    })
+}
+
+/// Integer samples, borrowed when no widening is needed (an 8-bit RGB map is written as is).
+enum IntegerSamples<'a> {
+    U8(std::borrow::Cow<'a, [u8]>),
+    U16(std::borrow::Cow<'a, [u16]>),
+}
