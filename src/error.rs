@@ -2,6 +2,10 @@
 //!
 //! Errors carry their context as data (the path, the limit, the counts) so the
 //! binary can print a chain and choose an exit code; nothing here prints.
+//!
+//! Messages name options as the command line spells them without dashes, in backticks
+//! (`` `max-pixels` ``): a front end renders them its own way (the binary as `--max-pixels`, a
+//! manifest reader as a key). Nothing in the library names a command-line flag.
 
 use std::path::PathBuf;
 
@@ -12,75 +16,114 @@ pub enum Error {
     /// An I/O error on a named file.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
     /// A file that could not be decoded as an image.
     #[error("{}: cannot decode image: {source}", path.display())]
     Decode {
+        /// The file.
         path: PathBuf,
+        /// The image crate's error.
         #[source]
         source: image::ImageError,
     },
     /// A file that could not be decoded as OpenEXR.
     #[error("{}: cannot decode OpenEXR: {source}", path.display())]
     Exr {
+        /// The file.
         path: PathBuf,
+        /// The exr crate's error.
         #[source]
         source: exr::error::Error,
     },
     /// A file that could not be encoded.
     #[error("{}: cannot encode image: {source}", path.display())]
     Encode {
+        /// The file.
         path: PathBuf,
+        /// The image crate's error.
         #[source]
         source: image::ImageError,
     },
     /// An image larger than the decode limit; refused before any pixel buffer is allocated.
     #[error(
-        "{}: image is {width} x {height} = {} pixels, above the limit of {limit} pixels (raise it with --max-pixels)",
+        "{}: image is {width} x {height} = {} pixels, above the limit of {limit} pixels (raise `max-pixels`)",
         path.display(), width.saturating_mul(*height)
     )]
     TooLarge {
+        /// The file.
         path: PathBuf,
+        /// Width in pixels, from the header.
         width: u64,
+        /// Height in pixels, from the header.
         height: u64,
+        /// The limit in pixels.
         limit: u64,
     },
     /// A file whose content bumpbake understands but cannot use (wrong channels, empty image, ...).
     #[error("{}: {reason}", path.display())]
-    Unsupported { path: PathBuf, reason: String },
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// An output extension bumpbake does not write.
     #[error("{}: unsupported output format (use .png, .tif/.tiff or .exr)", path.display())]
-    UnsupportedOutput { path: PathBuf },
+    UnsupportedOutput {
+        /// The output path.
+        path: PathBuf,
+    },
     /// The output path names the input file.
     #[error("{}: output would overwrite the input", path.display())]
-    OutputIsInput { path: PathBuf },
+    OutputIsInput {
+        /// The output path.
+        path: PathBuf,
+    },
     /// An invalid option value or combination.
     #[error("invalid option: {0}")]
     InvalidOption(String),
+    /// An invalid value of one named option. `option` is the option's name as the command line
+    /// spells it without the dashes, which is also its key in a batch manifest; the binary and
+    /// the manifest reader each say where the value came from.
+    #[error("invalid option: `{option}` {reason}")]
+    InvalidValue {
+        /// The option, e.g. `view-angle`.
+        option: &'static str,
+        /// What is wrong with its value, e.g. `must be in 0..=89.99 degrees, got 90`.
+        reason: String,
+    },
     /// Texels without a direction (zero or non-finite vectors) found while decoding a normal map.
     #[error(
         "{}: {count} texel(s) have no direction (zero or non-finite vector), first at {}; \
-         use --on-degenerate flat to replace them with +Z",
+         set `on-degenerate` to flat to replace them with +Z",
         path.display(), format_coords(first)
     )]
     Degenerate {
+        /// The file.
         path: PathBuf,
+        /// How many texels.
         count: u64,
+        /// The first few, (x, y) in raster order.
         first: Vec<(usize, usize)>,
     },
     /// Float texels with a component outside [-1, 1] (beyond rounding), found while reading a
     /// normal map.
     #[error(
         "{}: {count} texel(s) have a component outside [-1, 1], first at {}; \
-         use --renormalize to accept them and store their directions",
+         set `renormalize` to accept them and store their directions",
         path.display(), format_coords(first)
     )]
     OutOfRange {
+        /// The file.
         path: PathBuf,
+        /// How many texels.
         count: u64,
+        /// The first few, (x, y) in raster order.
         first: Vec<(usize, usize)>,
     },
 }
@@ -95,8 +138,17 @@ pub fn format_coords(coords: &[(usize, usize)]) -> String {
 }
 
 impl Error {
+    /// An invalid value of `option` (see [`Error::InvalidValue`]).
+    pub fn invalid_value(option: &'static str, reason: impl Into<String>) -> Error {
+        Error::InvalidValue {
+            option,
+            reason: reason.into(),
+        }
+    }
+
     /// Attributes an error that does not name a file to `path`: a problem found in a file's
-    /// content reads "path: problem". Errors that already name their file are kept.
+    /// content reads "path: problem". Errors that already name their file are kept, and so are
+    /// [`Error::InvalidValue`]s: a bad option value is not a problem of the file.
     pub fn with_path(self, path: impl Into<PathBuf>) -> Error {
         match self {
             Error::InvalidOption(reason) => Error::Unsupported {

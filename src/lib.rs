@@ -10,6 +10,8 @@
 //!   [`check_map`] validates a stored normal map.
 //! - [`trace`] and [`exact`]: the parallax family and its exact reference ([`Method`]).
 //! - [`render`]: a lit, parallax-corrected preview of a texture set ([`Scene`], [`Textures`]).
+//! - [`commands`]: the `bumpbake` commands on files, one options struct each, whose `Default`
+//!   is the single definition of every default the command line and a manifest use.
 //!
 //! # Layers
 //!
@@ -19,11 +21,15 @@
 //! 2. [`codec`] (normals as colours, no files) and [`io`] (bytes and files, no kernels).
 //! 3. [`heights`] (height to normals), [`parallax`], [`procedural`].
 //! 4. [`preview`], which renders with all of them.
+//! 5. [`commands`]: each command as one call on paths, with its options struct.
 //!
 //! The conventions (axes, signs, units) are in `docs/conventions.md`, the numerics in
 //! `docs/numerics.md` and the parallax family in `docs/parallax.md`; tests pin them.
 
+#![warn(missing_docs)]
+
 pub mod codec;
+pub mod commands;
 pub mod error;
 pub mod heights;
 pub mod image;

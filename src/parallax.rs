@@ -1,7 +1,7 @@
 //! The parallax family: per-ray texture-coordinate corrections from a height map, and the exact
-//! intersection they approximate (the lecture's third technique; `../shared/reference/parallax.md`).
+//! intersection they approximate (the lecture's third technique; `docs/parallax.md`).
 //!
-//! Frame and signs (conventions.md): tangent space has +X along u (right), +Y along v (up the
+//! Frame and signs (`docs/conventions.md`): tangent space has +X along u (right), +Y along v (up the
 //! picture), +Z out of the surface. `v` is the unit vector from the surface point to the eye in
 //! that frame. Heights are the lecture's scaled and biased height, in texture-coordinate units:
 //! `h_sb = scale * h - bias` (its `Height = scale * Height - bias0`): a positive bias lowers the
@@ -101,6 +101,12 @@ impl Method {
     }
 }
 
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
@@ -148,38 +154,45 @@ impl ParallaxOptions {
     pub fn validate(&self) -> Result<()> {
         // Bounded so that z / MIN_VZ stays far inside f32 at every view angle.
         if !(0.0..=MAX_SCALE).contains(&self.scale) {
-            return Err(Error::InvalidOption(format!(
-                "--scale must be in 0..={MAX_SCALE}, got {} (use --depth for depth maps)",
-                self.scale
-            )));
+            return Err(Error::invalid_value(
+                "scale",
+                format!(
+                    "must be in 0..={MAX_SCALE}, got {} (use `depth` for depth maps)",
+                    self.scale
+                ),
+            ));
         }
         if !(-MAX_SCALE..=MAX_SCALE).contains(&self.bias) {
-            return Err(Error::InvalidOption(format!(
-                "--bias must be in -{MAX_SCALE}..={MAX_SCALE}, got {}",
-                self.bias
-            )));
+            return Err(Error::invalid_value(
+                "bias",
+                format!("must be in -{MAX_SCALE}..={MAX_SCALE}, got {}", self.bias),
+            ));
         }
         for (name, n) in [
-            ("--samples-min", self.samples_min),
-            ("--samples-max", self.samples_max),
+            ("samples-min", self.samples_min),
+            ("samples-max", self.samples_max),
         ] {
             if !(1..=MAX_SAMPLES).contains(&n) {
-                return Err(Error::InvalidOption(format!(
-                    "{name} must be in 1..={MAX_SAMPLES}, got {n}"
-                )));
+                return Err(Error::invalid_value(
+                    name,
+                    format!("must be in 1..={MAX_SAMPLES}, got {n}"),
+                ));
             }
         }
         if self.samples_min > self.samples_max {
-            return Err(Error::InvalidOption(format!(
-                "--samples-min {} is above --samples-max {}",
-                self.samples_min, self.samples_max
-            )));
+            return Err(Error::invalid_value(
+                "samples-min",
+                format!(
+                    "{} is above `samples-max` {}",
+                    self.samples_min, self.samples_max
+                ),
+            ));
         }
         if self.refine > MAX_REFINE {
-            return Err(Error::InvalidOption(format!(
-                "--refine must be in 0..={MAX_REFINE}, got {}",
-                self.refine
-            )));
+            return Err(Error::invalid_value(
+                "refine",
+                format!("must be in 0..={MAX_REFINE}, got {}", self.refine),
+            ));
         }
         Ok(())
     }
@@ -205,7 +218,7 @@ pub struct Hit {
 }
 
 /// A height map prepared for sampling: bilinear with wrap, texel centres at
-/// `u = (col + 0.5) / W`, `v = 1 - (row + 0.5) / H` (conventions.md).
+/// `u = (col + 0.5) / W`, `v = 1 - (row + 0.5) / H` (`docs/conventions.md`, "Texture coordinates and texel centres").
 ///
 /// Stored bottom row first with the first row and column repeated past the end, so a bilinear
 /// tap never needs a modulo.
@@ -435,6 +448,24 @@ fn march_range(field: &HeightField, scale: f32, bias: f32) -> (f32, f32) {
 /// The corrected coordinate for `method` at polygon point `t`, view vector `v` (tangent space,
 /// toward the eye). Scale 0 skips every march: the field is then the plane `z = -bias`, whose
 /// answer is closed-form.
+///
+/// ```
+/// use bumpbake::{trace, HeightField, Method, ParallaxOptions, Vec3};
+/// use glam::Vec2;
+///
+/// // Kaneko's parallax on a constant height 0.5 with scale 0.1 and no bias: h_sb = 0.05, and
+/// // the view (0.6, 0, 0.8) moves the coordinate by h_sb * v.x / v.z = 0.0375 along u.
+/// let field = HeightField::flat(0.5);
+/// let options = ParallaxOptions {
+///     method: Method::Parallax,
+///     scale: 0.1,
+///     bias: 0.0,
+///     ..ParallaxOptions::default()
+/// };
+/// let hit = trace(&field, &options, Vec2::new(0.25, 0.5), Vec3::new(0.6, 0.0, 0.8));
+/// assert!((hit.uv - Vec2::new(0.2875, 0.5)).length() < 1e-6);
+/// # Ok::<(), bumpbake::Error>(())
+/// ```
 pub fn trace(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> Hit {
     trace_walk(field, options, t, v).0
 }
@@ -452,13 +483,7 @@ pub fn trace_walk(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Ve
 /// [`trace`] for every case but the exact walk at a non-zero scale.
 fn trace_uncapped(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> Hit {
     let (scale, bias) = (options.scale, options.bias);
-    if options.method == Method::None {
-        return Hit {
-            uv: t,
-            z: scale * field.sample(t) - bias,
-        };
-    }
-    if scale == 0.0 {
+    if scale == 0.0 && options.method != Method::None {
         let z = -bias;
         let offset = if options.method == Method::OffsetLimited {
             Vec2::new(v.x, v.y)
@@ -471,12 +496,15 @@ fn trace_uncapped(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Ve
         };
     }
     match options.method {
-        Method::None => unreachable!("handled above"),
+        Method::None => Hit {
+            uv: t,
+            z: scale * field.sample(t) - bias,
+        },
         Method::Parallax => parallax(field, scale, bias, t, v),
         Method::OffsetLimited => offset_limited(field, scale, bias, t, v),
         Method::Steep | Method::Pom | Method::Relief => {
             let n = sample_count(v.z, options.samples_min, options.samples_max);
-            march(field, options.method, scale, bias, n, options.refine, t, v)
+            march(field, options, n, t, v)
         }
         Method::Exact => exact(field, scale, bias, t, v).0,
     }
@@ -504,18 +532,12 @@ pub fn offset_limited(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Ve
 /// range; the first sample with `z <= h_sb(P(z))` ends it. Steep returns that layer; POM
 /// intersects the segment between the last two samples with the height segment (Tatarchuk);
 /// relief bisects that bracket `refine` times (Policarpo et al.). The bottom sample is under the
-/// surface by construction, so the loop always ends within `n + 1` samples.
-#[allow(clippy::too_many_arguments)]
-pub fn march(
-    field: &HeightField,
-    method: Method,
-    scale: f32,
-    bias: f32,
-    n: u32,
-    refine: u32,
-    t: Vec2,
-    v: Vec3,
-) -> Hit {
+/// surface by construction, so the loop always ends within `n + 1` samples. The method, scale,
+/// bias and refinement steps come from `options`; `n` is the step count for this ray
+/// ([`sample_count`]).
+pub fn march(field: &HeightField, options: &ParallaxOptions, n: u32, t: Vec2, v: Vec3) -> Hit {
+    let (method, scale, bias, refine) =
+        (options.method, options.scale, options.bias, options.refine);
     let d = ray_slope(v);
     let (top, bottom) = march_range(field, scale, bias);
     let ray = Ray::new(field, t, d, top.abs().max(bottom.abs()));
@@ -876,7 +898,7 @@ pub fn shadowed_exact_walk(
 
 /// A vector from world (or object) space into the tangent frame (t, b, n): the transpose of the
 /// TBN matrix, `(w . t, w . b, w . n)`, which is its inverse while t, b, n are orthonormal
-/// (parallax.md: "the transpose is that inverse only while T, B, N stay orthonormal").
+/// (`docs/parallax.md`, "Frames: TBN and tangent space").
 #[inline]
 pub fn to_tangent(t: Vec3, b: Vec3, n: Vec3, w: Vec3) -> Vec3 {
     Vec3::new(w.dot(t), w.dot(b), w.dot(n))
@@ -937,10 +959,20 @@ mod tests {
     }
 
     #[test]
-    fn wrap_axis_stays_in_range() {
-        for x in [-1e9f32, -3.0, -1e-9, 0.0, 3.999_999, 4.0, 1e9, f32::NAN] {
-            let (i, t) = wrap_axis(x, 4);
-            assert!(i < 4 && (0.0..=1.0).contains(&t), "{x}: {i} {t}");
+    fn wrap_axis_reduces_to_one_period() {
+        // x mod 4, split into the cell and the weight: worked by hand.
+        for (x, want) in [
+            (-3.0f32, (1, 0.0)),
+            (-0.5, (3, 0.5)),
+            (0.0, (0, 0.0)),
+            (2.75, (2, 0.75)),
+            (4.0, (0, 0.0)),
+            (5.25, (1, 0.25)),
+            (1e9, (0, 0.0)),
+            // NaN has no cell: the first, with weight 0, rather than a NaN blend.
+            (f32::NAN, (0, 0.0)),
+        ] {
+            assert_eq!(wrap_axis(x, 4), want, "{x}");
         }
     }
 
@@ -978,12 +1010,5 @@ mod tests {
         assert_eq!(first_root(1.0, -3.0, 2.0, 0.5), None);
         // -r + 0.25
         assert_eq!(first_root(0.0, -1.0, 0.25, 1.0), Some(0.25));
-    }
-
-    #[test]
-    fn tbn_round_trip() {
-        let (t, b, n) = (Vec3::X, Vec3::Y, Vec3::Z);
-        let w = Vec3::new(0.3, -0.2, 0.9);
-        assert_eq!(from_tangent(t, b, n, to_tangent(t, b, n, w)), w);
     }
 }

@@ -6,7 +6,7 @@
 //! differences at all, and tests and other commands can use the patterns as exact references at
 //! any resolution.
 //!
-//! # Units (conventions.md)
+//! # Units (`docs/conventions.md`)
 //! Texture coordinates: u grows to the right, v grows up the picture; the texel at column `col`,
 //! row `row` of a `W` x `H` map has its centre at `u = (col + 0.5) / W`, `v = 1 - (row + 0.5) / H`.
 //! Strength `S` is, as in `height2normal`, the rise of the full [0, 1] height range in texels of the
@@ -218,21 +218,27 @@ impl Pattern {
     /// Checks every parameter.
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::InvalidOption(msg));
-        let positive = |name: &str, x: f64| -> Result<()> {
+        let positive = |name: &'static str, x: f64| -> Result<()> {
             if x.is_finite() && x > 0.0 {
                 Ok(())
             } else {
-                bad(format!("{name} must be a finite number > 0, got {x}"))
+                Err(Error::invalid_value(
+                    name,
+                    format!("must be a finite number > 0, got {x}"),
+                ))
             }
         };
         match self {
             Pattern::Bumps(b) => {
-                positive("--density", b.density)?;
-                positive("--bump-size", b.bump_size)?;
+                positive("density", b.density)?;
+                positive("bump-size", b.bump_size)?;
                 if b.bump_size > 0.5 {
-                    return bad(format!(
-                        "--bump-size must be at most 0.5 (d = |p|^2 never exceeds 0.5), got {}",
-                        b.bump_size
+                    return Err(Error::invalid_value(
+                        "bump-size",
+                        format!(
+                            "must be at most 0.5 (d = |p|^2 never exceeds 0.5), got {}",
+                            b.bump_size
+                        ),
                     ));
                 }
             }
@@ -242,54 +248,72 @@ impl Pattern {
                 }
             }
             Pattern::Domes(d) => {
-                positive("--density", d.density)?;
-                positive("--radius", d.radius)?;
-                positive("--sphere-radius", d.sphere_radius)?;
+                positive("density", d.density)?;
+                positive("radius", d.radius)?;
+                positive("sphere-radius", d.sphere_radius)?;
                 if d.radius > 0.5 {
-                    return bad(format!(
-                        "--radius must be at most 0.5 cell, got {}",
-                        d.radius
+                    return Err(Error::invalid_value(
+                        "radius",
+                        format!("must be at most 0.5 cell, got {}", d.radius),
                     ));
                 }
                 if d.sphere_radius < d.radius {
-                    return bad(format!(
-                        "--sphere-radius ({}) must be at least --radius ({})",
-                        d.sphere_radius, d.radius
+                    return Err(Error::invalid_value(
+                        "sphere-radius",
+                        format!(
+                            "({}) must be at least `radius` ({})",
+                            d.sphere_radius, d.radius
+                        ),
                     ));
                 }
             }
             Pattern::Bricks(b) => {
                 if b.columns == 0 {
-                    return bad("--columns must be at least 1".into());
+                    return Err(Error::invalid_value("columns", "must be at least 1"));
                 }
                 if b.rows == 0 || b.rows % 2 != 0 {
-                    return bad(format!(
-                        "--rows must be even (offset rows tile only in pairs), got {}",
-                        b.rows
+                    return Err(Error::invalid_value(
+                        "rows",
+                        format!(
+                            "must be even (offset rows tile only in pairs), got {}",
+                            b.rows
+                        ),
                     ));
                 }
                 if !(b.mortar.is_finite() && b.mortar >= 0.0) {
-                    return bad(format!("--mortar must be >= 0, got {}", b.mortar));
+                    return Err(Error::invalid_value(
+                        "mortar",
+                        format!("must be >= 0, got {}", b.mortar),
+                    ));
                 }
-                positive("--bevel", b.bevel)?;
+                positive("bevel", b.bevel)?;
                 if b.mortar / 2.0 + b.bevel > 0.5 {
-                    return bad(format!(
-                        "--mortar / 2 + --bevel must be at most 0.5 brick height, got {}",
-                        b.mortar / 2.0 + b.bevel
+                    return Err(Error::invalid_value(
+                        "mortar",
+                        format!(
+                            "/ 2 + `bevel` must be at most 0.5 brick height, got {}",
+                            b.mortar / 2.0 + b.bevel
+                        ),
                     ));
                 }
             }
             Pattern::Noise(n) => {
                 if n.frequency == 0 {
-                    return bad("--frequency must be at least 1".into());
+                    return Err(Error::invalid_value("frequency", "must be at least 1"));
                 }
                 if !(1..=16).contains(&n.octaves) {
-                    return bad(format!("--octaves must be 1 to 16, got {}", n.octaves));
+                    return Err(Error::invalid_value(
+                        "octaves",
+                        format!("must be 1 to 16, got {}", n.octaves),
+                    ));
                 }
                 if u64::from(n.frequency) << (n.octaves - 1) > 1 << 24 {
-                    return bad("--frequency * 2^(octaves - 1) must be at most 2^24".into());
+                    return Err(Error::invalid_value(
+                        "frequency",
+                        "* 2^(`octaves` - 1) must be at most 2^24",
+                    ));
                 }
-                positive("--gain", n.gain)?;
+                positive("gain", n.gain)?;
             }
         }
         Ok(())
@@ -336,7 +360,7 @@ impl Pattern {
         (s.du, s.dv)
     }
 
-    /// The unit normal at (u, v) of `f = S h` on a `width` x `height` map (conventions.md):
+    /// The unit normal at (u, v) of `f = S h` on a `width` x `height` map (`docs/conventions.md`, "From height to normal"):
     /// `normalize(-S/W dh/du, -S/H dh/dv, 1)`, y negated for directx.
     pub fn normal(&self, u: f64, v: f64, scale: &NormalScale) -> Vec3 {
         scale.normal(self.sample(u, v))
@@ -629,16 +653,17 @@ impl PatternOptions {
     pub fn validate(&self) -> Result<()> {
         if let Some(s) = self.strength {
             if !(s.is_finite() && s >= 0.0) {
-                return Err(Error::InvalidOption(format!(
-                    "strength must be a finite number >= 0, got {s}"
-                )));
+                return Err(Error::invalid_value(
+                    "strength",
+                    format!("must be a finite number >= 0, got {s}"),
+                ));
             }
         }
         if !(1..=16).contains(&self.supersample) {
-            return Err(Error::InvalidOption(format!(
-                "--supersample must be 1 to 16, got {}",
-                self.supersample
-            )));
+            return Err(Error::invalid_value(
+                "supersample",
+                format!("must be 1 to 16, got {}", self.supersample),
+            ));
         }
         Ok(())
     }

@@ -20,7 +20,7 @@ pub enum Check {
     BelowSurface,
     /// No float component outside [-1, 1].
     Range,
-    /// No sRGB, gamma or ICC tag (normal maps are linear data; conventions.md).
+    /// No sRGB, gamma or ICC tag (normal maps are linear data; `docs/conventions.md`).
     ColorTag,
 }
 
@@ -66,6 +66,21 @@ pub struct CheckOptions {
     pub reconstruct_z: bool,
     /// Largest accepted | |v| - 1 |. Default `None`: `default_unit_tolerance` (sqrt(3) / (2^bits - 1), or 1e-3 for floats).
     pub unit_tolerance: Option<f64>,
+}
+
+impl CheckOptions {
+    /// Checks the options: a tolerance must be a finite number >= 0.
+    pub fn validate(&self) -> crate::Result<()> {
+        if let Some(t) = self.unit_tolerance {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err(crate::Error::invalid_value(
+                    "unit-tolerance",
+                    format!("must be a finite number >= 0, got {t}"),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The default length tolerance for samples of `bits` bits: round to nearest moves each component
@@ -162,6 +177,7 @@ struct RowStats {
 
 /// Checks a decoded normal map. Pure: the same report whatever the thread count.
 pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<CheckReport> {
+    options.validate()?;
     crate::codec::check_normal_layout(image)?;
     let xy = reads_xy(image, options.reconstruct_z);
     let bits = image.samples().bits();

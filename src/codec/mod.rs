@@ -1,5 +1,5 @@
 //! Normals as colours: the lecture's `c = (n + 1) / 2` and `n = normalize(2c - 1)`, quantised to
-//! unsigned integers with round to nearest (conventions.md, "Colour encoding").
+//! unsigned integers with round to nearest (`docs/conventions.md`, "Colour encoding").
 //!
 //! This is the only implementation of each encoding; `height2normal`, `encode`, `decode`,
 //! `convert` and `preview` all call it.
@@ -27,7 +27,7 @@ pub use read::{
     MapReader, MapScan, OnDegenerate, MAX_LISTED, RANGE_TOLERANCE,
 };
 
-/// Which way +Y of the tangent space points in the picture (conventions.md, "Axes and signs").
+/// Which way +Y of the tangent space points in the picture (`docs/conventions.md`, "Axes and signs").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Convention {
     /// +Y up the picture (glTF 2.0, Blender, Unity, three.js, Godot).
@@ -55,7 +55,7 @@ impl fmt::Display for Convention {
 
 impl FromStr for Convention {
     type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
         match s {
             "opengl" | "gl" => Ok(Convention::OpenGl),
             "directx" | "dx" => Ok(Convention::DirectX),
@@ -84,6 +84,26 @@ impl Bits {
     }
 }
 
+impl FromStr for Bits {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "8" => Ok(Bits::Eight),
+            "16" => Ok(Bits::Sixteen),
+            _ => Err(format!("unknown bit depth '{s}' (8 or 16)")),
+        }
+    }
+}
+
+impl fmt::Display for Bits {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Bits::Eight => "8",
+            Bits::Sixteen => "16",
+        })
+    }
+}
+
 /// Which components are stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Channels {
@@ -96,12 +116,21 @@ pub enum Channels {
 
 impl FromStr for Channels {
     type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
         match s {
             "rgb" => Ok(Channels::Rgb),
             "rg" => Ok(Channels::Rg),
             _ => Err(format!("unknown channel layout '{s}' (rgb or rg)")),
         }
+    }
+}
+
+impl fmt::Display for Channels {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Channels::Rgb => "rgb",
+            Channels::Rg => "rg",
+        })
     }
 }
 
@@ -182,7 +211,7 @@ pub fn unorm_to_vector(codes: [u32; 3], bits: Bits) -> Vec3 {
     )
 }
 
-/// The z of a two-channel normal: `sqrt(max(0, 1 - x^2 - y^2))`, in [0, 1] (conventions.md:
+/// The z of a two-channel normal: `sqrt(max(0, 1 - x^2 - y^2))`, in [0, 1] (`docs/conventions.md`, "Two-channel (rg) layout":
 /// reconstructed in [-1, 1] space, never in [0, 1] colour space).
 #[inline]
 pub fn reconstruct_z(x: f32, y: f32) -> f32 {
@@ -235,6 +264,16 @@ pub trait NormalSource {
 }
 
 /// Produces `source` in the given storage and channel layout, ready to write.
+///
+/// ```
+/// use bumpbake::{encode_normal_image, Bits, Channels, Grid, Samples, Storage, Vec3};
+///
+/// // The flat normal (0, 0, 1): c = round((n + 1) / 2 * 255) = (128, 128, 255).
+/// let normals = Grid::from_vec(2, 1, vec![Vec3::Z; 2])?;
+/// let image = encode_normal_image(&normals, Storage::Unorm(Bits::Eight), Channels::Rgb)?;
+/// assert_eq!(image.samples, Samples::U8(vec![128, 128, 255, 128, 128, 255]));
+/// # Ok::<(), bumpbake::Error>(())
+/// ```
 pub fn encode_normal_image(
     source: &impl NormalSource,
     storage: Storage,
@@ -253,9 +292,9 @@ pub fn encode_normal_image(
         }
     }
     Ok(match (storage, channels) {
-        (Storage::Unorm(Bits::Eight), Channels::Rgb) => {
-            wrap(source.produce(encode_rgb8)?, Samples::U8)
-        }
+        // The most common output: sources with a faster path for it (the height kernel's planar
+        // quantiser) take it; the codes are those of `encode_rgb8`.
+        (Storage::Unorm(Bits::Eight), Channels::Rgb) => wrap(source.produce_rgb8()?, Samples::U8),
         (Storage::Unorm(Bits::Eight), Channels::Rg) => {
             wrap(source.produce(encode_rg8)?, Samples::U8)
         }

@@ -1,6 +1,7 @@
 //! How a direction becomes integer codes: round to nearest, or the best-fit search along the
 //! ray t * n (Kaplanyan, "CryENGINE 3: Reaching the speed of light", SIGGRAPH 2010).
 
+use std::fmt;
 use std::str::FromStr;
 
 use glam::Vec3;
@@ -11,7 +12,7 @@ use super::{component_to_code, direction};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Quantize {
     /// Each component to the nearest code: `q = round((n + 1) / 2 * (2^bits - 1))`
-    /// (conventions.md, "Colour encoding"). Keeps the vector's length; worst angle
+    /// (`docs/conventions.md`, "Colour encoding"). Keeps the vector's length; worst angle
     /// asin(sqrt(3) / (2^bits - 1)).
     #[default]
     Round,
@@ -37,7 +38,7 @@ impl FromStr for Quantize {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "round" => Ok(Quantize::Round),
-            "best-fit" | "bestfit" => Ok(Quantize::BestFit),
+            "best-fit" => Ok(Quantize::BestFit),
             _ => Err(format!("unknown quantizer '{s}' (round or best-fit)")),
         }
     }
@@ -196,4 +197,10 @@ pub fn encode_rgb8_best_fit(n: Vec3) -> [u8; 3] {
 #[inline]
 pub fn encode_rgb16_best_fit(n: Vec3) -> [u16; 3] {
     best_fit_codes(n, 65535, BEST_FIT_SEARCH_16).map(|q| q as u16)
+}
+
+impl fmt::Display for Quantize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
 }

@@ -59,7 +59,7 @@ pub fn reads_xy(image: &RawImage, reconstruct: bool) -> bool {
 }
 
 /// The stored vector of texel `i`, not normalised: `2q / max - 1` for integer samples
-/// (conventions.md, "Colour encoding"), the value itself for float samples (bumpbake's float
+/// (`docs/conventions.md`, "Colour encoding"), the value itself for float samples (bumpbake's float
 /// maps hold n in [-1, 1], as `height2normal` and `decode` write them). With `xy`, z is
 /// [`reconstruct_z`] of x and y. Images need at least two channels (check with
 /// [`check_normal_layout`]).
@@ -141,6 +141,26 @@ pub enum OnDegenerate {
     Fail,
     /// Replace each with the flat normal +Z, and report how many.
     Flat,
+}
+
+impl std::str::FromStr for OnDegenerate {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "fail" => Ok(OnDegenerate::Fail),
+            "flat" => Ok(OnDegenerate::Flat),
+            _ => Err(format!("unknown on-degenerate '{s}' (fail or flat)")),
+        }
+    }
+}
+
+impl std::fmt::Display for OnDegenerate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            OnDegenerate::Fail => "fail",
+            OnDegenerate::Flat => "flat",
+        })
+    }
 }
 
 /// How [`MapReader`] turns stored texels into vectors.

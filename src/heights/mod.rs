@@ -1,6 +1,6 @@
 //! Height map to tangent-space normal map: the kernel behind `bumpbake height2normal`.
 //!
-//! For a height field f = S * h in texel units (conventions.md, "Units") the normal is
+//! For a height field f = S * h in texel units (`docs/conventions.md`, "Height units") the normal is
 //! `n = normalize(-df/dx, -df/dy_up, 1)`, where `dy_up` is the upward axis of the chosen convention.
 //! The lecture computes the same thing with a one-sided difference (`Filter::Forward`):
 //! `dFx = (F(x + dx, y) - F(x, y)) / dx`, `Normal = normalize(vec3(-dFx, -dFy, 1.0))`.
@@ -59,14 +59,16 @@ impl NormalOptions {
     /// `world_height`, covered by a map `pixels` texels wide, has S = H * N / W.
     pub fn strength_from_world(world_height: f64, world_width: f64, pixels: usize) -> Result<f32> {
         if !(world_width.is_finite() && world_width > 0.0) {
-            return Err(Error::InvalidOption(format!(
-                "--world-width must be a positive number, got {world_width}"
-            )));
+            return Err(Error::invalid_value(
+                "world-width",
+                format!("must be a positive number, got {world_width}"),
+            ));
         }
         if !(world_height.is_finite() && world_height >= 0.0) {
-            return Err(Error::InvalidOption(format!(
-                "--world-height must be zero or positive, got {world_height}"
-            )));
+            return Err(Error::invalid_value(
+                "world-height",
+                format!("must be zero or positive, got {world_height}"),
+            ));
         }
         Ok((world_height * pixels as f64 / world_width) as f32)
     }
@@ -74,24 +76,30 @@ impl NormalOptions {
     /// Checks that every option is usable.
     pub fn validate(&self) -> Result<()> {
         if !(self.strength.is_finite() && self.strength >= 0.0) {
-            return Err(Error::InvalidOption(format!(
-                "strength must be a finite number >= 0, got {} (use --depth to invert heights)",
-                self.strength
-            )));
+            return Err(Error::invalid_value(
+                "strength",
+                format!(
+                    "must be a finite number >= 0, got {} (use `depth` to invert heights)",
+                    self.strength
+                ),
+            ));
         }
         if !(self.density.is_finite() && self.density > 0.0) {
-            return Err(Error::InvalidOption(format!(
-                "density must be a finite number > 0, got {}",
-                self.density
-            )));
+            return Err(Error::invalid_value(
+                "density",
+                format!("must be a finite number > 0, got {}", self.density),
+            ));
         }
         // The slope factor S * D is applied in f32: it must be finite there, or a flat texel
         // would compute 0 * infinity.
         if !((f64::from(self.strength) * self.density) as f32).is_finite() {
-            return Err(Error::InvalidOption(format!(
-                "strength x density = {} overflows single precision (at most 3.4e38)",
-                f64::from(self.strength) * self.density
-            )));
+            return Err(Error::invalid_value(
+                "strength",
+                format!(
+                    "x density = {} overflows single precision (at most 3.4e38)",
+                    f64::from(self.strength) * self.density
+                ),
+            ));
         }
         Ok(())
     }
@@ -110,7 +118,7 @@ impl NormalOptions {
 }
 
 /// `normalize(a, b, 1)`, exact for every finite or infinite `a`, `b`: squares that overflow f32
-/// (strength up to 1e30, numerics.md) are redone in f64, infinities keep their direction.
+/// (strength up to 1e30, `docs/numerics.md`, "Precision traps") are redone in f64, infinities keep their direction.
 #[inline]
 pub fn normal_from_slopes(a: f32, b: f32) -> Vec3 {
     let len2 = a * a + b * b + 1.0;
@@ -143,6 +151,23 @@ fn normal_from_slopes_wide(a: f64, b: f64) -> Vec3 {
 /// D > 1 minifies without a prefilter: above about D = 2 fine detail aliases.
 ///
 /// Every texel is a pure function of the input, so the result does not depend on the thread count.
+///
+/// ```
+/// use bumpbake::{height_to_normals, Filter, Grid, NormalOptions, Vec3};
+///
+/// // A ramp rising 0.01 per texel to the right, at strength 100: df/dx = 1 everywhere inside,
+/// // so the normal is normalize(-1, 0, 1) (the wrap seam at the border is a cliff).
+/// let heights = Grid::from_fn(16, 8, |x, _| 0.01 * x as f32)?;
+/// let options = NormalOptions {
+///     filter: Filter::Central,
+///     strength: 100.0,
+///     ..NormalOptions::default()
+/// };
+/// let normals = height_to_normals(&heights, &options, |n| n)?;
+/// let expected = Vec3::new(-1.0, 0.0, 1.0).normalize();
+/// assert!((*normals.get(8, 4) - expected).length() < 1e-6);
+/// # Ok::<(), bumpbake::Error>(())
+/// ```
 pub fn height_to_normals<T, E>(
     heights: &HeightMap,
     options: &NormalOptions,

@@ -2,14 +2,14 @@
 //!
 //! Every stencil is stored as antisymmetric *pairs* `w * (h[i + plus] - h[i - minus])` along the
 //! derivative axis and a symmetric smoothing kernel across the other axis. Pairs (not a raster-order
-//! sum of taps) make a constant map give an exactly zero gradient (numerics.md, "Precision traps").
+//! sum of taps) make a constant map give an exactly zero gradient (`docs/numerics.md`, "Precision traps").
 //! Each stencil is divided by its ramp gain `sum(w * (plus + minus)) * sum(p)`, so a unit ramp reads
 //! slope 1 under every filter and `--strength` means the same thing whichever filter is chosen.
 
 use std::fmt;
 use std::str::FromStr;
 
-/// A derivative stencil (numerics.md, "Derivative stencils").
+/// A derivative stencil (`docs/numerics.md`, "The stencils").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Filter {
     /// The lecture's one-sided difference `h(x + 1) - h(x)`: first order, centred at x + 1/2.
@@ -164,13 +164,6 @@ impl Stencil {
                 .collect(),
             smooth: smooth.to_vec(),
         }
-    }
-
-    /// How far the taps reach toward increasing and decreasing coordinates along the derivative axis.
-    pub fn reach(&self) -> (usize, usize) {
-        let plus = self.pairs.iter().map(|p| p.plus).max().unwrap_or(0);
-        let minus = self.pairs.iter().map(|p| p.minus).max().unwrap_or(0);
-        (plus, minus)
     }
 
     /// Half the length of the smoothing kernel.

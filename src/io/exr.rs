@@ -32,7 +32,7 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
     if total > limits.max_pixels {
         return Err(unsupported(
             path,
-            format!("OpenEXR parts hold {total} pixels in all, above the limit of {} (raise it with --max-pixels)", limits.max_pixels),
+            format!("OpenEXR parts hold {total} pixels in all, above the limit of {} (raise `max-pixels`)", limits.max_pixels),
         ));
     }
 

@@ -8,24 +8,75 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// Fails when `output` names the same file as `input` (also through links).
-pub fn ensure_distinct(input: &Path, output: &Path) -> Result<()> {
-    let same = match (fs::canonicalize(input), fs::canonicalize(output)) {
-        (Ok(a), Ok(b)) => a == b,
+/// Where `path` points: the file itself resolved when it exists (links, `.` and `..` followed),
+/// else its directory resolved and joined with its name. `None` when neither resolves (the
+/// directory does not exist, or the path has no file name).
+fn resolved(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = fs::canonicalize(path) {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    Some(fs::canonicalize(output_dir(path)).ok()?.join(name))
+}
+
+/// True when `a` and `b` name the same file: the same resolved path (also before either
+/// exists, through links, `.` and `..`), or, for existing files, the same device and inode
+/// (hard links). The one answer every command uses for inputs against outputs and outputs
+/// against each other.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    let same_path = match (resolved(a), resolved(b)) {
+        (Some(x), Some(y)) => x == y,
         _ => false,
     };
     #[cfg(unix)]
-    let same = same || {
+    let same_path = same_path || {
         use std::os::unix::fs::MetadataExt;
-        match (fs::metadata(input), fs::metadata(output)) {
-            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        match (fs::metadata(a), fs::metadata(b)) {
+            (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
             _ => false,
         }
     };
-    if same {
+    same_path
+}
+
+/// Fails when `output` names the same file as `input` ([`same_file`]).
+pub fn ensure_distinct(input: &Path, output: &Path) -> Result<()> {
+    if same_file(input, output) {
         return Err(Error::OutputIsInput {
             path: output.to_owned(),
         });
+    }
+    Ok(())
+}
+
+/// Checks a set of outputs before any work: each is in an existing directory, has a file name,
+/// names none of `inputs` and none of the other outputs. `outputs` pairs each path with the
+/// name of the option that gave it, for the message.
+pub fn check_output_set(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<()> {
+    for (k, &(option, path)) in outputs.iter().enumerate() {
+        let problem = |reason: String| Error::Unsupported {
+            path: path.to_owned(),
+            reason,
+        };
+        let dir = output_dir(path);
+        if !dir.is_dir() {
+            return Err(problem(format!(
+                "{option}: directory {} does not exist",
+                dir.display()
+            )));
+        }
+        if path.file_name().is_none() {
+            return Err(problem(format!("{option}: not a file name")));
+        }
+        for input in inputs {
+            ensure_distinct(input, path)?;
+        }
+        if let Some(&(other, other_path)) = outputs[..k].iter().find(|(_, p)| same_file(p, path)) {
+            return Err(problem(format!(
+                "{option} and {other} ({}) name the same file",
+                other_path.display()
+            )));
+        }
     }
     Ok(())
 }
@@ -46,7 +97,8 @@ fn set_output_mode(file: &fs::File, path: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-fn output_dir(path: &Path) -> PathBuf {
+/// The directory an output at `path` is written in (`.` for a bare file name).
+pub fn output_dir(path: &Path) -> PathBuf {
     match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
         _ => PathBuf::from("."),

@@ -44,6 +44,26 @@ impl std::str::FromStr for HeightChannel {
     }
 }
 
+impl HeightChannel {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            HeightChannel::Luma => "luma",
+            HeightChannel::R => "r",
+            HeightChannel::G => "g",
+            HeightChannel::B => "b",
+            HeightChannel::A => "a",
+            HeightChannel::Avg => "avg",
+        }
+    }
+}
+
+impl std::fmt::Display for HeightChannel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// How the samples of one texel become its height: a single channel copied exactly, or a mix
 /// weighted in channel order. Integer samples map to [0, 1] (value / (2^bits - 1)).
 #[derive(Clone, Copy, Debug)]

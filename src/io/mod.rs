@@ -17,7 +17,9 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::image::{Format, OutputImage, RawImage, Samples};
 
-pub use fs::{ensure_distinct, write_all_or_none, write_atomically};
+pub use fs::{
+    check_output_set, ensure_distinct, output_dir, same_file, write_all_or_none, write_atomically,
+};
 pub use height::{height_from_image, read_height, HeightChannel};
 pub use png::write_png_rgb8_bands;
 
@@ -55,7 +57,18 @@ pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawIma
     match detect_format(bytes, path) {
         Some(Format::Exr) => exr::decode_exr(bytes, path, limits),
         Some(Format::Png) => png::decode_png(bytes, path, limits),
-        Some(format) => other::decode_with_image_crate(bytes, path, format, limits),
+        Some(Format::Tiff) => {
+            let formats = (Format::Tiff, image::ImageFormat::Tiff);
+            other::decode_with_image_crate(bytes, path, formats, limits)
+        }
+        Some(Format::Tga) => {
+            let formats = (Format::Tga, image::ImageFormat::Tga);
+            other::decode_with_image_crate(bytes, path, formats, limits)
+        }
+        Some(Format::Jpeg) => {
+            let formats = (Format::Jpeg, image::ImageFormat::Jpeg);
+            other::decode_with_image_crate(bytes, path, formats, limits)
+        }
         None => Err(unsupported(
             path,
             "not a recognised image (PNG, TIFF, TGA, JPEG or OpenEXR)",
@@ -146,6 +159,16 @@ impl PngCompression {
             PngCompression::Balanced => ::png::Compression::Balanced,
             PngCompression::High => ::png::Compression::High,
         }
+    }
+}
+
+impl std::fmt::Display for PngCompression {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PngCompression::Fast => "fast",
+            PngCompression::Balanced => "balanced",
+            PngCompression::High => "high",
+        })
     }
 }
 

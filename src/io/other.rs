@@ -8,20 +8,14 @@ use crate::image::{ColorTags, Format, OutputImage, RawImage, Samples};
 
 use super::{check_size, integer_samples, IntegerSamples, Limits};
 
+/// Decodes `bytes` as `format` (TIFF, TGA or JPEG), which the image crate calls `image_format`.
 pub(super) fn decode_with_image_crate(
     bytes: &[u8],
     path: &Path,
-    format: Format,
+    (format, image_format): (Format, image::ImageFormat),
     limits: &Limits,
 ) -> Result<RawImage> {
     use image::{DynamicImage, ImageDecoder};
-    let image_format = match format {
-        Format::Tiff => image::ImageFormat::Tiff,
-        Format::Tga => image::ImageFormat::Tga,
-        Format::Jpeg => image::ImageFormat::Jpeg,
-        Format::Png => image::ImageFormat::Png,
-        Format::Exr => unreachable!("EXR is decoded by decode_exr"),
-    };
     let decode_err = |source| Error::Decode {
         path: path.to_owned(),
         source,

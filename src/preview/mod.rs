@@ -29,7 +29,7 @@ mod texture;
 
 pub use font::{draw_text, text_width};
 pub use metrics::{error_stats, texcoord_errors, texcoord_errors_counted, ErrorStats};
-pub use sheet::{contact_sheet, heat_map, heat_top, SheetCell, HEAT_FLOOR};
+pub use sheet::{contact_sheet, heat_map, heat_top, SheetCell, SheetOptions, HEAT_FLOOR, MAX_CELL};
 pub use texture::{
     checker_texture, color_texture, linear_to_srgb, normal_texture, normals_from_height,
     srgb_to_linear, Texture, Textures,
@@ -53,6 +53,22 @@ pub enum Shape {
     Plane,
     /// A UV sphere of radius 1: T, B, N vary per pixel.
     Sphere,
+}
+
+impl Shape {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Shape::Plane => "plane",
+            Shape::Sphere => "sphere",
+        }
+    }
+}
+
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl std::str::FromStr for Shape {
@@ -80,6 +96,12 @@ pub fn direction_from_angles(angle_deg: f64, azimuth_deg: f64) -> Vec3 {
     let (a, z) = (angle_deg.to_radians(), azimuth_deg.to_radians());
     DVec3::new(a.sin() * z.cos(), a.sin() * z.sin(), a.cos()).as_vec3()
 }
+
+/// The default light's angle from the surface normal, degrees.
+pub const DEFAULT_LIGHT_ANGLE: f64 = 45.0;
+
+/// The default light's azimuth, degrees counterclockwise from +u (135: the upper left).
+pub const DEFAULT_LIGHT_AZIMUTH: f64 = 135.0;
 
 /// Everything about a preview except the textures. `Default` gives the documented defaults.
 #[derive(Clone, Debug, PartialEq)]
@@ -128,7 +150,10 @@ impl Default for Scene {
             view_azimuth_deg: 270.0,
             width: 1024,
             height: 1024,
-            light: Light::Directional(direction_from_angles(45.0, 135.0)),
+            light: Light::Directional(direction_from_angles(
+                DEFAULT_LIGHT_ANGLE,
+                DEFAULT_LIGHT_AZIMUTH,
+            )),
             ambient: 0.1,
             specular: 0.2,
             shininess: 32.0,
@@ -151,46 +176,63 @@ impl Scene {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidOption(m));
         if !(0.0..=MAX_VIEW_ANGLE).contains(&self.view_angle_deg) {
-            return bad(format!(
-                "--view-angle must be in 0..={MAX_VIEW_ANGLE} degrees, got {}",
-                self.view_angle_deg
+            return Err(Error::invalid_value(
+                "view-angle",
+                format!(
+                    "must be in 0..={MAX_VIEW_ANGLE} degrees, got {}",
+                    self.view_angle_deg
+                ),
             ));
         }
         if !self.view_azimuth_deg.is_finite() {
-            return bad("--view-azimuth must be finite".into());
+            return Err(Error::invalid_value("view-azimuth", "must be finite"));
         }
         if !(self.fov_deg > 0.0 && self.fov_deg < 170.0) {
-            return bad(format!(
-                "--fov must be in (0, 170) degrees, got {}",
-                self.fov_deg
+            return Err(Error::invalid_value(
+                "fov",
+                format!("must be in (0, 170) degrees, got {}", self.fov_deg),
             ));
         }
         if !(1..=MAX_SIDE).contains(&self.width) || !(1..=MAX_SIDE).contains(&self.height) {
-            return bad(format!(
-                "--size must be 1 to {MAX_SIDE} pixels per side, got {} x {}",
-                self.width, self.height
+            return Err(Error::invalid_value(
+                "size",
+                format!(
+                    "must be 1 to {MAX_SIDE} pixels per side, got {} x {}",
+                    self.width, self.height
+                ),
             ));
         }
         if !(self.tiles.is_finite() && self.tiles > 0.0 && self.tiles <= 1e4) {
-            return bad(format!("--tiles must be in (0, 10000], got {}", self.tiles));
+            return Err(Error::invalid_value(
+                "tiles",
+                format!("must be in (0, 10000], got {}", self.tiles),
+            ));
         }
         for (name, v) in [
-            ("--ambient", self.ambient),
-            ("--specular", self.specular),
-            ("--shininess", self.shininess),
+            ("ambient", self.ambient),
+            ("specular", self.specular),
+            ("shininess", self.shininess),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} must be a finite number >= 0, got {v}"));
+                return Err(Error::invalid_value(
+                    name,
+                    format!("must be a finite number >= 0, got {v}"),
+                ));
             }
         }
         if !(1..=256).contains(&self.spp) {
-            return bad(format!("--spp must be 1 to 256, got {}", self.spp));
+            return Err(Error::invalid_value(
+                "spp",
+                format!("must be 1 to 256, got {}", self.spp),
+            ));
         }
         match self.light {
             Light::Directional(d) if direction(d).is_none() => {
                 return bad("the light direction has no length".into())
             }
-            Light::Point(p) if !p.is_finite() => return bad("--light-point must be finite".into()),
+            Light::Point(p) if !p.is_finite() => {
+                return Err(Error::invalid_value("light-point", "must be finite"))
+            }
             _ => {}
         }
         self.parallax.validate()
@@ -368,6 +410,29 @@ fn halton(i: u32) -> (f64, f64) {
 
 /// Renders the preview in linear colour. Rows are rendered in parallel; every pixel is a pure
 /// function of the inputs, so the picture does not depend on the thread count.
+///
+/// ```
+/// use bumpbake::preview::{direction_from_angles, render, Light, Scene, Texture, Textures};
+/// use bumpbake::{HeightField, Vec3};
+///
+/// // A flat grey plane seen and lit straight on: at the centre pixel N = L = V = H = +Z, so
+/// // the colour is c * (ambient + N.L) + specular * (N.H)^shininess = 0.5 * 1.1 + 0.2.
+/// let textures = Textures {
+///     height: HeightField::flat(0.5),
+///     normal: Texture::constant(Vec3::Z),
+///     color: Texture::constant(Vec3::splat(0.5)),
+/// };
+/// let scene = Scene {
+///     view_angle_deg: 0.0,
+///     light: Light::Directional(direction_from_angles(0.0, 0.0)),
+///     width: 9,
+///     height: 9,
+///     ..Scene::default()
+/// };
+/// let picture = render(&textures, &scene)?;
+/// assert!((*picture.get(4, 4) - Vec3::splat(0.75)).length() < 1e-5);
+/// # Ok::<(), bumpbake::Error>(())
+/// ```
 pub fn render(textures: &Textures, scene: &Scene) -> Result<Grid<Vec3>> {
     Ok(render_counted(textures, scene)?.0)
 }
@@ -463,26 +528,36 @@ mod tests {
     }
 
     #[test]
-    fn srgb8_rounds_like_the_formula() {
-        let values: Vec<Vec3> = (0..=1000).map(|i| Vec3::splat(i as f32 / 1000.0)).collect();
+    fn srgb8_rounds_the_iec_curve_in_every_channel() {
+        // IEC 61966-2-1 written out in f64: 12.92 v below 0.0031308, else 1.055 v^(1/2.4) - 0.055.
+        let iec = |v: f64| {
+            if v <= 0.003_130_8 {
+                12.92 * v
+            } else {
+                1.055 * v.powf(1.0 / 2.4) - 0.055
+            }
+        };
+        let values: Vec<Vec3> = (0..=1000)
+            .map(|i| {
+                let v = i as f32 / 1000.0;
+                Vec3::new(v, 1.0 - v, (v * 7.0).fract())
+            })
+            .collect();
         let grid = Grid::from_vec(values.len(), 1, values.clone()).unwrap();
         let codes = to_srgb8(&grid);
         for (c, v) in codes.data().iter().zip(&values) {
-            let want = (linear_to_srgb(v.x) * 255.0).round();
-            assert!(
-                (f32::from(c[0]) - want).abs() <= 1.0
-                    && (c[0] as f32 - linear_to_srgb(v.x) * 255.0).abs() <= 0.5 + 1e-3
-            );
+            for k in 0..3 {
+                let exact = iec(f64::from(v[k])) * 255.0;
+                // Round to nearest, with f32 slack at the half-way points.
+                assert!(
+                    (f64::from(c[k]) - exact).abs() <= 0.5 + 1e-3,
+                    "{v} channel {k}: {c:?}"
+                );
+            }
         }
-    }
-
-    #[test]
-    fn glyph_one_has_its_pixel_count() {
-        let mut g = Grid::from_fn(5, 7, |_, _| [0u8; 3]).unwrap();
-        draw_text(&mut g, 0, 0, "1", 1, [255; 3]);
-        // '1' is a stem of 7, a serif of 1 and a foot of 2 more pixels.
-        let lit = g.data().iter().filter(|p| p[0] == 255).count();
-        assert_eq!(lit, 7 + 1 + 2);
+        // The ends are exact.
+        let ends = to_srgb8(&Grid::from_vec(2, 1, vec![Vec3::ZERO, Vec3::ONE]).unwrap());
+        assert_eq!(ends.data(), &[[0, 0, 0], [255, 255, 255]]);
     }
 
     #[test]

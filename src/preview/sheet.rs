@@ -3,7 +3,7 @@
 
 use super::font::{draw_text, text_width};
 use super::metrics::{error_stats, texcoord_errors_counted, ErrorStats};
-use super::{render_counted, to_srgb8, Scene, Textures};
+use super::{render_counted, to_srgb8, Scene, Textures, MAX_VIEW_ANGLE};
 use crate::error::{Error, Result};
 use crate::image::Grid;
 use crate::parallax::{Method, ParallaxOptions};
@@ -96,6 +96,67 @@ fn format_number(x: f64) -> String {
     let s = format!("{x:.3}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     s.to_string()
+}
+
+/// The largest side of one contact-sheet cell, pixels.
+pub const MAX_CELL: usize = 1024;
+
+/// The layout of a contact sheet. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SheetOptions {
+    /// View angles of the rows, degrees, each 0 to [`MAX_VIEW_ANGLE`]. Default 0, 45, 70, 85.
+    pub angles_deg: Vec<f64>,
+    /// Methods of the columns. Default every method, from none to exact.
+    pub methods: Vec<Method>,
+    /// Side of one cell, pixels, 1 to [`MAX_CELL`]. Default 256.
+    pub cell: usize,
+}
+
+impl Default for SheetOptions {
+    fn default() -> Self {
+        SheetOptions {
+            angles_deg: vec![0.0, 45.0, 70.0, 85.0],
+            methods: Method::ALL.to_vec(),
+            cell: 256,
+        }
+    }
+}
+
+impl SheetOptions {
+    /// Checks the layout, and that its cells alone stay within `max_pixels` (computed before
+    /// anything is allocated, without overflow for any list length).
+    pub fn validate(&self, max_pixels: u64) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidOption(m));
+        if !(1..=MAX_CELL).contains(&self.cell) {
+            return Err(Error::invalid_value(
+                "cell",
+                format!("must be 1 to {MAX_CELL} pixels, got {}", self.cell),
+            ));
+        }
+        if self.methods.is_empty() || self.angles_deg.is_empty() {
+            return bad("a contact sheet needs at least one method and one view angle".into());
+        }
+        if let Some(a) = self
+            .angles_deg
+            .iter()
+            .find(|a| !(0.0..=MAX_VIEW_ANGLE).contains(*a))
+        {
+            return Err(Error::invalid_value(
+                "sheet-angles",
+                format!("{a} is outside 0..={MAX_VIEW_ANGLE} degrees"),
+            ));
+        }
+        let (angles, methods) = (self.angles_deg.len(), self.methods.len());
+        let cells = angles as u128 * methods as u128 * (self.cell as u128).pow(2);
+        if cells > u128::from(max_pixels) {
+            return bad(format!(
+                "sheet: {angles} angles x {methods} methods x {c} x {c} pixels is {cells} pixels, \
+                 above the limit of {max_pixels} (raise `max-pixels`)",
+                c = self.cell
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A contact sheet: one cell per (view angle, method), methods in columns, angles in rows, with

@@ -326,6 +326,7 @@ fn json_summary_describes_the_run() {
     let dir = temp_dir();
     let out = dir.path().join("n.png");
     let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/sine-16bit.png");
+    let started = std::time::Instant::now();
     let stdout = run_ok(&[
         "height2normal",
         fixture,
@@ -337,12 +338,18 @@ fn json_summary_describes_the_run() {
         "2",
         "--json",
     ]);
+    let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
     assert_eq!(v["width"], 256);
     assert_eq!(v["input_bits"], 16);
     // S = H * N / W = 0.1 * 256 / 2.
     assert!((v["options"]["strength"].as_f64().unwrap() - 12.8).abs() < 1e-6);
-    assert!(v["time_ms"].as_f64().unwrap() >= 0.0);
+    // The run's own time: a number, and no longer than the whole process took as seen from here.
+    let time_ms = v["time_ms"].as_f64().expect("time_ms is a number");
+    assert!(
+        time_ms > 0.0 && time_ms <= wall_ms,
+        "time_ms {time_ms}, wall {wall_ms} ms"
+    );
 }
 
 /// Runs a failing command and checks exit 1, the file named, and no output (or temp file) left.

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use bumpbake::codec::{
     best_fit_codes, code_to_component, component_to_code, direction, encode_rg8, encode_rgb16,
-    encode_rgb16_best_fit, encode_rgb8, encode_rgb8_best_fit, reconstruct_z, unorm_to_vector,
+    encode_rgb16_best_fit, encode_rgb8, encode_rgb8_best_fit, quantize16, quantize8, reconstruct_z,
+    unorm_to_vector,
 };
 use bumpbake::image::{Format, OutputImage, RawImage, Samples};
 use bumpbake::io::{self, Limits};
@@ -200,15 +201,76 @@ fn best_fit_beats_round_as_published() {
 
 #[test]
 fn best_fit_codes_decode_with_plain_normalize_and_handle_non_directions() {
-    // Stays decodable by normalize(2c - 1): the code lies in range and points along n.
+    // Stays decodable by normalize(2c - 1): the code (u32, so it can leave 0..=255) lies in
+    // range and points along n.
     let n = Vec3::new(0.3, -0.5, 0.812404).normalize();
     let q = best_fit_codes(n, 255, 128);
-    assert!(q.iter().all(|&c| c <= 255));
+    assert!(q.iter().all(|&c| c <= 255), "{q:?}");
     assert!(angle_deg(n, decode3(q, Bits::Eight)) < 0.3);
-    // Zero and NaN fall back to the saturated round code rather than panicking.
+    // Zero and non-finite vectors get the saturated round-to-nearest code, component by
+    // component: 0 -> 128, 1 -> 255, NaN -> 0, +inf -> 255, -inf -> 0.
     assert_eq!(best_fit_codes(Vec3::ZERO, 255, 128), [128, 128, 128]);
     let nan = best_fit_codes(Vec3::new(f32::NAN, 0.0, 1.0), 255, 128);
-    assert!(nan.iter().all(|&c| c <= 255));
+    assert_eq!(nan, [0, 128, 255]);
+    let inf = best_fit_codes(Vec3::new(f32::INFINITY, f32::NEG_INFINITY, 1.0), 255, 128);
+    assert_eq!(inf, [255, 0, 255]);
+    assert_eq!(
+        best_fit_codes(Vec3::new(0.0, f32::NAN, f32::NAN), 65535, 64),
+        [32768, 0, 0]
+    );
+    // A finite vector of any length is searched by its direction. Along +X every candidate has
+    // minor components d = 1 (the nearest odd integer to 0), so sin^2 = 2 / (d_m^2 + 2) is
+    // smallest for the longest, d_m = 255: codes (255, 128, 128) however long the input.
+    for length in [1.0, 3.0, 1e-20, 1e20] {
+        assert_eq!(
+            best_fit_codes(Vec3::X * length, 255, 128),
+            [255, 128, 128],
+            "{length}"
+        );
+    }
+}
+
+#[test]
+fn out_of_range_and_nan_components_get_the_documented_codes() {
+    // quantize8 / quantize16 / component_to_code: round to nearest, out-of-range values clamp to
+    // 0 or the largest code, NaN gives 0.
+    for (v, q8, q16) in [
+        (-1.0f32, 0u8, 0u16),
+        (1.0, 255, 65535),
+        (0.0, 128, 32768),
+        (1.5, 255, 65535),
+        (-1.5, 0, 0),
+        (1e30, 255, 65535),
+        (-1e30, 0, 0),
+        (f32::INFINITY, 255, 65535),
+        (f32::NEG_INFINITY, 0, 0),
+        (f32::NAN, 0, 0),
+        (-f32::NAN, 0, 0),
+    ] {
+        assert_eq!(quantize8(v), q8, "quantize8({v})");
+        assert_eq!(quantize16(v), q16, "quantize16({v})");
+        assert_eq!(
+            component_to_code(v, 255.0),
+            u32::from(q8),
+            "8-bit code of {v}"
+        );
+        assert_eq!(
+            component_to_code(v, 65535.0),
+            u32::from(q16),
+            "16-bit code of {v}"
+        );
+    }
+    // Just inside the range it is still round to nearest: 1.5 / 255 in from either end is
+    // 0.75 of a code step (a step is 2 / 255), a quarter step from the end code's interval.
+    assert_eq!(quantize8(-1.0 + 1.5 / 255.0), 1);
+    assert_eq!(quantize8(1.0 - 1.5 / 255.0), 254);
+    // And the encoders pass the components through unchanged.
+    assert_eq!(encode_rgb8(Vec3::new(f32::NAN, 2.0, -2.0)), [0, 255, 0]);
+    assert_eq!(
+        encode_rgb16(Vec3::new(f32::INFINITY, f32::NAN, -0.0)),
+        [65535, 0, 32768]
+    );
+    assert_eq!(encode_rg8(Vec3::new(-7.0, f32::NAN, 0.0)), [0, 0]);
 }
 
 #[test]
@@ -549,7 +611,7 @@ fn cli_check_gates_on_strict_and_prints_json() {
 
     let v: serde_json::Value =
         serde_json::from_str(&run_ok(&["check", s(&p("clean.png")), "--json"])).unwrap();
-    assert_eq!(v["flat_colour"]["code"], serde_json::json!([128, 128, 255]));
+    assert_eq!(v["flat_color"]["code"], serde_json::json!([128, 128, 255]));
     assert_eq!(v["bits"], 8);
     assert_eq!(v["passed"], true);
 

@@ -6,6 +6,8 @@
 
 use std::f64::consts::PI;
 
+use glam::DVec3;
+
 use bumpbake::codec::encode_rgb8;
 use bumpbake::{
     height_to_normals, Convention, EdgeMode, Filter, Grid, HeightMap, NormalOptions, Vec3,
@@ -70,16 +72,31 @@ fn every_stencil_has_unit_ramp_gain_along_x_and_y() {
 }
 
 #[test]
-fn stencil_taps_sum_to_unit_gain() {
+fn every_stencil_gives_the_analytic_normal_of_an_oblique_ramp() {
+    // h = a x + b (H - 1 - y) (texel units; y grows down the picture, +Y up) has slopes a along
+    // x and b along +Y everywhere, so with strength S every stencil must give exactly
+    // normalize(-S a, -S b, 1) wherever it does not reach the border.
     for filter in Filter::ALL {
-        let s = filter.stencil();
-        let gain: f64 = s
-            .pairs
-            .iter()
-            .map(|p| f64::from(p.weight) * (p.plus + p.minus) as f64)
-            .sum::<f64>()
-            * s.smooth.iter().map(|&w| f64::from(w)).sum::<f64>();
-        assert!((gain - 1.0).abs() < 1e-6, "{filter}: gain {gain}");
+        for (a, b, strength) in [
+            (0.01, 0.02, 10.0),
+            (-0.03, 0.005, 64.0),
+            (0.002, -0.04, 3.0),
+        ] {
+            let options = NormalOptions {
+                edge: EdgeMode::Clamp,
+                ..opts(filter, strength)
+            };
+            let ramp = field(40, 24, |x, y| 0.5 + a * x + b * (23.0 - y));
+            let s = f64::from(strength);
+            let want = DVec3::new(-s * a, -s * b, 1.0).normalize();
+            for (x, y, n) in interior(&normals(&ramp, &options), 4) {
+                let err = (n.as_dvec3() - want).length();
+                assert!(
+                    err < 1e-5,
+                    "{filter} a {a} b {b} S {strength}: {n} at ({x}, {y}), want {want}"
+                );
+            }
+        }
     }
 }
 
@@ -737,7 +754,9 @@ fn banded_png_writer_gives_the_whole_maps_pixels_and_stable_bytes() {
                     bumpbake::write_normal_png_rgb8(&map, &options, &path, &Default::default())
                 })
                 .unwrap();
-            let Samples::U8(pixels) = read_image(&path, &Limits::default()).unwrap().into_samples()
+            let Samples::U8(pixels) = read_image(&path, &Limits::default())
+                .unwrap()
+                .into_samples()
             else {
                 panic!("8-bit PNG expected")
             };

@@ -5,7 +5,9 @@ mod util;
 
 mod cli_height2normal;
 mod codec;
+mod golden;
 mod height2normal;
+mod parallax;
 mod preview;
 mod procedural;
 mod robustness;

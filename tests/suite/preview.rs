@@ -723,6 +723,7 @@ fn cli_renders_sheet_error_map_and_json() {
     let out = dir.path().join("out.png");
     let sheet = dir.path().join("sheet.png");
     let err = dir.path().join("err.png");
+    let started = std::time::Instant::now();
     let stdout = run_ok(&[
         "preview",
         "--height",
@@ -753,7 +754,14 @@ fn cli_renders_sheet_error_map_and_json() {
         e["max"].as_f64().unwrap(),
     );
     assert!(mean > 0.0 && mean <= max && p95 <= max, "{e}");
-    assert!(json["render_ms"].as_f64().unwrap() >= 0.0);
+    // The picture's render time is part of the run's, which is part of the process's.
+    let wall_ms = started.elapsed().as_secs_f64() * 1e3;
+    let render_ms = json["render_ms"].as_f64().expect("render_ms is a number");
+    let time_ms = json["time_ms"].as_f64().expect("time_ms is a number");
+    assert!(
+        render_ms > 0.0 && render_ms <= time_ms && time_ms <= wall_ms,
+        "render {render_ms} ms, run {time_ms} ms, wall {wall_ms} ms"
+    );
     assert_eq!(json["sheet_cells"].as_array().unwrap().len(), 7 * 4);
     let limits = bumpbake::io::Limits::default();
     let picture = bumpbake::io::read_image(&out, &limits).unwrap();

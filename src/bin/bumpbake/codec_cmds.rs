@@ -6,56 +6,16 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::bail;
-use bumpbake::image::{RawImage, Samples};
-use bumpbake::io::{self, OutputFormat};
-use bumpbake::{
-    Bits, Channels, Check, CheckOptions, Convention, Defects, MapOptions, MapReader, OnDegenerate,
-    Quantize, Storage,
+use bumpbake::commands::{
+    self, CheckList, ConvertOptions, DecodeOptions, EncodeOptions, RepairOptions, TranscodeReport,
 };
-use clap::{Args as ClapArgs, ValueEnum};
+use bumpbake::{
+    format_coords, Bits, Channels, Check, CheckOptions, Convention, Defects, OnDegenerate, Quantize,
+};
+use clap::Args as ClapArgs;
 use serde_json::{json, Map, Value};
 
-use crate::common::{BitsArg, ChannelsArg, NormalOutputArgs, RunArgs, Summary};
-
-fn parse_convention(s: &str) -> Result<Convention, String> {
-    s.parse()
-}
-
-/// Quantizer of integer outputs.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum QuantizeArg {
-    /// Each component to the nearest code (keeps the vector's length).
-    Round,
-    /// The code whose decoded direction normalize(2c - 1) is closest (CryENGINE 3); rgb only.
-    BestFit,
-}
-
-impl From<QuantizeArg> for Quantize {
-    fn from(q: QuantizeArg) -> Quantize {
-        match q {
-            QuantizeArg::Round => Quantize::Round,
-            QuantizeArg::BestFit => Quantize::BestFit,
-        }
-    }
-}
-
-/// Texels without a direction (zero or non-finite vectors in float inputs).
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OnDegenerateArg {
-    /// Refuse the input (exit 1, no output), naming the count and the first texels.
-    Fail,
-    /// Replace each with the flat normal +Z and report how many.
-    Flat,
-}
-
-impl From<OnDegenerateArg> for OnDegenerate {
-    fn from(o: OnDegenerateArg) -> OnDegenerate {
-        match o {
-            OnDegenerateArg::Fail => OnDegenerate::Fail,
-            OnDegenerateArg::Flat => OnDegenerate::Flat,
-        }
-    }
-}
+use crate::common::{path_json, NormalOutputArgs, RunArgs, Summary};
 
 /// Options shared by the commands that read a normal map and write another.
 #[derive(ClapArgs, Debug, Clone)]
@@ -63,12 +23,20 @@ pub struct RepairArgs {
     /// Accept float components outside [-1, 1] and store each texel's direction.
     #[arg(long)]
     pub renormalize: bool,
-    /// Texels without a direction: fail (default) or replace with +Z (flat).
-    #[arg(long, value_enum, default_value = "fail")]
-    pub on_degenerate: OnDegenerateArg,
+    /// Texels without a direction: fail (refuse the input, naming the count and the first
+    /// texels) or flat (replace each with +Z and report how many).
+    #[arg(long, default_value_t = RepairOptions::default().on_degenerate)]
+    pub on_degenerate: OnDegenerate,
 }
 
-use bumpbake::format_coords;
+impl RepairArgs {
+    fn options(&self) -> RepairOptions {
+        RepairOptions {
+            renormalize: self.renormalize,
+            on_degenerate: self.on_degenerate,
+        }
+    }
+}
 
 fn defects_json(d: &Defects) -> Value {
     json!({
@@ -77,9 +45,9 @@ fn defects_json(d: &Defects) -> Value {
     })
 }
 
-/// Prints the replacement warning and returns the count for the summary.
-fn report_replaced(input: &Path, reader: &MapReader<'_>) -> u64 {
-    let d = &reader.scan.degenerate;
+/// Prints the replacement warning for texels replaced with +Z.
+fn warn_replaced(input: &Path, report: &TranscodeReport) {
+    let d = &report.degenerate_replaced;
     if d.count > 0 {
         eprintln!(
             "bumpbake: warning: {}: replaced {} texel(s) without a direction with +Z, first at {}",
@@ -88,66 +56,14 @@ fn report_replaced(input: &Path, reader: &MapReader<'_>) -> u64 {
             format_coords(&d.first)
         );
     }
-    d.count
-}
-
-/// What a transcode produced, for the JSON summary.
-struct Transcoded {
-    width: usize,
-    height: usize,
-    bits: u32,
-    channels: usize,
-    /// Texels without a direction replaced with +Z (`--on-degenerate flat`).
-    degenerate_replaced: u64,
-    /// Float texels outside [-1, 1] stored as directions (`--renormalize`).
-    out_of_range: u64,
-}
-
-/// The step `encode`, `decode` and `convert` share: read the map's vectors with `options`
-/// (refusing degenerate and out-of-range texels unless told otherwise), store them as
-/// `storage`/`channels` with `quantize`, write atomically.
-#[allow(clippy::too_many_arguments)] // the three commands' differences, spelled out
-fn transcode(
-    image: RawImage,
-    input: &Path,
-    options: MapOptions,
-    storage: Storage,
-    channels: Channels,
-    quantize: Quantize,
-    output: &Path,
-    run: &RunArgs,
-) -> anyhow::Result<Transcoded> {
-    let reader = MapReader::new(&image, input, options)?;
-    let out = run.install(|| {
-        Ok(bumpbake::encode_normal_image_with(
-            &reader, storage, channels, quantize,
-        )?)
-    })?;
-    let degenerate_replaced = report_replaced(input, &reader);
-    let out_of_range = reader.scan.out_of_range.count;
-    drop(reader);
-    drop(image);
-    io::write_image_with(&out, output, &run.write_options())?;
-    Ok(Transcoded {
-        width: out.width,
-        height: out.height,
-        bits: out.samples.bits(),
-        channels: out.channels,
-        degenerate_replaced,
-        out_of_range,
-    })
-}
-
-fn is_float(image: &RawImage) -> bool {
-    matches!(image.samples(), Samples::F32(_))
 }
 
 fn base_fields(command: &str, input: &Path, output: Option<&Path>) -> Map<String, Value> {
     let mut fields = Map::new();
     fields.insert("command".into(), json!(command));
-    fields.insert("input".into(), json!(input));
+    fields.insert("input".into(), path_json(input));
     if let Some(output) = output {
-        fields.insert("output".into(), json!(output));
+        fields.insert("output".into(), path_json(output));
     }
     fields
 }
@@ -165,12 +81,12 @@ pub struct EncodeArgs {
     #[command(flatten)]
     pub layout: NormalOutputArgs,
     /// Convention of the output: opengl (+Y up) or directx (+Y down; green negated).
-    #[arg(long, default_value = "opengl", value_parser = parse_convention)]
+    #[arg(long, default_value_t = EncodeOptions::default().convention)]
     pub convention: Convention,
     /// round: c = round((n + 1) / 2 * (2^bits - 1)); best-fit: the code whose decoded direction
     /// is closest (mean error 0.17 -> 0.03 degrees at 8 bits; rgb only; always stores directions).
-    #[arg(long, value_enum, default_value = "round")]
-    pub quantize: QuantizeArg,
+    #[arg(long, default_value_t = EncodeOptions::default().quantize)]
+    pub quantize: Quantize,
     #[command(flatten)]
     pub repair: RepairArgs,
     #[command(flatten)]
@@ -179,41 +95,14 @@ pub struct EncodeArgs {
 
 pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    let (storage, channels) = args.layout.layout(&args.output)?;
-    if storage == Storage::Float {
-        bail!(
-            "{}: encode writes colours (.png or .tif); the input already is float",
-            args.output.display()
-        );
-    }
-    io::ensure_distinct(&args.input, &args.output)?;
-    let image = io::read_image(&args.input, &args.run.limits())?;
-    if !is_float(&image) {
-        bail!(
-            "{}: holds {}-bit colours, not float normals; use `bumpbake convert` for colour maps",
-            args.input.display(),
-            image.samples().bits()
-        );
-    }
-    let quantize = Quantize::from(args.quantize);
-    let options = MapOptions {
-        from: Convention::OpenGl,
-        to: args.convention,
-        normalize: args.repair.renormalize || quantize == Quantize::BestFit,
-        accept_out_of_range: args.repair.renormalize,
-        on_degenerate: args.repair.on_degenerate.into(),
-        ..MapOptions::default()
+    let options = EncodeOptions {
+        layout: args.layout.layout(),
+        convention: args.convention,
+        quantize: args.quantize,
+        repair: args.repair.options(),
     };
-    let out = transcode(
-        image,
-        &args.input,
-        options,
-        storage,
-        channels,
-        quantize,
-        &args.output,
-        &args.run,
-    )?;
+    let out = commands::encode(&args.input, &args.output, &options, &args.run.options())?;
+    warn_replaced(&args.input, &out);
     if args.run.json {
         let mut f = base_fields("encode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
@@ -221,8 +110,11 @@ pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
         f.insert("bits".into(), json!(out.bits));
         f.insert("channels".into(), json!(out.channels));
         f.insert("convention".into(), json!(args.convention.name()));
-        f.insert("quantize".into(), json!(quantize.name()));
-        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
+        f.insert("quantize".into(), json!(args.quantize.name()));
+        f.insert(
+            "degenerate_replaced".into(),
+            json!(out.degenerate_replaced.count),
+        );
         f.insert("out_of_range_renormalized".into(), json!(out.out_of_range));
         summary.print(f);
     }
@@ -240,7 +132,7 @@ pub struct DecodeArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Convention of the input: opengl (+Y up) or directx (+Y down; green negated on read).
-    #[arg(long, default_value = "opengl", value_parser = parse_convention)]
+    #[arg(long, default_value_t = DecodeOptions::default().convention)]
     pub convention: Convention,
     /// Two-channel map stored as RGB: read x and y, z = sqrt(max(0, 1 - x^2 - y^2)) in [-1, 1].
     #[arg(long)]
@@ -253,42 +145,24 @@ pub struct DecodeArgs {
 
 pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    if OutputFormat::from_path(&args.output)? != OutputFormat::Exr {
-        bail!(
-            "{}: decode writes float normals (.exr); use `bumpbake convert` for colour to colour",
-            args.output.display()
-        );
-    }
-    io::ensure_distinct(&args.input, &args.output)?;
-    let image = io::read_image(&args.input, &args.run.limits())?;
-    let options = MapOptions {
-        from: args.convention,
-        to: Convention::OpenGl,
+    let options = DecodeOptions {
+        convention: args.convention,
         reconstruct_z: args.reconstruct_z,
-        normalize: true,
-        accept_out_of_range: args.repair.renormalize,
-        on_degenerate: args.repair.on_degenerate.into(),
-        ..MapOptions::default()
+        repair: args.repair.options(),
     };
-    let input_bits = image.samples().bits();
-    let out = transcode(
-        image,
-        &args.input,
-        options,
-        Storage::Float,
-        Channels::Rgb,
-        Quantize::Round,
-        &args.output,
-        &args.run,
-    )?;
+    let out = commands::decode(&args.input, &args.output, &options, &args.run.options())?;
+    warn_replaced(&args.input, &out);
     if args.run.json {
         let mut f = base_fields("decode", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
         f.insert("height".into(), json!(out.height));
-        f.insert("input_bits".into(), json!(input_bits));
+        f.insert("input_bits".into(), json!(out.input_bits));
         f.insert("convention".into(), json!(args.convention.name()));
         f.insert("reconstruct_z".into(), json!(args.reconstruct_z));
-        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
+        f.insert(
+            "degenerate_replaced".into(),
+            json!(out.degenerate_replaced.count),
+        );
         summary.print(f);
     }
     Ok(())
@@ -305,10 +179,10 @@ pub struct ConvertArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Convention of the input.
-    #[arg(long, default_value = "opengl", value_parser = parse_convention)]
+    #[arg(long, default_value_t = ConvertOptions::default().from)]
     pub from: Convention,
     /// Convention of the output (default: the input's); green is negated when they differ.
-    #[arg(long, value_parser = parse_convention)]
+    #[arg(long)]
     pub to: Option<Convention>,
     /// Negate x (red).
     #[arg(long)]
@@ -316,15 +190,15 @@ pub struct ConvertArgs {
     /// Two-channel input stored as RGB: read x and y, reconstruct z.
     #[arg(long)]
     pub reconstruct_z: bool,
-    /// Bits per channel of the output (default: the input's; 8 for float inputs).
-    #[arg(long, value_enum)]
-    pub bits: Option<BitsArg>,
-    /// Channels of the output (default: rg for two-channel inputs, else rgb).
-    #[arg(long, value_enum)]
-    pub channels: Option<ChannelsArg>,
+    /// Bits per channel of the output, 8 or 16 (default: the input's; 8 for float inputs).
+    #[arg(long)]
+    pub bits: Option<Bits>,
+    /// Channels of the output, rgb or rg (default: rg for two-channel inputs, else rgb).
+    #[arg(long)]
+    pub channels: Option<Channels>,
     /// Quantizer when directions are stored (with --renormalize; best-fit implies it).
-    #[arg(long, value_enum, default_value = "round")]
-    pub quantize: QuantizeArg,
+    #[arg(long, default_value_t = ConvertOptions::default().quantize)]
+    pub quantize: Quantize,
     #[command(flatten)]
     pub repair: RepairArgs,
     #[command(flatten)]
@@ -333,60 +207,34 @@ pub struct ConvertArgs {
 
 pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    if OutputFormat::from_path(&args.output)? == OutputFormat::Exr {
-        bail!(
-            "{}: convert writes colours (.png or .tif); use `bumpbake decode` for float normals",
-            args.output.display()
-        );
-    }
-    io::ensure_distinct(&args.input, &args.output)?;
-    let image = io::read_image(&args.input, &args.run.limits())?;
-    let xy = bumpbake::codec::reads_xy(&image, args.reconstruct_z);
-    let bits = match (args.bits, &image.samples()) {
-        (Some(b), _) => b.into(),
-        (None, Samples::U16(_)) => Bits::Sixteen,
-        (None, _) => Bits::Eight,
-    };
-    let channels = match args.channels {
-        Some(arg) => arg.into(),
-        None if xy => Channels::Rg,
-        None => Channels::Rgb,
-    };
-    let quantize = Quantize::from(args.quantize);
-    let to = args.to.unwrap_or(args.from);
-    let options = MapOptions {
+    let options = ConvertOptions {
         from: args.from,
-        to,
+        to: args.to,
         invert_x: args.invert_x,
         reconstruct_z: args.reconstruct_z,
-        normalize: args.repair.renormalize || quantize == Quantize::BestFit,
-        accept_out_of_range: args.repair.renormalize,
-        on_degenerate: args.repair.on_degenerate.into(),
+        bits: args.bits,
+        channels: args.channels,
+        quantize: args.quantize,
+        repair: args.repair.options(),
     };
-    let input_bits = image.samples().bits();
-    let out = transcode(
-        image,
-        &args.input,
-        options,
-        Storage::Unorm(bits),
-        channels,
-        quantize,
-        &args.output,
-        &args.run,
-    )?;
+    let out = commands::convert(&args.input, &args.output, &options, &args.run.options())?;
+    warn_replaced(&args.input, &out);
     if args.run.json {
         let mut f = base_fields("convert", &args.input, Some(&args.output));
         f.insert("width".into(), json!(out.width));
         f.insert("height".into(), json!(out.height));
-        f.insert("input_bits".into(), json!(input_bits));
+        f.insert("input_bits".into(), json!(out.input_bits));
         f.insert("bits".into(), json!(out.bits));
         f.insert("channels".into(), json!(out.channels));
-        f.insert("from".into(), json!(args.from.name()));
-        f.insert("to".into(), json!(to.name()));
+        f.insert("from".into(), json!(out.from.name()));
+        f.insert("to".into(), json!(out.to.name()));
         f.insert("invert_x".into(), json!(args.invert_x));
-        f.insert("renormalize".into(), json!(options.normalize));
-        f.insert("quantize".into(), json!(quantize.name()));
-        f.insert("degenerate_replaced".into(), json!(out.degenerate_replaced));
+        f.insert("renormalize".into(), json!(out.normalized));
+        f.insert("quantize".into(), json!(args.quantize.name()));
+        f.insert(
+            "degenerate_replaced".into(),
+            json!(out.degenerate_replaced.count),
+        );
         summary.print(f);
     }
     Ok(())
@@ -395,29 +243,14 @@ pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
 // ---------------------------------------------------------------------------------------------
 // check
 
-/// The checks `--strict` selects (one clap value, so a newtype rather than a Vec).
-#[derive(Clone, Debug)]
-pub struct StrictList(pub Vec<Check>);
-
-fn parse_strict(s: &str) -> Result<StrictList, String> {
-    if s == "all" {
-        return Ok(StrictList(Check::ALL.to_vec()));
-    }
-    s.split(',')
-        .map(|p| p.trim().parse())
-        .collect::<Result<_, _>>()
-        .map(StrictList)
-}
-
 #[derive(ClapArgs, Debug)]
 pub struct CheckArgs {
     /// Normal map: PNG, TIFF, TGA (8/16-bit colours) or OpenEXR (float normals in [-1, 1]).
     pub input: PathBuf,
     /// Exit 1 when a selected check fails: --strict (all) or --strict=unit,degenerate,
     /// below-surface,range,color-tag.
-    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "all",
-          value_parser = parse_strict)]
-    pub strict: Option<StrictList>,
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "all")]
+    pub strict: Option<CheckList>,
     /// Two-channel map stored as RGB: read x and y, reconstruct z.
     #[arg(long)]
     pub reconstruct_z: bool,
@@ -431,20 +264,11 @@ pub struct CheckArgs {
 
 pub fn check(args: CheckArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    if let Some(t) = args.unit_tolerance {
-        if !(t.is_finite() && t >= 0.0) {
-            bail!("invalid option: --unit-tolerance must be a finite number >= 0, got {t}");
-        }
-    }
-    let image = io::read_image(&args.input, &args.run.limits())?;
     let options = CheckOptions {
         reconstruct_z: args.reconstruct_z,
         unit_tolerance: args.unit_tolerance,
     };
-    let report = args.run.install(|| {
-        bumpbake::check_map(&image, &options).map_err(|e| e.with_path(&args.input).into())
-    })?;
-    drop(image);
+    let report = commands::check(&args.input, &options, &args.run.options())?;
     let selected = args.strict.clone().map(|s| s.0).unwrap_or_default();
     let failed = report.failures(&selected);
     let name = |c: &Check| c.name();
@@ -478,8 +302,9 @@ pub fn check(args: CheckArgs) -> anyhow::Result<()> {
                 "icc": report.tags.icc,
             }),
         );
+        // JSON keys use the American spelling, as `color_tags` and the `color-tag` check do.
         f.insert(
-            "flat_colour".into(),
+            "flat_color".into(),
             match &report.flat {
                 Some(flat) => json!({"code": flat.code, "count": flat.count, "kind": flat.kind}),
                 None => Value::Null,

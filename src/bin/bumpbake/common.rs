@@ -1,94 +1,44 @@
 //! Pieces every subcommand shares: threads, limits, output layout, the JSON summary.
+//!
+//! Every default shown in `--help` is taken from the library's `Default`s, never restated here.
 
 use std::path::Path;
 use std::time::Instant;
 
-use bumpbake::io::{Limits, OutputFormat, PngCompression, WriteOptions};
-use bumpbake::{Bits, Channels, Storage};
-use clap::{Args, ValueEnum};
+use bumpbake::commands::{NormalLayout, RunOptions};
+use bumpbake::io::{Limits, PngCompression, WriteOptions};
+use bumpbake::{Bits, Channels};
+use clap::Args;
 
 /// Options that control how the work runs.
 #[derive(Args, Debug, Clone)]
 pub struct RunArgs {
     /// Worker threads (0 = one per core). The output is identical for every count.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = RunOptions::default().threads)]
     pub threads: usize,
     /// Refuse images with more pixels than this (checked from the header, before decoding).
-    #[arg(long, default_value_t = Limits::default().max_pixels)]
+    #[arg(long, default_value_t = RunOptions::default().limits.max_pixels)]
     pub max_pixels: u64,
     /// Print a one-line JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
-    /// PNG compression of outputs: fast (default; quickest, largest), balanced, or high
-    /// (smallest, slowest). See the README's Performance section for the measured trade.
-    #[arg(long, default_value = "fast", value_parser = parse_png_compression)]
+    /// PNG compression of outputs: fast (quickest, largest), balanced, or high (smallest,
+    /// slowest). See the README's Performance section for the measured trade.
+    #[arg(long, default_value_t = RunOptions::default().write.png_compression)]
     pub png_compression: PngCompression,
 }
 
-fn parse_png_compression(s: &str) -> Result<PngCompression, String> {
-    s.parse()
-}
-
 impl RunArgs {
-    /// The writer options.
-    pub fn write_options(&self) -> WriteOptions {
-        WriteOptions {
-            png_compression: self.png_compression,
-        }
-    }
-
-    /// The decode limits.
-    pub fn limits(&self) -> Limits {
-        Limits {
-            max_pixels: self.max_pixels,
-        }
-    }
-
-    /// Runs `work` on a pool of the requested size.
-    pub fn install<T: Send>(
-        &self,
-        work: impl FnOnce() -> anyhow::Result<T> + Send,
-    ) -> anyhow::Result<T> {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(self.threads)
-            .build()
-            .map_err(|e| anyhow::anyhow!("cannot start {} worker threads: {e}", self.threads))?;
-        pool.install(work)
-    }
-}
-
-/// Bit depth of integer outputs.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BitsArg {
-    #[value(name = "8")]
-    Eight,
-    #[value(name = "16")]
-    Sixteen,
-}
-
-/// Stored components.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ChannelsArg {
-    /// x, y, z.
-    Rgb,
-    /// x, y (BC5-ready); z is reconstructed by the reader.
-    Rg,
-}
-
-impl From<BitsArg> for Bits {
-    fn from(arg: BitsArg) -> Bits {
-        match arg {
-            BitsArg::Eight => Bits::Eight,
-            BitsArg::Sixteen => Bits::Sixteen,
-        }
-    }
-}
-
-impl From<ChannelsArg> for Channels {
-    fn from(arg: ChannelsArg) -> Channels {
-        match arg {
-            ChannelsArg::Rgb => Channels::Rgb,
-            ChannelsArg::Rg => Channels::Rg,
+    /// The library's run options.
+    pub fn options(&self) -> RunOptions {
+        RunOptions {
+            threads: self.threads,
+            limits: Limits {
+                max_pixels: self.max_pixels,
+            },
+            write: WriteOptions {
+                png_compression: self.png_compression,
+            },
         }
     }
 }
@@ -96,32 +46,31 @@ impl From<ChannelsArg> for Channels {
 /// Layout of a normal-map output file.
 #[derive(Args, Debug, Clone)]
 pub struct NormalOutputArgs {
-    /// Bits per channel of PNG and TIFF outputs (EXR is always 32-bit float).
-    #[arg(long, value_enum, default_value = "8")]
-    pub bits: BitsArg,
+    /// Bits per channel of PNG and TIFF outputs, 8 or 16 (EXR is always 32-bit float).
+    #[arg(long, default_value_t = NormalLayout::default().bits)]
+    pub bits: Bits,
     /// Channels to store: rgb, or rg for two-channel (BC5-ready) maps. PNG and TIFF have no
     /// two-channel colour type, so rg maps are written there as RGB with blue = 0.
-    #[arg(long, value_enum, default_value = "rgb")]
-    pub channels: ChannelsArg,
+    #[arg(long, default_value_t = NormalLayout::default().channels)]
+    pub channels: Channels,
 }
 
 impl NormalOutputArgs {
-    /// The storage and channels for an output at `path`.
-    pub fn layout(&self, path: &Path) -> bumpbake::Result<(Storage, Channels)> {
-        let storage = match OutputFormat::from_path(path)? {
-            OutputFormat::Exr => Storage::Float,
-            OutputFormat::Png | OutputFormat::Tiff => Storage::Unorm(self.bits.into()),
-        };
-        let channels = self.channels.into();
-        Ok((storage, channels))
+    /// The library's layout.
+    pub fn layout(&self) -> NormalLayout {
+        NormalLayout {
+            bits: self.bits,
+            channels: self.channels,
+        }
     }
 }
 
-/// The error and its causes, joined by ": ", without repeating a cause already in the message.
+/// The error and its causes, joined by ": ", without repeating a cause already in the message,
+/// with the library's option names shown as this tool's flags ([`as_flags`]).
 pub fn error_chain(err: &anyhow::Error) -> String {
     let mut text = String::new();
     for cause in err.chain() {
-        let part = cause.to_string();
+        let part = as_flags(&cause.to_string());
         if text.contains(&part) {
             continue;
         }
@@ -131,6 +80,35 @@ pub fn error_chain(err: &anyhow::Error) -> String {
         text.push_str(&part);
     }
     text
+}
+
+/// The library quotes option names in backticks (`` `max-pixels` ``); on the command line they
+/// are flags (`--max-pixels`). Backticked text that is not one option name (a command such as
+/// `` `bumpbake convert` ``) is kept as it is.
+pub fn as_flags(message: &str) -> String {
+    let is_option = |t: &str| {
+        t.starts_with(|c: char| c.is_ascii_lowercase())
+            && t.chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+    };
+    let mut out = String::with_capacity(message.len() + 8);
+    let mut rest = message;
+    while let Some(open) = rest.find('`') {
+        let Some(len) = rest[open + 1..].find('`') else {
+            break;
+        };
+        let quoted = &rest[open + 1..open + 1 + len];
+        out.push_str(&rest[..open]);
+        if is_option(quoted) {
+            out.push_str("--");
+            out.push_str(quoted);
+        } else {
+            out.push_str(&rest[open..open + len + 2]);
+        }
+        rest = &rest[open + len + 2..];
+    }
+    out.push_str(rest);
+    out
 }
 
 /// Peak resident memory of this process in MiB (Linux `VmHWM`), if known.
@@ -167,5 +145,28 @@ impl Summary {
             );
         }
         println!("{}", serde_json::Value::Object(fields));
+    }
+}
+
+/// A path as JSON: a string when it is valid UTF-8, else its bytes shown lossily (never a panic).
+pub fn path_json(path: &Path) -> serde_json::Value {
+    serde_json::Value::String(path.to_string_lossy().into_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::as_flags;
+
+    #[test]
+    fn option_names_become_flags_and_other_quotes_stay() {
+        assert_eq!(
+            as_flags("invalid option: `view-angle` must be below 90 (raise `max-pixels`)"),
+            "invalid option: --view-angle must be below 90 (raise --max-pixels)"
+        );
+        assert_eq!(
+            as_flags("use `bumpbake convert` for colour maps"),
+            "use `bumpbake convert` for colour maps"
+        );
+        assert_eq!(as_flags("a lone ` stays"), "a lone ` stays");
     }
 }

@@ -66,3 +66,38 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bumpbake::commands::{Height2NormalOptions, PreviewOptions, RunOptions};
+
+    fn parse(args: &[&str]) -> Command {
+        let mut argv = vec!["bumpbake"];
+        argv.extend_from_slice(args);
+        Cli::try_parse_from(argv).expect("valid arguments").command
+    }
+
+    /// The flags' defaults are the library's: a command given no options builds exactly the
+    /// library's `Default` options (so a manifest, which starts from the same `Default`, agrees).
+    #[test]
+    fn flag_defaults_are_the_library_defaults() {
+        let Command::Height2normal(args) = parse(&["height2normal", "in.png", "-o", "out.png"])
+        else {
+            panic!("height2normal");
+        };
+        assert_eq!(args.options(), Height2NormalOptions::default());
+        assert_eq!(args.run.options(), RunOptions::default());
+
+        let Command::Preview(args) = parse(&["preview", "-o", "p.png"]) else {
+            panic!("preview");
+        };
+        assert_eq!(args.options(), PreviewOptions::default());
+    }
+
+    #[test]
+    fn the_cli_is_well_formed() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+}

@@ -1,15 +1,14 @@
 //! `bumpbake procedural PATTERN`: an analytic pattern's exact normal map (and its height map).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use bumpbake::image::{OutputImage, Samples};
-use bumpbake::io::{self, OutputFormat};
-use bumpbake::procedural::{self, Bricks, Bumps, Domes, Noise, Sine};
-use bumpbake::{Convention, Pattern, PatternNormals, PatternOptions};
+use bumpbake::commands::{self, ProceduralOptions, Size};
+use bumpbake::procedural::{Bricks, Bumps, Domes, Noise, Sine};
+use bumpbake::{Convention, Pattern, PatternOptions};
 use clap::{Args as ClapArgs, Subcommand};
 use serde_json::json;
 
-use crate::common::{NormalOutputArgs, RunArgs, Summary};
+use crate::common::{path_json, NormalOutputArgs, RunArgs, Summary};
 
 #[derive(ClapArgs, Debug)]
 #[command(
@@ -33,17 +32,18 @@ pub struct Common {
     #[arg(long)]
     pub height_out: Option<PathBuf>,
     /// Map size: N (square) or WxH.
-    #[arg(long, default_value = "512", value_parser = parse_size)]
-    pub size: (usize, usize),
+    #[arg(long, default_value_t = ProceduralOptions::default().size)]
+    pub size: Size,
     /// Rise of the full [0, 1] height range in texels of the output (as in height2normal).
     /// Default: the pattern's natural relief (bumps: the lecture's, B W / (2 D)).
     #[arg(long)]
     pub strength: Option<f64>,
     /// +Y up (opengl: glTF, Blender, Unity) or down (directx: Unreal, 3ds Max).
-    #[arg(long, default_value = "opengl", value_parser = parse_convention)]
+    #[arg(long, default_value_t = PatternOptions::default().convention)]
     pub convention: Convention,
     /// K x K samples per texel, normals summed then normalised (anti-aliases slope discontinuities).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=16))]
+    #[arg(long, default_value_t = PatternOptions::default().supersample,
+          value_parser = clap::value_parser!(u32).range(1..=16))]
     pub supersample: u32,
     #[command(flatten)]
     pub layout: NormalOutputArgs,
@@ -56,10 +56,10 @@ pub enum PatternCmd {
     /// The lecture's grid of round bumps: p = fract(D uv) - 0.5, normal (p, 1) / sqrt(|p|^2 + 1) inside |p|^2 < B.
     Bumps {
         /// BumpDensity D: bumps per texture width and height.
-        #[arg(long, default_value_t = 16.0)]
+        #[arg(long, default_value_t = Bumps::default().density)]
         density: f64,
         /// BumpSize B: a bump covers |p|^2 < B (at most 0.5).
-        #[arg(long, default_value_t = 0.15)]
+        #[arg(long, default_value_t = Bumps::default().bump_size)]
         bump_size: f64,
         #[command(flatten)]
         common: Common,
@@ -67,10 +67,10 @@ pub enum PatternCmd {
     /// h = (1 + sin(2 pi fx u) sin(2 pi fy v)) / 2.
     Sine {
         /// Periods across the width.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = Sine::default().fx)]
         fx: u32,
         /// Periods across the height.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = Sine::default().fy)]
         fy: u32,
         #[command(flatten)]
         common: Common,
@@ -92,16 +92,16 @@ pub enum PatternCmd {
     /// Running-bond bricks with smoothstep-bevelled mortar.
     Bricks {
         /// Bricks per row across the texture.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = Bricks::default().columns)]
         columns: u32,
         /// Brick rows up the texture (even, so the offset rows tile).
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = Bricks::default().rows)]
         rows: u32,
         /// Mortar joint width, as a fraction of the brick height.
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = Bricks::default().mortar)]
         mortar: f64,
         /// Bevel width, as a fraction of the brick height.
-        #[arg(long, default_value_t = 0.15)]
+        #[arg(long, default_value_t = Bricks::default().bevel)]
         bevel: f64,
         #[command(flatten)]
         common: Common,
@@ -109,16 +109,16 @@ pub enum PatternCmd {
     /// Tileable Perlin gradient noise (quintic fade), octaves summed.
     Noise {
         /// Lattice cells across the texture for the first octave.
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = Noise::default().frequency)]
         frequency: u32,
         /// Octaves (1 to 16), each twice the frequency of the last.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = Noise::default().octaves)]
         octaves: u32,
         /// Amplitude ratio between octaves.
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, default_value_t = Noise::default().gain)]
         gain: f64,
         /// Seed: the same seed gives the same map.
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = Noise::default().seed)]
         seed: u64,
         #[command(flatten)]
         common: Common,
@@ -129,34 +129,14 @@ pub enum PatternCmd {
 #[derive(ClapArgs, Debug)]
 pub struct CapArgs {
     /// Caps per texture width and height.
-    #[arg(long, default_value_t = 8.0)]
+    #[arg(long, default_value_t = Domes::default().density)]
     density: f64,
     /// Rim radius in cell units (at most 0.5).
-    #[arg(long, default_value_t = 0.4)]
+    #[arg(long, default_value_t = Domes::default().radius)]
     radius: f64,
     /// Sphere radius in cell units (at least --radius).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = Domes::default().sphere_radius)]
     sphere_radius: f64,
-}
-
-fn parse_convention(s: &str) -> Result<Convention, String> {
-    s.parse()
-}
-
-fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let dim = |t: &str| -> Result<usize, String> {
-        match t.trim().parse::<usize>() {
-            Ok(n) if n >= 1 => Ok(n),
-            _ => Err(format!("'{t}' is not a size of at least 1 texel")),
-        }
-    };
-    match s.split_once(['x', 'X']) {
-        Some((w, h)) => Ok((dim(w)?, dim(h)?)),
-        None => {
-            let n = dim(s)?;
-            Ok((n, n))
-        }
-    }
 }
 
 impl PatternCmd {
@@ -210,108 +190,48 @@ impl PatternCmd {
     }
 }
 
-/// True when two output paths name the same file, also before either exists.
-fn same_file(a: &Path, b: &Path) -> bool {
-    let lexical = |p: &Path| {
-        std::path::absolute(p)
-            .map(|p| p.components().collect::<PathBuf>())
-            .ok()
-    };
-    let same_name = match (lexical(a), lexical(b)) {
-        (Some(x), Some(y)) => x == y,
-        _ => a == b,
-    };
-    same_name || io::ensure_distinct(a, b).is_err()
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let summary = Summary::start();
     let (pattern, common) = args.pattern.split();
-    let (width, height) = common.size;
-    let (storage, channels) = common.layout.layout(&common.output)?;
-    let height_format = match &common.height_out {
-        Some(path) => {
-            if same_file(path, &common.output) {
-                anyhow::bail!(
-                    "{}: --height-out names the same file as the normal map output",
-                    path.display()
-                );
-            }
-            Some(OutputFormat::from_path(path)?)
-        }
-        None => None,
+    let options = ProceduralOptions {
+        size: common.size,
+        pattern: PatternOptions {
+            strength: common.strength,
+            convention: common.convention,
+            supersample: common.supersample,
+        },
+        layout: common.layout.layout(),
     };
-    let pixels = width as u64 * height as u64;
-    if pixels > common.run.max_pixels {
-        anyhow::bail!(
-            "{}: a {width} x {height} map is {pixels} pixels, above the limit of {} (raise it with --max-pixels)",
-            common.output.display(),
-            common.run.max_pixels
-        );
-    }
-    let options = PatternOptions {
-        strength: common.strength,
-        convention: common.convention,
-        supersample: common.supersample,
-    };
-    pattern.validate()?;
-    options.validate()?;
-    let strength = options.strength_for(&pattern, width, height);
-
-    let (image, heights) = common.run.install(|| {
-        let source = PatternNormals {
-            pattern: &pattern,
-            width,
-            height,
-            options: &options,
-        };
-        let image = bumpbake::encode_normal_image(&source, storage, channels)?;
-        let heights = match height_format {
-            Some(format) => {
-                let h = procedural::sample_heights(&pattern, width, height)?;
-                let samples = match format {
-                    OutputFormat::Exr => Samples::F32(h.into_vec()),
-                    // 16 bits: 8-bit heights terrace (numerics.md, "Precision traps").
-                    OutputFormat::Png | OutputFormat::Tiff => Samples::U16(
-                        h.data()
-                            .iter()
-                            .map(|&x| (x.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
-                            .collect(),
-                    ),
-                };
-                Some(OutputImage {
-                    width,
-                    height,
-                    channels: 1,
-                    samples,
-                })
-            }
-            None => None,
-        };
-        Ok((image, heights))
-    })?;
-    io::write_image_with(&image, &common.output, &common.run.write_options())?;
-    if let (Some(h), Some(path)) = (&heights, &common.height_out) {
-        io::write_image_with(h, path, &common.run.write_options())?;
-    }
-
+    let report = commands::procedural(
+        &pattern,
+        &common.output,
+        common.height_out.as_deref(),
+        &options,
+        &common.run.options(),
+    )?;
     if common.run.json {
         let mut fields = serde_json::Map::new();
         fields.insert("command".into(), json!("procedural"));
         fields.insert("pattern".into(), json!(pattern.name()));
         fields.insert("parameters".into(), parameters(&pattern));
-        fields.insert("output".into(), json!(common.output));
-        fields.insert("height_out".into(), json!(common.height_out));
-        fields.insert("width".into(), json!(width));
-        fields.insert("height".into(), json!(height));
-        fields.insert("strength".into(), json!(strength));
+        fields.insert("output".into(), path_json(&common.output));
+        fields.insert(
+            "height_out".into(),
+            common
+                .height_out
+                .as_deref()
+                .map_or(serde_json::Value::Null, path_json),
+        );
+        fields.insert("width".into(), json!(options.size.width));
+        fields.insert("height".into(), json!(options.size.height));
+        fields.insert("strength".into(), json!(report.strength));
         fields.insert(
             "options".into(),
             json!({
-                "convention": options.convention.name(),
-                "supersample": options.supersample,
-                "bits": image.samples.bits(),
-                "channels": image.channels,
+                "convention": options.pattern.convention.name(),
+                "supersample": options.pattern.supersample,
+                "bits": report.bits,
+                "channels": report.channels,
             }),
         );
         summary.print(fields);

@@ -1,0 +1,207 @@
+//! `height2normal`: a height map file in, a normal map file out.
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+use super::{NormalLayout, RunOptions};
+use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
+use crate::error::Result;
+use crate::heights::{write_normal_png_rgb8, EdgeMode, Filter, HeightToNormals, NormalOptions};
+use crate::image::SourceInfo;
+use crate::io::{self, HeightChannel, OutputFormat};
+
+/// A named filter, or `auto`: chosen from the input's precision once its header is read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FilterChoice {
+    /// [`Filter::recommended`] for the input's bit depth: central4 for 16-bit and float heights,
+    /// sobel for 8-bit (measured in `docs/numerics.md`, "Why auto picks what it picks").
+    #[default]
+    Auto,
+    /// This filter, whatever the input.
+    Named(Filter),
+}
+
+impl FilterChoice {
+    /// The filter for heights of `bits` bits per sample (32: float).
+    pub fn resolve(self, bits: u32) -> Filter {
+        match self {
+            FilterChoice::Auto => Filter::recommended(bits),
+            FilterChoice::Named(filter) => filter,
+        }
+    }
+}
+
+impl FromStr for FilterChoice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "auto" {
+            Ok(FilterChoice::Auto)
+        } else {
+            s.parse().map(FilterChoice::Named)
+        }
+    }
+}
+
+impl fmt::Display for FilterChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FilterChoice::Auto => f.write_str("auto"),
+            FilterChoice::Named(filter) => filter.fmt(f),
+        }
+    }
+}
+
+/// How steep the normals are: S in texels directly, or from physical units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Strength {
+    /// S: the rise of the full [0, 1] height range, in texels of the output.
+    Texels(f32),
+    /// A surface `width` wide (world units) whose height range is `height`: S = H * pixels / W,
+    /// so the normals do not depend on the map's resolution.
+    World {
+        /// The height range in world units (at least 0).
+        height: f64,
+        /// The width the map covers in world units (above 0).
+        width: f64,
+    },
+}
+
+impl Default for Strength {
+    fn default() -> Self {
+        Strength::Texels(NormalOptions::default().strength)
+    }
+}
+
+/// Everything `height2normal` takes. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Height2NormalOptions {
+    /// Derivative stencil. Default [`FilterChoice::Auto`].
+    pub filter: FilterChoice,
+    /// Steepness. Default 1 texel.
+    pub strength: Strength,
+    /// The lecture's BumpDensity D. Default 1.
+    pub density: f64,
+    /// What lies beyond the border. Default wrap.
+    pub edge: EdgeMode,
+    /// Direction of +Y in the output. Default opengl.
+    pub convention: Convention,
+    /// Negate X. Default off.
+    pub invert_x: bool,
+    /// The input is a depth map (lighter is deeper). Default off.
+    pub depth: bool,
+    /// Which channel of a colour input holds the height. Default luma.
+    pub channel: HeightChannel,
+    /// Bits and channels of the output. Default 8-bit rgb.
+    pub layout: NormalLayout,
+}
+
+impl Default for Height2NormalOptions {
+    /// The kernel's defaults ([`NormalOptions::default`]) with the filter chosen by the input.
+    fn default() -> Self {
+        let kernel = NormalOptions::default();
+        Height2NormalOptions {
+            filter: FilterChoice::Auto,
+            strength: Strength::Texels(kernel.strength),
+            density: kernel.density,
+            edge: kernel.edge,
+            convention: kernel.convention,
+            invert_x: kernel.invert_x,
+            depth: kernel.depth,
+            channel: HeightChannel::default(),
+            layout: NormalLayout::default(),
+        }
+    }
+}
+
+impl Height2NormalOptions {
+    /// The kernel options for an input of `source_bits` bits per sample, `width` texels wide.
+    pub fn kernel(&self, source_bits: u32, width: usize) -> Result<NormalOptions> {
+        let strength = match self.strength {
+            Strength::Texels(s) => s,
+            Strength::World { height, width: w } => {
+                NormalOptions::strength_from_world(height, w, width)?
+            }
+        };
+        let options = NormalOptions {
+            filter: self.filter.resolve(source_bits),
+            strength,
+            density: self.density,
+            edge: self.edge,
+            convention: self.convention,
+            invert_x: self.invert_x,
+            depth: self.depth,
+        };
+        options.validate()?;
+        Ok(options)
+    }
+
+    /// Checks every option that does not depend on the input (strength and density; a world
+    /// strength is checked against a 1-texel map, since its scale is linear in the width).
+    pub fn validate(&self) -> Result<()> {
+        self.kernel(32, 1).map(|_| ())
+    }
+}
+
+/// What a `height2normal` run read and wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Height2NormalReport {
+    /// Map width in texels.
+    pub width: usize,
+    /// Map height in texels.
+    pub height: usize,
+    /// What the input file was.
+    pub source: SourceInfo,
+    /// The kernel options used (the filter resolved, the strength in texels).
+    pub kernel: NormalOptions,
+    /// Bits per stored sample of the output (32: float).
+    pub bits: u32,
+    /// Channels stored in the output file's samples (2 for rg, 3 for rgb).
+    pub channels: usize,
+}
+
+/// Reads the height map `input`, computes its normal map and writes it to `output` atomically.
+pub fn height2normal(
+    input: &Path,
+    output: &Path,
+    options: &Height2NormalOptions,
+    run: &RunOptions,
+) -> Result<Height2NormalReport> {
+    options.validate()?;
+    let storage = options.layout.storage(output)?;
+    let channels = options.layout.channels;
+    io::ensure_distinct(input, output)?;
+    let (heights, source) = io::read_height(input, options.channel, &run.limits)?;
+    let kernel = options
+        .kernel(source.bits, heights.width())
+        .map_err(|e| e.with_path(input))?;
+    let (width, height) = (heights.width(), heights.height());
+    let png = OutputFormat::from_path(output)? == OutputFormat::Png;
+    let (bits, stored_channels) = match (storage, channels) {
+        (Storage::Unorm(Bits::Eight), Channels::Rgb) if png => {
+            // The common case: the kernel overlaps PNG compression, band by band.
+            run.install(|| write_normal_png_rgb8(&heights, &kernel, output, &run.write))?;
+            (8, 3)
+        }
+        _ => {
+            let image = run.install(|| {
+                let source = HeightToNormals {
+                    heights: &heights,
+                    options: &kernel,
+                };
+                encode_normal_image(&source, storage, channels)
+            })?;
+            drop(heights);
+            io::write_image_with(&image, output, &run.write)?;
+            (image.samples.bits(), image.channels)
+        }
+    };
+    Ok(Height2NormalReport {
+        width,
+        height,
+        source,
+        kernel,
+        bits,
+        channels: stored_channels,
+    })
+}

@@ -1,0 +1,139 @@
+//! The commands as library calls: files in, files out, a report back.
+//!
+//! Each command has one options struct whose `Default` is the command's documented defaults and
+//! whose `validate` returns the library's error, and one function that runs it on paths. The
+//! `bumpbake` binary parses its flags into these structs (taking every default from them) and
+//! prints the report; a batch manifest lowers into the same structs, so a value valid on the
+//! command line is valid there, with the same default and the same error.
+//!
+//! This is the top of the library: it uses every module below it and none uses it.
+
+mod check;
+mod height2normal;
+mod preview;
+mod procedural;
+mod transcode;
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+use crate::codec::{Bits, Channels, Storage};
+use crate::error::{Error, Result};
+use crate::io::{Limits, OutputFormat, WriteOptions};
+
+pub use check::{check, CheckList};
+pub use height2normal::{
+    height2normal, FilterChoice, Height2NormalOptions, Height2NormalReport, Strength,
+};
+pub use preview::{preview, PreviewFiles, PreviewOptions, PreviewReport};
+pub use procedural::{height_output, procedural, ProceduralOptions, ProceduralReport};
+pub use transcode::{
+    convert, decode, encode, ConvertOptions, DecodeOptions, EncodeOptions, RepairOptions,
+    TranscodeReport,
+};
+
+/// How a command runs, apart from what it computes: threads, decode limits, writer options.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct RunOptions {
+    /// Worker threads; 0 (the default) is one per core. Outputs are identical for every count.
+    pub threads: usize,
+    /// Decode limits, checked from each file's header before decoding.
+    pub limits: Limits,
+    /// Writer options (PNG compression).
+    pub write: WriteOptions,
+}
+
+impl RunOptions {
+    /// Runs `work` on a pool of [`RunOptions::threads`] workers.
+    pub fn install<T: Send>(&self, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(self.threads)
+            .build()
+            .map_err(|e| {
+                Error::InvalidOption(format!("cannot start {} worker threads: {e}", self.threads))
+            })?;
+        pool.install(work)
+    }
+
+    /// Fails when a `width` x `height` output, named `path` in the message, is above the pixel
+    /// limit (for outputs whose size is an option, not a file's header).
+    pub fn check_output_size(&self, path: &Path, width: usize, height: usize) -> Result<()> {
+        let pixels = width as u64 * height as u64;
+        if pixels > self.limits.max_pixels {
+            return Err(Error::TooLarge {
+                path: path.to_owned(),
+                width: width as u64,
+                height: height as u64,
+                limit: self.limits.max_pixels,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Bits and channels of a normal-map output. PNG and TIFF outputs store unorm integers at
+/// `bits`; OpenEXR always stores 32-bit floats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct NormalLayout {
+    /// Bits per channel of PNG and TIFF outputs. Default 8.
+    pub bits: Bits,
+    /// x, y, z, or x and y only. Default rgb.
+    pub channels: Channels,
+}
+
+impl NormalLayout {
+    /// The storage of an output at `path` (its extension decides float or unorm).
+    pub fn storage(&self, path: &Path) -> Result<Storage> {
+        Ok(match OutputFormat::from_path(path)? {
+            OutputFormat::Exr => Storage::Float,
+            OutputFormat::Png | OutputFormat::Tiff => Storage::Unorm(self.bits),
+        })
+    }
+}
+
+/// A map or picture size: `N` (square) or `WxH`, each side at least 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Size {
+    /// Width in texels or pixels.
+    pub width: usize,
+    /// Height in texels or pixels.
+    pub height: usize,
+}
+
+impl Size {
+    /// A square size.
+    pub const fn square(n: usize) -> Size {
+        Size {
+            width: n,
+            height: n,
+        }
+    }
+}
+
+impl FromStr for Size {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Size, String> {
+        let side = |t: &str| match t.trim().parse::<usize>() {
+            Ok(n) if n >= 1 => Ok(n),
+            _ => Err(format!("'{s}' is not a size N or WxH of at least 1")),
+        };
+        match s.split_once(['x', 'X']) {
+            Some((w, h)) => Ok(Size {
+                width: side(w)?,
+                height: side(h)?,
+            }),
+            None => Ok(Size::square(side(s)?)),
+        }
+    }
+}
+
+impl fmt::Display for Size {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.width == self.height {
+            write!(f, "{}", self.width)
+        } else {
+            write!(f, "{}x{}", self.width, self.height)
+        }
+    }
+}

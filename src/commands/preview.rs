@@ -1,0 +1,251 @@
+//! `preview`: a lit, parallax-corrected picture of a texture set, an error heat map against the
+//! exact reference and a contact sheet, all or none.
+//!
+//! Every output path is checked before any rendering (format, directory, distinct from the
+//! inputs and from each other, sheet size); every output is rendered and encoded in memory, then
+//! all are written together ([`io::write_all_or_none`]).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use glam::Vec3;
+
+use super::RunOptions;
+use crate::codec::Convention;
+use crate::error::{Error, Result};
+use crate::heights::{EdgeMode, Filter, NormalOptions};
+use crate::io::{self, HeightChannel, OutputFormat};
+use crate::parallax::HeightField;
+use crate::preview::{
+    checker_texture, color_texture, contact_sheet, error_stats, heat_map, normal_texture,
+    normals_from_height, render_counted, rgb8_image, texcoord_errors_counted, to_srgb8, ErrorStats,
+    Scene, SheetCell, SheetOptions, Texture, Textures,
+};
+
+/// Everything `preview` takes besides its files. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PreviewOptions {
+    /// Surface, camera, light, shading and the parallax method. Its `parallax.bias` is replaced
+    /// by [`PreviewOptions::bias`].
+    pub scene: Scene,
+    /// Bias of `h_sb = scale * h - bias`. Default `None`: scale / 2, the relief centred on the
+    /// polygon.
+    pub bias: Option<f32>,
+    /// Green convention of a supplied normal map. Default opengl.
+    pub convention: Convention,
+    /// The height map is a depth map (h = 1 - value). Default off.
+    pub depth: bool,
+    /// Which channel of a colour height map holds the height. Default luma.
+    pub channel: HeightChannel,
+    /// Stencil of a normal map computed from the height map. Default central4.
+    pub filter: Filter,
+    /// Strength of a normal map computed from the height map. Default `None`: scale x the height
+    /// map's width, so the shading matches the parallax geometry.
+    pub strength: Option<f32>,
+    /// Edge mode of a normal map computed from the height map. Default wrap, as the preview
+    /// samples its textures.
+    pub edge: EdgeMode,
+    /// The contact sheet's layout (used when a sheet is written).
+    pub sheet: SheetOptions,
+    /// Measure the error statistics against the exact reference even when no error map is
+    /// written. Default off.
+    pub error_stats: bool,
+}
+
+impl Default for PreviewOptions {
+    fn default() -> Self {
+        PreviewOptions {
+            scene: Scene::default(),
+            bias: None,
+            convention: Convention::OpenGl,
+            depth: false,
+            channel: HeightChannel::default(),
+            filter: Filter::Central4,
+            strength: None,
+            edge: EdgeMode::Wrap,
+            sheet: SheetOptions::default(),
+            error_stats: false,
+        }
+    }
+}
+
+impl PreviewOptions {
+    /// The scene with the bias resolved.
+    pub fn resolved_scene(&self) -> Scene {
+        let mut scene = self.scene.clone();
+        scene.parallax.bias = self.bias.unwrap_or(scene.parallax.scale * 0.5);
+        scene
+    }
+}
+
+/// The files of a preview: optional inputs, and at least one output.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct PreviewFiles {
+    /// Height map (without it the surface is flat).
+    pub height: Option<PathBuf>,
+    /// Tangent-space normal map (without it, computed from the height map).
+    pub normal: Option<PathBuf>,
+    /// Colour map, sRGB (without it, a neutral checker).
+    pub color: Option<PathBuf>,
+    /// The picture (.png or .tif, 8-bit sRGB).
+    pub output: Option<PathBuf>,
+    /// The heat map of the texture-coordinate error against exact.
+    pub error_out: Option<PathBuf>,
+    /// The contact sheet.
+    pub sheet: Option<PathBuf>,
+}
+
+/// What a preview rendered and measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PreviewReport {
+    /// The scene rendered (bias resolved).
+    pub scene: Scene,
+    /// Time to render the picture, milliseconds, when one was written.
+    pub render_ms: Option<f64>,
+    /// Error statistics against exact, when measured.
+    pub error: Option<ErrorStats>,
+    /// The sheet's cells, when a sheet was written.
+    pub sheet_cells: Vec<SheetCell>,
+    /// Exact-walk rays that stopped at the cell cap (their answer is the fallback).
+    pub exact_capped_rays: u64,
+}
+
+/// Checks every output before any work: at least one, pictures only, existing directories,
+/// distinct from the inputs and from each other.
+fn check_outputs(files: &PreviewFiles) -> Result<()> {
+    let outputs: Vec<(&str, &Path)> = [
+        ("output", &files.output),
+        ("error-out", &files.error_out),
+        ("sheet", &files.sheet),
+    ]
+    .into_iter()
+    .filter_map(|(name, p)| p.as_deref().map(|p| (name, p)))
+    .collect();
+    if outputs.is_empty() {
+        return Err(Error::InvalidOption(
+            "nothing to write: give an output, a sheet or an error map".into(),
+        ));
+    }
+    for &(_, path) in &outputs {
+        if OutputFormat::from_path(path)? == OutputFormat::Exr {
+            return Err(Error::Unsupported {
+                path: path.to_owned(),
+                reason: "previews are 8-bit sRGB pictures; write .png or .tif".into(),
+            });
+        }
+    }
+    let inputs: Vec<&Path> = [&files.height, &files.normal, &files.color]
+        .into_iter()
+        .filter_map(|p| p.as_deref())
+        .collect();
+    io::check_output_set(&outputs, &inputs)
+}
+
+/// Loads the textures the files name, with the defaults for those not given.
+fn load_textures(
+    files: &PreviewFiles,
+    options: &PreviewOptions,
+    scale: f32,
+    run: &RunOptions,
+) -> Result<Textures> {
+    let heights = match &files.height {
+        Some(path) => Some(io::read_height(path, options.channel, &run.limits)?.0),
+        None => None,
+    };
+    let normal = match (&files.normal, &heights) {
+        (Some(path), _) => {
+            let image = io::read_image(path, &run.limits)?;
+            normal_texture(&image, options.convention).map_err(|e| e.with_path(path))?
+        }
+        (None, Some(h)) => {
+            let kernel = NormalOptions {
+                filter: options.filter,
+                strength: options.strength.unwrap_or(scale * h.width() as f32),
+                edge: options.edge,
+                depth: options.depth,
+                ..NormalOptions::default()
+            };
+            let path = files.height.as_deref().unwrap_or(Path::new(""));
+            normals_from_height(h, &kernel).map_err(|e| e.with_path(path))?
+        }
+        (None, None) => Texture::constant(Vec3::Z),
+    };
+    let color = match &files.color {
+        Some(path) => color_texture(&io::read_image(path, &run.limits)?),
+        None => checker_texture(),
+    };
+    let height = match &heights {
+        Some(h) => HeightField::new(h, options.depth),
+        None => HeightField::flat(0.5),
+    };
+    Ok(Textures {
+        height,
+        normal,
+        color,
+    })
+}
+
+/// Renders the preview's outputs and writes them all or none.
+pub fn preview(
+    files: &PreviewFiles,
+    options: &PreviewOptions,
+    run: &RunOptions,
+) -> Result<PreviewReport> {
+    check_outputs(files)?;
+    let scene = options.resolved_scene();
+    scene.validate()?;
+    let size_name = files.output.as_deref().unwrap_or(Path::new("preview"));
+    run.check_output_size(size_name, scene.width, scene.height)?;
+    if files.sheet.is_some() {
+        options.sheet.validate(run.limits.max_pixels)?;
+    }
+    let textures = load_textures(files, options, scene.parallax.scale, run)?;
+
+    // Everything is rendered and encoded first; nothing is written until all of it succeeded.
+    let mut written: Vec<(PathBuf, Vec<u8>)> = Vec::new();
+    let mut report = PreviewReport {
+        scene: scene.clone(),
+        render_ms: None,
+        error: None,
+        sheet_cells: Vec::new(),
+        exact_capped_rays: 0,
+    };
+    run.install(|| {
+        if let Some(path) = &files.output {
+            let start = Instant::now();
+            let (linear, capped) = render_counted(&textures, &scene)?;
+            let picture = to_srgb8(&linear);
+            report.render_ms = Some(start.elapsed().as_secs_f64() * 1e3);
+            report.exact_capped_rays += capped;
+            let bytes = io::encode_image_with(&rgb8_image(picture), path, &run.write)?;
+            written.push((path.clone(), bytes));
+        }
+        if files.error_out.is_some() || options.error_stats {
+            let (errors, capped) = texcoord_errors_counted(&textures, &scene)?;
+            report.exact_capped_rays += capped;
+            report.error = Some(error_stats(&errors));
+            if let Some(path) = &files.error_out {
+                let bytes =
+                    io::encode_image_with(&rgb8_image(heat_map(&errors)), path, &run.write)?;
+                written.push((path.clone(), bytes));
+            }
+        }
+        if let Some(path) = &files.sheet {
+            let sheet = &options.sheet;
+            let (picture, cells) = contact_sheet(
+                &textures,
+                &scene,
+                &sheet.methods,
+                &sheet.angles_deg,
+                sheet.cell,
+            )?;
+            let bytes = io::encode_image_with(&rgb8_image(picture), path, &run.write)?;
+            written.push((path.clone(), bytes));
+            report.exact_capped_rays += cells.iter().map(|c| c.exact_capped_rays).sum::<u64>();
+            report.sheet_cells = cells;
+        }
+        Ok(())
+    })?;
+    io::write_all_or_none(written)?;
+    Ok(report)
+}

@@ -1,0 +1,124 @@
+//! `procedural`: an analytic pattern's exact normal map, and optionally its height map, written
+//! all or none.
+
+use std::path::Path;
+
+use super::{NormalLayout, RunOptions, Size};
+use crate::codec::encode_normal_image;
+use crate::error::Result;
+use crate::image::{HeightMap, OutputImage, Samples};
+use crate::io::{self, OutputFormat};
+use crate::procedural::{sample_heights, Pattern, PatternNormals, PatternOptions};
+
+/// Everything `procedural` takes besides the pattern. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProceduralOptions {
+    /// Map size. Default 512 x 512.
+    pub size: Size,
+    /// Strength, convention and supersampling of the normals.
+    pub pattern: PatternOptions,
+    /// Bits and channels of the normal map. Default 8-bit rgb.
+    pub layout: NormalLayout,
+}
+
+impl Default for ProceduralOptions {
+    fn default() -> Self {
+        ProceduralOptions {
+            size: Size::square(512),
+            pattern: PatternOptions::default(),
+            layout: NormalLayout::default(),
+        }
+    }
+}
+
+/// What a `procedural` run wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProceduralReport {
+    /// The strength S in texels the normals have (`height2normal --strength S` on the height map
+    /// reproduces them up to the stencil's truncation error).
+    pub strength: f64,
+    /// Bits per stored sample of the normal map (32: float).
+    pub bits: u32,
+    /// Channels stored in the normal map's samples.
+    pub channels: usize,
+}
+
+/// The height map as stored: f32 in OpenEXR, 16-bit codes round(h * 65535) in PNG and TIFF
+/// (8 bits would terrace the slopes: `docs/numerics.md`, "8-bit terracing").
+pub fn height_output(heights: HeightMap, format: OutputFormat) -> OutputImage {
+    let (width, height) = (heights.width(), heights.height());
+    let samples = match format {
+        OutputFormat::Exr => Samples::F32(heights.into_vec()),
+        OutputFormat::Png | OutputFormat::Tiff => Samples::U16(
+            heights
+                .data()
+                .iter()
+                .map(|&x| (x.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
+                .collect(),
+        ),
+    };
+    OutputImage {
+        width,
+        height,
+        channels: 1,
+        samples,
+    }
+}
+
+/// Writes `pattern`'s normal map to `output` and, with `height_out`, its height map h in [0, 1];
+/// both or neither (a failure leaves the targets as they were).
+pub fn procedural(
+    pattern: &Pattern,
+    output: &Path,
+    height_out: Option<&Path>,
+    options: &ProceduralOptions,
+    run: &RunOptions,
+) -> Result<ProceduralReport> {
+    let Size { width, height } = options.size;
+    let storage = options.layout.storage(output)?;
+    let channels = options.layout.channels;
+    let mut outputs = vec![("output", output)];
+    let height_format = match height_out {
+        Some(path) => {
+            outputs.push(("height-out", path));
+            Some(OutputFormat::from_path(path)?)
+        }
+        None => None,
+    };
+    io::check_output_set(&outputs, &[])?;
+    run.check_output_size(output, width, height)?;
+    pattern.validate()?;
+    options.pattern.validate()?;
+    let strength = options.pattern.strength_for(pattern, width, height);
+
+    let files = run.install(|| {
+        let source = PatternNormals {
+            pattern,
+            width,
+            height,
+            options: &options.pattern,
+        };
+        let normals = encode_normal_image(&source, storage, channels)?;
+        let report = ProceduralReport {
+            strength,
+            bits: normals.samples.bits(),
+            channels: normals.channels,
+        };
+        let mut files = vec![(
+            output.to_owned(),
+            io::encode_image_with(&normals, output, &run.write)?,
+        )];
+        drop(normals);
+        if let (Some(path), Some(format)) = (height_out, height_format) {
+            let image = height_output(sample_heights(pattern, width, height)?, format);
+            files.push((
+                path.to_owned(),
+                io::encode_image_with(&image, path, &run.write)?,
+            ));
+        }
+        Ok((files, report))
+    })?;
+    let (files, report) = files;
+    io::write_all_or_none(files)?;
+    Ok(report)
+}
