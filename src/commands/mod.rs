@@ -7,6 +7,18 @@
 //! command line is valid there, with the same default and the same error.
 //!
 //! This is the top of the library: it uses every module below it and none uses it.
+//!
+//! ```no_run
+//! use bumpbake::commands::{height2normal, Height2NormalOptions, RunOptions, Strength};
+//!
+//! let options = Height2NormalOptions {
+//!     strength: Strength::Texels(8.0),
+//!     ..Height2NormalOptions::default()
+//! };
+//! let report = height2normal("rock_h.png".as_ref(), "rock_n.png".as_ref(), &options, &RunOptions::default())?;
+//! println!("{} x {} with {}", report.width, report.height, report.kernel.filter);
+//! # Ok::<(), bumpbake::Error>(())
+//! ```
 
 mod check;
 mod height2normal;

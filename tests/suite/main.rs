@@ -3,6 +3,7 @@
 
 mod util;
 
+mod architecture;
 mod cli_height2normal;
 mod codec;
 mod golden;
