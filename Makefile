@@ -1,7 +1,7 @@
 # bumpbake: build, test, benchmark, lint. `make test` is the command CI and the README use.
 CARGO ?= cargo
 
-.PHONY: build test bench lint demo fixtures peers
+.PHONY: build test bench lint demo fixtures peers fuzz
 
 build:
 	$(CARGO) build --release
@@ -25,3 +25,21 @@ demo: build
 # use, so it needs the network once). Not part of `make test`.
 peers:
 	scripts/peers.sh
+
+# Fuzzing: the cargo-fuzz project in fuzz/ (a workspace of its own; fuzz/README.md). Each target
+# runs FUZZ_SECONDS from fuzz/corpus/<target> (grown by every run) and fuzz/seeds/<target>.
+# cargo-fuzz is installed into target/tools on first use (needs crates.io once); --sanitizer none
+# builds on the stable toolchain. A crash or a 20 s input stops the run, leaves the input in
+# fuzz/artifacts/<target>/ and fails the rule. Not part of `make test`.
+FUZZ_SECONDS ?= 60
+FUZZ_TARGETS ?= decode_height decode_normal height2normal_file kernels
+CARGO_FUZZ_VERSION ?= 0.13.2
+fuzz:
+	@test -x target/tools/bin/cargo-fuzz || $(CARGO) install --locked --root target/tools cargo-fuzz --version $(CARGO_FUZZ_VERSION)
+	@set -e; for t in $(FUZZ_TARGETS); do \
+		echo "== fuzz $$t: $(FUZZ_SECONDS) s"; \
+		mkdir -p fuzz/corpus/$$t; \
+		PATH="$(CURDIR)/target/tools/bin:$$PATH" $(CARGO) fuzz run --fuzz-dir fuzz --sanitizer none \
+			--target-dir "$(CURDIR)/target/fuzz" $$t fuzz/corpus/$$t fuzz/seeds/$$t -- \
+			-max_total_time=$(FUZZ_SECONDS) -timeout=20 -print_final_stats=1; \
+	done

@@ -40,6 +40,15 @@ pub enum Error {
         #[source]
         source: exr::error::Error,
     },
+    /// An image that could not be encoded as OpenEXR.
+    #[error("{}: cannot encode OpenEXR: {source}", path.display())]
+    ExrEncode {
+        /// The output file.
+        path: PathBuf,
+        /// The exr crate's error.
+        #[source]
+        source: exr::error::Error,
+    },
     /// A file that could not be encoded.
     #[error("{}: cannot encode image: {source}", path.display())]
     Encode {
@@ -52,7 +61,7 @@ pub enum Error {
     /// An image larger than the decode limit; refused before any pixel buffer is allocated.
     #[error(
         "{}: image is {width} x {height} = {} pixels, above the limit of {limit} pixels (raise `max-pixels`)",
-        path.display(), width.saturating_mul(*height)
+        path.display(), u128::from(*width) * u128::from(*height)
     )]
     TooLarge {
         /// The file.
@@ -63,6 +72,21 @@ pub enum Error {
         height: u64,
         /// The limit in pixels.
         limit: u64,
+    },
+    /// A file longer than any image within the decode limits can need; refused before it is
+    /// read in full, so a forged, sparse or endless file cannot exhaust memory.
+    #[error(
+        "{}: file is larger than {limit} bytes, the most {basis} can need; refused before reading it all",
+        path.display()
+    )]
+    FileTooLarge {
+        /// The file.
+        path: PathBuf,
+        /// The bound in bytes.
+        limit: u64,
+        /// What the bound allows for, as the message words it: `a 48 x 32 TGA`, or
+        /// ``an image of `max-pixels` (16) pixels (raise `max-pixels`)``.
+        basis: String,
     },
     /// A file whose content bumpbake understands but cannot use (wrong channels, empty image, ...).
     #[error("{}: {reason}", path.display())]

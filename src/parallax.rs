@@ -473,8 +473,20 @@ pub fn trace(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -
 /// [`trace`], also telling whether the exact walk stopped at [`MAX_CELLS`] (always false for the
 /// other methods, which have no cell walk).
 pub fn trace_walk(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) -> (Hit, bool) {
+    trace_walk_within(field, options, t, v, MAX_CELLS)
+}
+
+/// [`trace_walk`] with the exact walk capped at `max_cells` cells (at most [`MAX_CELLS`]): how a
+/// caller tracing many rays keeps their total work within a budget.
+pub fn trace_walk_within(
+    field: &HeightField,
+    options: &ParallaxOptions,
+    t: Vec2,
+    v: Vec3,
+    max_cells: u32,
+) -> (Hit, bool) {
     if options.method == Method::Exact && options.scale != 0.0 {
-        let walk = exact_walk(field, options.scale, options.bias, t, v);
+        let walk = exact_walk_within(field, options.scale, options.bias, t, v, max_cells);
         return (walk.hit, walk.capped);
     }
     (trace_uncapped(field, options, t, v), false)
@@ -629,6 +641,7 @@ fn walk_cells(
     start: (f64, f64, f64),
     dir: (f64, f64, f64),
     s_end: f64,
+    max_cells: u32,
     mut visit: impl FnMut(f64, f64, f64, f64, f64) -> bool,
 ) -> (u32, bool) {
     let (x0, y0, z0) = start;
@@ -649,7 +662,7 @@ fn walk_cells(
     let (step_x, mut next_x, delta_x) = axis(x0, gx, ix);
     let (step_y, mut next_y, delta_y) = axis(y0, gy, iy);
     let mut s0 = 0.0f64;
-    for cells in 1..=MAX_CELLS {
+    for cells in 1..=max_cells {
         let s1 = next_x.min(next_y).min(s_end);
         let ci = (ix as i64).rem_euclid(w) as usize;
         let cj = (iy as i64).rem_euclid(h) as usize;
@@ -681,7 +694,7 @@ fn walk_cells(
             next_y += delta_y;
         }
     }
-    (MAX_CELLS, true)
+    (max_cells, true)
 }
 
 /// The smallest `r` in `[0, len]` with `a r^2 + b r + c <= 0`, given `c > 0`; closed form with
@@ -737,6 +750,19 @@ pub struct ExactWalk {
 
 /// [`exact`], with the cap reported: the same walk, returning an [`ExactWalk`].
 pub fn exact_walk(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) -> ExactWalk {
+    exact_walk_within(field, scale, bias, t, v, MAX_CELLS)
+}
+
+/// [`exact_walk`] capped at `max_cells` cells (at most [`MAX_CELLS`]).
+pub fn exact_walk_within(
+    field: &HeightField,
+    scale: f32,
+    bias: f32,
+    t: Vec2,
+    v: Vec3,
+    max_cells: u32,
+) -> ExactWalk {
+    let max_cells = max_cells.clamp(1, MAX_CELLS);
     let d = ray_slope(v).as_dvec2();
     let (scale64, bias64) = (f64::from(scale), f64::from(bias));
     let top = scale64 * f64::from(field.max) - bias64;
@@ -762,7 +788,7 @@ pub fn exact_walk(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) 
     // Descending: s is the drop below the top.
     let dir = (-d.x * w, -d.y * h, -1.0);
     let mut found = None;
-    // A capped walk reports MAX_CELLS cells and falls back to the bottom below.
+    // A capped walk reports `max_cells` cells and falls back to the bottom below.
     let (cells, capped) = walk_cells(
         field,
         scale64,
@@ -770,6 +796,7 @@ pub fn exact_walk(field: &HeightField, scale: f32, bias: f32, t: Vec2, v: Vec3) 
         start,
         dir,
         top - bottom,
+        max_cells,
         |s0, len, a, b, c| {
             let r = if c <= 0.0 {
                 Some(0.0)
@@ -854,6 +881,19 @@ pub fn shadowed_exact_walk(
     hit: Hit,
     l: Vec3,
 ) -> (bool, bool) {
+    shadowed_exact_walk_within(field, scale, bias, hit, l, MAX_CELLS)
+}
+
+/// [`shadowed_exact_walk`] capped at `max_cells` cells (at most [`MAX_CELLS`]).
+pub fn shadowed_exact_walk_within(
+    field: &HeightField,
+    scale: f32,
+    bias: f32,
+    hit: Hit,
+    l: Vec3,
+    max_cells: u32,
+) -> (bool, bool) {
+    let max_cells = max_cells.clamp(1, MAX_CELLS);
     if l.z <= 0.0 {
         return (true, false);
     }
@@ -880,6 +920,7 @@ pub fn shadowed_exact_walk(
         start,
         dir,
         top - z0,
+        max_cells,
         |_, len, a, b, c| {
             let q = |r: f64| (a * r + b) * r + c;
             let mut low = q(0.0).min(q(len));

@@ -314,6 +314,22 @@ impl Pattern {
                     ));
                 }
                 positive("gain", n.gain)?;
+                // The octave sum runs in f64: the largest amplitude, gain^(octaves - 1), times the
+                // largest slope factor (the period, times a margin of 16 over the gradient
+                // noise's steepest slope) and the sum of amplitudes must stay finite, or every
+                // texel would be NaN.
+                let top = n.gain.powi(n.octaves as i32 - 1);
+                let period = f64::from(n.frequency) * 2f64.powi(n.octaves as i32 - 1);
+                let total: f64 = (0..n.octaves).map(|k| n.gain.powi(k as i32)).sum();
+                if !((top * period * 16.0).is_finite() && total.is_finite()) {
+                    return Err(Error::invalid_value(
+                        "gain",
+                        format!(
+                            "^(`octaves` - 1) = {top:e} overflows double precision; lower `gain` \
+                             or `octaves`"
+                        ),
+                    ));
+                }
             }
         }
         Ok(())
@@ -690,6 +706,61 @@ fn check_size(width: usize, height: usize) -> Result<()> {
     Ok(())
 }
 
+/// The most pattern evaluations one map may take: texels x `supersample`^2 samples, each
+/// costing one evaluation, or one per octave for noise. 2^31 is about half a minute of noise on
+/// this project's 2-core machine (65 million octave evaluations a second); larger requests are
+/// refused up front rather than left to run for minutes.
+pub const SAMPLE_BUDGET: u64 = 1 << 31;
+
+/// The pattern evaluations [`sample_normals`] makes for a `width` x `height` map (saturating).
+pub fn sample_work(
+    pattern: &Pattern,
+    width: usize,
+    height: usize,
+    options: &PatternOptions,
+) -> u64 {
+    let per_sample = match pattern {
+        Pattern::Noise(n) => u64::from(n.octaves),
+        _ => 1,
+    };
+    let k = u64::from(options.supersample);
+    (width as u64)
+        .saturating_mul(height as u64)
+        .saturating_mul(k * k)
+        .saturating_mul(per_sample)
+}
+
+/// Fails when [`sample_work`] is above [`SAMPLE_BUDGET`], naming the options that set it.
+pub fn check_budget(
+    pattern: &Pattern,
+    width: usize,
+    height: usize,
+    options: &PatternOptions,
+) -> Result<()> {
+    let work = sample_work(pattern, width, height, options);
+    if work > SAMPLE_BUDGET {
+        return Err(Error::invalid_value(
+            "supersample",
+            format!(
+                "{k} x {k} on a {width} x {height} map needs {work} pattern evaluations{octaves}, \
+                 above the budget of {SAMPLE_BUDGET}: lower `supersample` or `size`{more}",
+                k = options.supersample,
+                octaves = if matches!(pattern, Pattern::Noise(_)) {
+                    " (one per octave)"
+                } else {
+                    ""
+                },
+                more = if matches!(pattern, Pattern::Noise(_)) {
+                    ", or `octaves`"
+                } else {
+                    ""
+                },
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Samples `pattern`'s normal map onto a `width` x `height` grid, passing each unit normal through
 /// `encode`. Rows run in parallel; every texel is a pure function of its position, so the result
 /// does not depend on the thread count.
@@ -707,6 +778,7 @@ where
     pattern.validate()?;
     options.validate()?;
     check_size(width, height)?;
+    check_budget(pattern, width, height, options)?;
     let strength = options.strength_for(pattern, width, height);
     let scale = NormalScale::new(strength, width, height, options.convention);
     let k = options.supersample as usize;

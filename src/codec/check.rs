@@ -1,11 +1,12 @@
 //! Validation of a stored normal map: what `bumpbake check` reports and gates CI on.
 //!
-//! One pass over the texels (row-parallel, rows merged in order) decodes each with the codec's
+//! One pass over the texels (parallel over chunks of whole rows, merged in raster order) decodes each with the codec's
 //! [`texel_vector`] and records the length distribution and the texels failing each test. The
 //! report is plain data; the command line formats it as text or JSON.
 
 use rayon::prelude::*;
 
+use super::read::chunk_rows;
 use super::{direction, out_of_range, reads_xy, texel_vector, Defects};
 use crate::image::{ColorTags, Format, RawImage, Samples};
 
@@ -161,11 +162,11 @@ impl CheckReport {
     }
 }
 
-#[derive(Default)]
-struct RowStats {
+/// What a run of texels in raster order holds; [`Tally::append`] merges a later run exactly
+/// (min, max and counts do not depend on the grouping, and the lists keep raster order).
+struct Tally {
     min: f64,
     max: f64,
-    sum: f64,
     with_direction: u64,
     non_unit: Defects,
     degenerate: Defects,
@@ -175,7 +176,52 @@ struct RowStats {
     flat: [u64; 4],
 }
 
+impl Tally {
+    fn new() -> Tally {
+        Tally {
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+            with_direction: 0,
+            non_unit: Defects::default(),
+            degenerate: Defects::default(),
+            below: Defects::default(),
+            range: Defects::default(),
+            flat: [0; 4],
+        }
+    }
+
+    fn append(&mut self, later: Tally) {
+        self.min = self.min.min(later.min);
+        self.max = self.max.max(later.max);
+        self.with_direction += later.with_direction;
+        self.non_unit.append(later.non_unit);
+        self.degenerate.append(later.degenerate);
+        self.below.append(later.below);
+        self.range.append(later.range);
+        for (t, f) in self.flat.iter_mut().zip(later.flat) {
+            *t += f;
+        }
+    }
+}
+
+/// One work item of [`check_map`]: whole rows, their tally, and the length sum of each row
+/// (summed from 0 in column order), kept apart because float addition does not regroup: the mean
+/// adds these row sums one by one in row order, the same additions whatever the chunking.
+struct Chunk {
+    tally: Tally,
+    row_sums: Vec<f64>,
+}
+
+/// Work items computed at once per thread. Each holds at most [`super::read::CHUNK_TEXELS`] row
+/// sums (a 1-wide map), so the scan keeps a few megabytes of bookkeeping whatever the shape; the
+/// number only changes how the work is grouped, never the report.
+const CHUNKS_PER_THREAD: usize = 4;
+
 /// Checks a decoded normal map. Pure: the same report whatever the thread count.
+///
+/// Parallel over chunks of whole rows (at least 64 Ki texels each), a batch of chunks at a time;
+/// the chunks' results are merged in raster order, and the length sum is the row sums added in
+/// row order (exactly the additions of a row-by-row scan).
 pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<CheckReport> {
     options.validate()?;
     crate::codec::check_normal_layout(image)?;
@@ -184,7 +230,7 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
     let tolerance = options
         .unit_tolerance
         .unwrap_or_else(|| default_unit_tolerance(bits));
-    let width = image.width();
+    let (width, height) = (image.width(), image.height());
     let c = image.channels();
     let max_code: Option<u32> = match image.samples() {
         Samples::U8(_) => Some(255),
@@ -199,74 +245,69 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
             Samples::F32(_) => 0,
         }
     };
-    let rows: Vec<RowStats> = (0..image.height())
-        .into_par_iter()
-        .map(|y| {
-            let mut r = RowStats {
-                min: f64::INFINITY,
-                max: f64::NEG_INFINITY,
-                ..RowStats::default()
-            };
+    let rows = chunk_rows(width);
+    let scan_chunk = |k: usize| -> Chunk {
+        let (y0, y1) = (k * rows, ((k + 1) * rows).min(height));
+        let mut t = Tally::new();
+        let mut row_sums = Vec::with_capacity(y1 - y0);
+        for y in y0..y1 {
+            let mut sum = 0.0;
             for x in 0..width {
                 let i = y * width + x;
                 let v = texel_vector(image, i, xy);
                 if direction(v).is_none() {
-                    r.degenerate.push(x, y);
+                    t.degenerate.push(x, y);
                     continue;
                 }
                 let len = v.as_dvec3().length();
-                r.min = r.min.min(len);
-                r.max = r.max.max(len);
-                r.sum += len;
-                r.with_direction += 1;
+                t.min = t.min.min(len);
+                t.max = t.max.max(len);
+                sum += len;
+                t.with_direction += 1;
                 if (len - 1.0).abs() > tolerance {
-                    r.non_unit.push(x, y);
+                    t.non_unit.push(x, y);
                 }
                 if v.z < 0.0 {
-                    r.below.push(x, y);
+                    t.below.push(x, y);
                 }
                 if float && (out_of_range(v.x) || out_of_range(v.y) || out_of_range(v.z)) {
-                    r.range.push(x, y);
+                    t.range.push(x, y);
                 }
                 if let Some(m) = max_code {
                     let (lo, hi) = (m / 2, m / 2 + 1);
                     let (qx, qy) = (code(i, 0), code(i, 1));
                     let z_flat = xy || code(i, 2) == m;
                     if z_flat && (qx == lo || qx == hi) && (qy == lo || qy == hi) {
-                        r.flat[2 * usize::from(qx == hi) + usize::from(qy == hi)] += 1;
+                        t.flat[2 * usize::from(qx == hi) + usize::from(qy == hi)] += 1;
                     }
                 }
             }
-            r
-        })
-        .collect();
-
-    let mut total = RowStats {
-        min: f64::INFINITY,
-        max: f64::NEG_INFINITY,
-        ..RowStats::default()
+            row_sums.push(sum);
+        }
+        Chunk { tally: t, row_sums }
     };
-    for r in rows {
-        total.min = total.min.min(r.min);
-        total.max = total.max.max(r.max);
-        total.sum += r.sum;
-        total.with_direction += r.with_direction;
-        total.non_unit.append(r.non_unit);
-        total.degenerate.append(r.degenerate);
-        total.below.append(r.below);
-        total.range.append(r.range);
-        for (t, f) in total.flat.iter_mut().zip(r.flat) {
-            *t += f;
+
+    let chunks = height.div_ceil(rows);
+    let batch = CHUNKS_PER_THREAD * rayon::current_num_threads().max(1);
+    let mut total = Tally::new();
+    let mut sum = 0.0;
+    let mut results: Vec<Chunk> = Vec::with_capacity(batch);
+    for first in (0..chunks).step_by(batch) {
+        (first..(first + batch).min(chunks))
+            .into_par_iter()
+            .map(scan_chunk)
+            .collect_into_vec(&mut results);
+        for chunk in results.drain(..) {
+            total.append(chunk.tally);
+            for s in chunk.row_sums {
+                sum += s;
+            }
         }
     }
     let (length_min, length_mean, length_max) = if total.with_direction == 0 {
         (f64::NAN, f64::NAN, f64::NAN)
     } else {
-        (
-            total.min,
-            total.sum / total.with_direction as f64,
-            total.max,
-        )
+        (total.min, sum / total.with_direction as f64, total.max)
     };
     let flat = max_code.and_then(|m| {
         // The first maximum in index order is the lowest code: (lo, lo), (lo, hi), (hi, lo), (hi, hi).
@@ -295,7 +336,7 @@ pub fn check_map(image: &RawImage, options: &CheckOptions) -> crate::Result<Chec
     });
     Ok(CheckReport {
         width,
-        height: image.height(),
+        height,
         bits,
         channels: c,
         format: image.format(),

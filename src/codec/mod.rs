@@ -326,10 +326,10 @@ pub fn encode_normal_image_with(
         (Quantize::Round, _, _) | (_, Storage::Float, _) => {
             encode_normal_image(source, storage, channels)
         }
-        (Quantize::BestFit, Storage::Unorm(_), Channels::Rg) => Err(Error::InvalidOption(
-            "best-fit quantization needs rgb channels: a two-channel map's z is reconstructed, \
-             not renormalised"
-                .into(),
+        (Quantize::BestFit, Storage::Unorm(_), Channels::Rg) => Err(Error::invalid_value(
+            "quantize",
+            "best-fit needs rgb `channels`: a two-channel map's z is reconstructed, not \
+             renormalised",
         )),
         (Quantize::BestFit, Storage::Unorm(bits), Channels::Rgb) => {
             let samples = match bits {
@@ -487,6 +487,12 @@ mod tests {
             Channels::Rg,
             Quantize::BestFit,
         );
-        assert!(matches!(result, Err(crate::Error::InvalidOption(_))));
+        assert!(matches!(
+            result,
+            Err(crate::Error::InvalidValue {
+                option: "quantize",
+                ..
+            })
+        ));
     }
 }

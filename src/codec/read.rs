@@ -106,31 +106,50 @@ pub struct MapScan {
     pub out_of_range: Defects,
 }
 
-/// Scans every texel for degenerate and out-of-range vectors (row-parallel; rows merged in
-/// order, so the lists are the first texels in raster order whatever the thread count).
+/// The least number of texels in one parallel work item of the map scans ([`scan_map`],
+/// [`check_map`](super::check_map)): a work item is [`chunk_rows`] whole rows, so the bookkeeping
+/// of a scan is one small record per 64 Ki texels whatever the shape (one record per row made a
+/// 1 x 2^26 map cost gigabytes).
+pub(super) const CHUNK_TEXELS: usize = 1 << 16;
+
+/// Rows per work item for rows of `width` texels: the fewest whole rows holding at least
+/// [`CHUNK_TEXELS`] texels (one row when a row is longer).
+pub(super) fn chunk_rows(width: usize) -> usize {
+    CHUNK_TEXELS.div_ceil(width.max(1))
+}
+
+/// Scans every texel for degenerate and out-of-range vectors (parallel over chunks of whole rows
+/// holding at least 64 Ki texels, each scanned in raster order; chunks merged in order, so the lists
+/// are the first texels in raster order whatever the thread count).
 pub fn scan_map(image: &RawImage, xy: bool) -> MapScan {
-    let width = image.width();
+    let (width, height) = (image.width(), image.height());
     let float = matches!(image.samples(), Samples::F32(_));
-    let rows: Vec<MapScan> = (0..image.height())
+    let rows = chunk_rows(width);
+    let chunks: Vec<MapScan> = (0..height.div_ceil(rows))
         .into_par_iter()
-        .map(|y| {
+        .map(|k| {
             let mut scan = MapScan::default();
-            for x in 0..width {
-                let v = texel_vector(image, y * width + x, xy);
-                if direction(v).is_none() {
-                    scan.degenerate.push(x, y);
-                } else if float && (out_of_range(v.x) || out_of_range(v.y) || out_of_range(v.z)) {
-                    scan.out_of_range.push(x, y);
+            for y in k * rows..((k + 1) * rows).min(height) {
+                for x in 0..width {
+                    let v = texel_vector(image, y * width + x, xy);
+                    if direction(v).is_none() {
+                        scan.degenerate.push(x, y);
+                    } else if float && (out_of_range(v.x) || out_of_range(v.y) || out_of_range(v.z))
+                    {
+                        scan.out_of_range.push(x, y);
+                    }
                 }
             }
             scan
         })
         .collect();
-    rows.into_iter().fold(MapScan::default(), |mut acc, row| {
-        acc.degenerate.append(row.degenerate);
-        acc.out_of_range.append(row.out_of_range);
-        acc
-    })
+    chunks
+        .into_iter()
+        .fold(MapScan::default(), |mut acc, chunk| {
+            acc.degenerate.append(chunk.degenerate);
+            acc.out_of_range.append(chunk.out_of_range);
+            acc
+        })
 }
 
 /// What to do with texels that have no direction.

@@ -43,6 +43,7 @@ impl fmt::Display for CheckList {
 /// Reads the normal map `input` and checks it ([`check_map`]). Whether a failed check fails the
 /// run is the caller's policy ([`CheckReport::failures`]).
 pub fn check(input: &Path, options: &CheckOptions, run: &RunOptions) -> Result<CheckReport> {
+    run.validate()?;
     options.validate()?;
     let image = io::read_image(input, &run.limits)?;
     run.install(|| check_map(&image, options).map_err(|e| e.with_path(input)))

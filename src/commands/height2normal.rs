@@ -167,6 +167,7 @@ pub fn height2normal(
     options: &Height2NormalOptions,
     run: &RunOptions,
 ) -> Result<Height2NormalReport> {
+    run.validate()?;
     options.validate()?;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;

@@ -56,7 +56,25 @@ pub struct RunOptions {
     pub write: WriteOptions,
 }
 
+/// The most worker threads a run starts. More than the machine has cores only adds overhead;
+/// a mistyped count in the thousands would spawn that many threads and crawl.
+pub const MAX_THREADS: usize = 256;
+
 impl RunOptions {
+    /// Checks the options: at most [`MAX_THREADS`] threads.
+    pub fn validate(&self) -> Result<()> {
+        if self.threads > MAX_THREADS {
+            return Err(Error::invalid_value(
+                "threads",
+                format!(
+                    "must be 0 (one per core) to {MAX_THREADS}, got {}",
+                    self.threads
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Runs `work` on a pool of [`RunOptions::threads`] workers.
     pub fn install<T: Send>(&self, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -71,7 +89,7 @@ impl RunOptions {
     /// Fails when a `width` x `height` output, named `path` in the message, is above the pixel
     /// limit (for outputs whose size is an option, not a file's header).
     pub fn check_output_size(&self, path: &Path, width: usize, height: usize) -> Result<()> {
-        let pixels = width as u64 * height as u64;
+        let pixels = (width as u64).saturating_mul(height as u64);
         if pixels > self.limits.max_pixels {
             return Err(Error::TooLarge {
                 path: path.to_owned(),

@@ -106,8 +106,10 @@ pub struct PreviewReport {
     pub error: Option<ErrorStats>,
     /// The sheet's cells, when a sheet was written.
     pub sheet_cells: Vec<SheetCell>,
-    /// Exact-walk rays that stopped at the cell cap (their answer is the fallback).
+    /// Exact-walk rays that stopped at their cell share (their answer is the fallback).
     pub exact_capped_rays: u64,
+    /// The cells each exact walk of the picture may visit ([`Scene::exact_cells_per_ray`]).
+    pub exact_cells_per_ray: u32,
 }
 
 /// Checks every output before any work: at least one, pictures only, existing directories,
@@ -122,8 +124,9 @@ fn check_outputs(files: &PreviewFiles) -> Result<()> {
     .filter_map(|(name, p)| p.as_deref().map(|p| (name, p)))
     .collect();
     if outputs.is_empty() {
-        return Err(Error::InvalidOption(
-            "nothing to write: give an output, a sheet or an error map".into(),
+        return Err(Error::invalid_value(
+            "output",
+            "is missing, and so are `sheet` and `error-out`: give at least one",
         ));
     }
     for &(_, path) in &outputs {
@@ -191,6 +194,7 @@ pub fn preview(
     options: &PreviewOptions,
     run: &RunOptions,
 ) -> Result<PreviewReport> {
+    run.validate()?;
     check_outputs(files)?;
     let scene = options.resolved_scene();
     scene.validate()?;
@@ -209,6 +213,7 @@ pub fn preview(
         error: None,
         sheet_cells: Vec::new(),
         exact_capped_rays: 0,
+        exact_cells_per_ray: scene.exact_cells_per_ray(scene.picture_rays()),
     };
     run.install(|| {
         if let Some(path) = &files.output {

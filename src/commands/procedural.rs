@@ -74,6 +74,7 @@ pub fn procedural(
     options: &ProceduralOptions,
     run: &RunOptions,
 ) -> Result<ProceduralReport> {
+    run.validate()?;
     let Size { width, height } = options.size;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
@@ -89,6 +90,7 @@ pub fn procedural(
     run.check_output_size(output, width, height)?;
     pattern.validate()?;
     options.pattern.validate()?;
+    crate::procedural::check_budget(pattern, width, height, &options.pattern)?;
     let strength = options.pattern.strength_for(pattern, width, height);
 
     let files = run.install(|| {

@@ -98,6 +98,7 @@ pub struct TranscodeReport {
 
 /// Reads `input` (refusing the output path if it names the input).
 fn read_input(input: &Path, output: &Path, run: &RunOptions) -> Result<RawImage> {
+    run.validate()?;
     io::ensure_distinct(input, output)?;
     io::read_image(input, &run.limits)
 }

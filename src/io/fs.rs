@@ -105,6 +105,42 @@ pub fn output_dir(path: &Path) -> PathBuf {
     }
 }
 
+/// A temporary file named `prefix...tmp` in the directory of `target`. A missing directory, or
+/// one that cannot take the file, is reported naming the target and the directory: the
+/// temporary name means nothing to the user.
+fn temp_beside(target: &Path, prefix: &str) -> Result<tempfile::NamedTempFile> {
+    let dir = output_dir(target);
+    let problem = |reason: String| Error::Unsupported {
+        path: target.to_owned(),
+        reason,
+    };
+    match fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => return Err(problem(format!("{} is not a directory", dir.display()))),
+        Err(_) => {
+            return Err(problem(format!(
+                "directory {} does not exist",
+                dir.display()
+            )))
+        }
+    }
+    tempfile::Builder::new()
+        .prefix(prefix)
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(|e| Error::Io {
+            path: target.to_owned(),
+            source: std::io::Error::new(
+                e.kind(),
+                format!(
+                    "cannot create a file in directory {}: {}",
+                    dir.display(),
+                    std::io::Error::from(e.kind())
+                ),
+            ),
+        })
+}
+
 /// Writes every `(path, bytes)` or none, for commands with several outputs. Each file is written,
 /// given its mode and synced to a temporary file beside its target first (a failure there leaves
 /// nothing); then each existing target is moved aside and the temporary file renamed into place.
@@ -117,11 +153,7 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
             path: path.clone(),
             source,
         };
-        let mut temp = tempfile::Builder::new()
-            .prefix(".bumpbake-")
-            .suffix(".tmp")
-            .tempfile_in(output_dir(&path))
-            .map_err(io_err)?;
+        let mut temp = temp_beside(&path, ".bumpbake-")?;
         temp.write_all(&bytes).map_err(io_err)?;
         set_output_mode(temp.as_file(), &path).map_err(io_err)?;
         temp.as_file().sync_all().map_err(io_err)?;
@@ -153,17 +185,15 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
             .map(|m| m.is_file())
             .unwrap_or(false);
         let backup = if existing {
-            let moved = tempfile::Builder::new()
-                .prefix(".bumpbake-backup-")
-                .suffix(".tmp")
-                .tempfile_in(output_dir(&path))
-                .map(|t| t.into_temp_path())
-                .and_then(|backup| fs::rename(&path, &backup).map(|()| backup));
+            let moved = temp_beside(&path, ".bumpbake-backup-").and_then(|t| {
+                let backup = t.into_temp_path();
+                fs::rename(&path, &backup).map(|()| backup).map_err(io_err)
+            });
             match moved {
                 Ok(backup) => Some(backup),
                 Err(e) => {
                     undo(&mut done);
-                    return Err(io_err(e));
+                    return Err(e);
                 }
             }
         } else {
@@ -191,12 +221,7 @@ pub fn write_atomically(
         path: path.to_owned(),
         source,
     };
-    let dir = output_dir(path);
-    let temp = tempfile::Builder::new()
-        .prefix(".bumpbake-")
-        .suffix(".tmp")
-        .tempfile_in(&dir)
-        .map_err(io_err)?;
+    let temp = temp_beside(path, ".bumpbake-")?;
     let (file, temp_path) = temp.into_parts();
     let mut writer = BufWriter::new(file);
     // On any error `temp_path` is dropped here, which deletes the partial file.

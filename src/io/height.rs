@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::image::{Format, HeightMap, RawImage, Samples, SourceInfo};
 
 use super::png::{png_error, png_reader};
-use super::{read_image, unsupported, Limits};
+use super::{file_bound, read_image, unsupported, Limits};
 
 /// Which channel of a colour image holds the height.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -165,14 +165,23 @@ fn read_png_height_streaming(
         source,
     };
     let file = fs::File::open(path).map_err(io_err)?;
+    // Pipes and devices go to `read_image`, which reads them through its bound; nothing may be
+    // read from them here.
+    let Some(length) = file
+        .metadata()
+        .ok()
+        .filter(|m| m.is_file())
+        .map(|m| m.len())
+    else {
+        return Ok(None);
+    };
     let mut buffered = std::io::BufReader::with_capacity(1 << 16, file);
-    if !buffered
-        .fill_buf()
-        .map_err(io_err)?
-        .starts_with(b"\x89PNG\r\n\x1a\n")
-    {
+    let head = buffered.fill_buf().map_err(io_err)?;
+    if !head.starts_with(b"\x89PNG\r\n\x1a\n") {
         return Ok(None);
     }
+    // The bound `read_image` puts on the file's length, so both paths refuse the same files.
+    file_bound(head, Some(Format::Png), path, limits)?.check(length, path)?;
     let (mut reader, tags) = png_reader(buffered, path, limits)?;
     let info = reader.info();
     if info.interlaced {
@@ -211,6 +220,9 @@ fn read_png_height_streaming(
             extraction.extend_samples(SampleSlice::U8(row), &mut data);
         }
     }
+    // The rest of the file to IEND: the last IDAT's CRC, the zlib Adler-32 and the chunks after
+    // the image are verified, as the whole-image decoder does.
+    reader.finish().map_err(|e| png_error(path, e))?;
     let heights = HeightMap::from_vec(width, height, data)?;
     let info = SourceInfo {
         format: Format::Png,

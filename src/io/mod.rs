@@ -39,13 +39,153 @@ impl Default for Limits {
     }
 }
 
+/// How much of a file is read before its header is checked.
+const PREFIX_BYTES: usize = 64 << 10;
+
+/// The bytes a file may hold for each pixel of its image (OpenEXR: see [`read_image`]).
+const FILE_BYTES_PER_PIXEL: u64 = 32;
+
+/// The bytes a file may hold beyond its pixels: profiles, text, thumbnails, other metadata.
+const FILE_METADATA_BYTES: u64 = 64 << 20;
+
 /// Reads and decodes the image at `path`.
+///
+/// The file is read in two steps, so that a forged, sparse or endless file (`/dev/zero`) costs
+/// no memory. First its first 64 KiB: the format comes from them and, when the header lies
+/// there, the image size, checked against `limits` at once ([`Error::TooLarge`]). Then the rest,
+/// through a bound on its length: **32 bytes for each pixel plus 64 MiB** of metadata, the
+/// pixels being the header's (or `limits.max_pixels` when the header is not in the first
+/// 64 KiB). A longer file is refused ([`Error::FileTooLarge`]) without being read (a regular
+/// file's length is known; a pipe or a device is read to one byte past the bound).
+///
+/// 32 bytes a pixel hold every encoding at its largest: a 16-bit RGBA PNG stored without
+/// compression (8 bytes a pixel and a filter byte a row), a 64-bit float RGBA TIFF (32), an RLE
+/// TGA (5), a Huffman-coded JPEG of 4 components of 12 bits, every byte stuffed (under 31). An
+/// OpenEXR file holds any number of channels, so its bound comes from its headers: for each
+/// part, its pixels times 64 bytes (chunk headers and offsets) plus 4 times the bytes of all its
+/// channels (mip and rip levels add at most 3 times the area, and a compressor that would grow
+/// a block stores it raw).
 pub fn read_image(path: &Path, limits: &Limits) -> Result<RawImage> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+    use std::io::Read;
+    let io_err = |source| Error::Io {
         path: path.to_owned(),
         source,
-    })?;
+    };
+    let mut file = std::fs::File::open(path).map_err(io_err)?;
+    let mut bytes = Vec::new();
+    (&mut file)
+        .take(PREFIX_BYTES as u64)
+        .read_to_end(&mut bytes)
+        .map_err(io_err)?;
+    if bytes.len() < PREFIX_BYTES {
+        // The whole file.
+        return decode_image(&bytes, path, limits);
+    }
+    let format = detect_format(&bytes, path);
+    if signature_format(&bytes).is_none() && format != Some(Format::Tga) {
+        // No signature of a format that has one: the decoder refuses it from these bytes.
+        decode_image(&bytes, path, limits)?;
+    }
+    let bound = file_bound(&bytes, format, path, limits)?;
+    let length = file
+        .metadata()
+        .ok()
+        .filter(|m| m.is_file())
+        .map(|m| m.len());
+    bound.check(length.unwrap_or(0), path)?;
+    if let Some(length) = length {
+        bytes.reserve_exact(usize::try_from(length.min(bound.bytes + 1)).unwrap_or(0));
+    }
+    let rest = (bound.bytes + 1).saturating_sub(bytes.len() as u64);
+    (&mut file)
+        .take(rest)
+        .read_to_end(&mut bytes)
+        .map_err(io_err)?;
+    bound.check(bytes.len() as u64, path)?;
     decode_image(&bytes, path, limits)
+}
+
+/// The most bytes a file may hold ([`read_image`]), and what they allow for.
+pub(crate) struct FileBound {
+    /// The bound in bytes.
+    pub bytes: u64,
+    /// What it allows for, as [`Error::FileTooLarge`] words it.
+    pub basis: String,
+}
+
+impl FileBound {
+    /// Fails when a file of `length` bytes is longer than the bound.
+    pub fn check(&self, length: u64, path: &Path) -> Result<()> {
+        if length > self.bytes {
+            return Err(Error::FileTooLarge {
+                path: path.to_owned(),
+                limit: self.bytes,
+                basis: self.basis.clone(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The bound on the length of a file of `format` whose first bytes are `prefix`
+/// ([`read_image`]). A size read from the header is checked against `limits` first.
+pub(crate) fn file_bound(
+    prefix: &[u8],
+    format: Option<Format>,
+    path: &Path,
+    limits: &Limits,
+) -> Result<FileBound> {
+    let sized = |name: &str, (width, height): (u64, u64)| -> Result<FileBound> {
+        check_size(path, width, height, limits)?;
+        Ok(FileBound {
+            bytes: (width * height)
+                .saturating_mul(FILE_BYTES_PER_PIXEL)
+                .saturating_add(FILE_METADATA_BYTES),
+            basis: format!("a {width} x {height} {name}"),
+        })
+    };
+    let widen = |(w, h): (u32, u32)| (u64::from(w), u64::from(h));
+    match format {
+        Some(Format::Png) => {
+            if let Some(size) = png::png_size(prefix) {
+                return sized("PNG", widen(size));
+            }
+        }
+        Some(Format::Tga) => {
+            if let Some(size) = other::tga_size(prefix) {
+                return sized("TGA", widen(size));
+            }
+        }
+        Some(Format::Jpeg) => {
+            if let Some(size) = other::jpeg_size(prefix) {
+                return sized("JPEG", widen(size));
+            }
+        }
+        Some(Format::Tiff) => {
+            if let Some(size) = other::tiff_size(prefix) {
+                return sized("TIFF", widen(size));
+            }
+        }
+        Some(Format::Exr) => {
+            if let Some(pixel_bytes) = exr::exr_file_bytes(prefix, path, limits)? {
+                return Ok(FileBound {
+                    bytes: pixel_bytes.saturating_add(FILE_METADATA_BYTES),
+                    basis: "the OpenEXR parts its headers describe".into(),
+                });
+            }
+        }
+        None => {}
+    }
+    Ok(FileBound {
+        bytes: limits
+            .max_pixels
+            .saturating_mul(FILE_BYTES_PER_PIXEL)
+            .saturating_add(FILE_METADATA_BYTES),
+        basis: format!(
+            "an image of `max-pixels` ({}) pixels (raise `max-pixels`)",
+            limits.max_pixels
+        ),
+    })
 }
 
 /// Decodes an image held in memory; `path` names it in errors and gives the format of files
@@ -58,6 +198,9 @@ pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawIma
         Some(Format::Exr) => exr::decode_exr(bytes, path, limits),
         Some(Format::Png) => png::decode_png(bytes, path, limits),
         Some(Format::Tiff) => {
+            if let Some(image) = other::decode_float_tiff(bytes, path, limits)? {
+                return Ok(image);
+            }
             let formats = (Format::Tiff, image::ImageFormat::Tiff);
             other::decode_with_image_crate(bytes, path, formats, limits)
         }
@@ -66,6 +209,7 @@ pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawIma
             other::decode_with_image_crate(bytes, path, formats, limits)
         }
         Some(Format::Jpeg) => {
+            other::check_jpeg_structure(bytes, path, limits)?;
             let formats = (Format::Jpeg, image::ImageFormat::Jpeg);
             other::decode_with_image_crate(bytes, path, formats, limits)
         }
@@ -79,6 +223,11 @@ pub fn decode_image(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RawIma
 /// The format of `bytes` from their signature, falling back on the path's extension (TGA has
 /// no signature).
 fn detect_format(bytes: &[u8], path: &Path) -> Option<Format> {
+    signature_format(bytes).or_else(|| Format::from_extension(path))
+}
+
+/// The format of `bytes` from their signature alone.
+fn signature_format(bytes: &[u8]) -> Option<Format> {
     if bytes.starts_with(&[0x76, 0x2f, 0x31, 0x01]) {
         return Some(Format::Exr);
     }
@@ -86,7 +235,7 @@ fn detect_format(bytes: &[u8], path: &Path) -> Option<Format> {
         Ok(image::ImageFormat::Png) => Some(Format::Png),
         Ok(image::ImageFormat::Tiff) => Some(Format::Tiff),
         Ok(image::ImageFormat::Jpeg) => Some(Format::Jpeg),
-        _ => Format::from_extension(path),
+        _ => None,
     }
 }
 

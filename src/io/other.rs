@@ -1,4 +1,6 @@
-//! TIFF, TGA and JPEG through the image crate: decoding (8/16-bit and float), and TIFF encoding.
+//! TIFF, TGA and JPEG: decoding through the image crate (8/16-bit, float RGB), float TIFF
+//! (16, 32 and 64-bit, grey to RGBA) through the tiff crate, the structure checks the JPEG
+//! decoder lacks, the sizes in the headers, and TIFF encoding.
 
 use std::io::{Cursor, Write};
 use std::path::Path;
@@ -6,7 +8,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::image::{ColorTags, Format, OutputImage, RawImage, Samples};
 
-use super::{check_size, integer_samples, IntegerSamples, Limits};
+use super::{check_size, integer_samples, unsupported, IntegerSamples, Limits};
 
 /// Decodes `bytes` as `format` (TIFF, TGA or JPEG), which the image crate calls `image_format`.
 pub(super) fn decode_with_image_crate(
@@ -54,6 +56,278 @@ pub(super) fn decode_with_image_crate(
         },
     )
     .map_err(|e| e.with_path(path))
+}
+
+/// The width and height in a TGA header (the first 18 bytes); `None` when there are fewer.
+pub(super) fn tga_size(prefix: &[u8]) -> Option<(u32, u32)> {
+    let header = prefix.get(..18)?;
+    let width = u16::from_le_bytes([header[12], header[13]]);
+    let height = u16::from_le_bytes([header[14], header[15]]);
+    Some((width.into(), height.into()))
+}
+
+/// The width and height in a TIFF's first directory; `None` when it is not within `prefix`.
+pub(super) fn tiff_size(prefix: &[u8]) -> Option<(u32, u32)> {
+    tiff::decoder::Decoder::new(Cursor::new(prefix))
+        .and_then(|mut d| d.dimensions())
+        .ok()
+}
+
+fn tiff_error(path: &Path, err: tiff::TiffError) -> Error {
+    Error::Decode {
+        path: path.to_owned(),
+        source: image::ImageError::Decoding(image::error::DecodingError::new(
+            image::error::ImageFormatHint::Exact(image::ImageFormat::Tiff),
+            err,
+        )),
+    }
+}
+
+/// Decodes a TIFF of floating-point samples (16, 32 or 64 bits; grey, grey and alpha, RGB or
+/// RGBA) as f32 samples; `None` when the samples are not floats (the image crate reads those).
+pub(super) fn decode_float_tiff(
+    bytes: &[u8],
+    path: &Path,
+    limits: &Limits,
+) -> Result<Option<RawImage>> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    use tiff::tags::Tag;
+    // A file the tiff crate cannot open is left to the image crate, which words the error.
+    let Ok(mut decoder) = Decoder::new(Cursor::new(bytes)) else {
+        return Ok(None);
+    };
+    const IEEE_FLOAT: u16 = 3;
+    match decoder.find_tag_unsigned_vec::<u16>(Tag::SampleFormat) {
+        Ok(Some(formats)) if !formats.is_empty() && formats.iter().all(|&f| f == IEEE_FLOAT) => {}
+        _ => return Ok(None),
+    }
+    let (width, height) = decoder.dimensions().map_err(|e| tiff_error(path, e))?;
+    check_size(path, width.into(), height.into(), limits)?;
+    let channels = match decoder.colortype().map_err(|e| tiff_error(path, e))? {
+        tiff::ColorType::Gray(_) => 1,
+        tiff::ColorType::GrayA(_) => 2,
+        tiff::ColorType::RGB(_) => 3,
+        tiff::ColorType::RGBA(_) => 4,
+        other => {
+            return Err(unsupported(
+                path,
+                format!(
+                "float TIFF of colour type {other:?}: expected grey, grey and alpha, RGB or RGBA"
+            ),
+            ))
+        }
+    };
+    let icc = matches!(decoder.find_tag(Tag::IccProfile), Ok(Some(_)));
+    // The decoded buffer: at most 4 samples of 8 bytes a pixel.
+    let mut tiff_limits = tiff::decoder::Limits::default();
+    tiff_limits.decoding_buffer_size =
+        usize::try_from(limits.max_pixels.saturating_mul(32)).unwrap_or(usize::MAX);
+    let mut decoder = decoder.with_limits(tiff_limits);
+    let samples: Vec<f32> = match decoder.read_image().map_err(|e| tiff_error(path, e))? {
+        DecodingResult::F32(v) => v,
+        DecodingResult::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+        DecodingResult::F64(v) => v.iter().map(|&s| s as f32).collect(),
+        _ => {
+            return Err(unsupported(
+                path,
+                "TIFF tagged as float holds other samples",
+            ))
+        }
+    };
+    RawImage::new(
+        width as usize,
+        height as usize,
+        channels,
+        Samples::F32(samples),
+        Format::Tiff,
+        ColorTags {
+            icc,
+            ..ColorTags::default()
+        },
+    )
+    .map(Some)
+    .map_err(|e| e.with_path(path))
+}
+
+/// A JPEG frame header (SOFn).
+#[derive(Debug)]
+struct JpegFrame {
+    /// The marker code, 0xC0 to 0xCF: the coding process.
+    marker: u8,
+    width: u16,
+    height: u16,
+    /// The sampling factors (H, V) of each component.
+    sampling: Vec<(u8, u8)>,
+}
+
+/// What the marker segments of a JPEG say: its frame and how much entropy-coded data follows
+/// its scan headers.
+#[derive(Debug, Default)]
+struct JpegLayout {
+    /// The first frame header.
+    frame: Option<JpegFrame>,
+    /// Whether a scan header (SOS) was seen.
+    scan: bool,
+    /// The bytes after scan headers up to the next marker, over all scans (restart markers and
+    /// stuffed bytes included).
+    scan_bytes: u64,
+    /// Whether an end-of-image marker (EOI) follows the first scan.
+    end: bool,
+}
+
+/// Walks the marker segments of the JPEG in `bytes` (from its SOI) as far as they go.
+fn jpeg_layout(bytes: &[u8]) -> JpegLayout {
+    let mut layout = JpegLayout::default();
+    let n = bytes.len();
+    let mut i = 2;
+    loop {
+        // The next marker: 0xFF, any fill bytes 0xFF, then the code. Bytes between segments are
+        // skipped, as libjpeg does.
+        while i < n && bytes[i] != 0xFF {
+            i += 1;
+        }
+        while i < n && bytes[i] == 0xFF {
+            i += 1;
+        }
+        let Some(&marker) = bytes.get(i) else {
+            return layout;
+        };
+        i += 1;
+        match marker {
+            0xD9 => {
+                layout.end = layout.scan;
+                return layout;
+            }
+            // Markers without a segment.
+            0x01 | 0xD0..=0xD8 => continue,
+            _ => {}
+        }
+        let Some(len) = bytes
+            .get(i..i + 2)
+            .map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+        else {
+            return layout;
+        };
+        let Some(segment) = bytes.get(i + 2..i + len.max(2)) else {
+            return layout;
+        };
+        let is_frame = matches!(marker, 0xC0..=0xCF) && !matches!(marker, 0xC4 | 0xC8 | 0xCC);
+        if is_frame && layout.frame.is_none() && segment.len() >= 6 {
+            let height = u16::from_be_bytes([segment[1], segment[2]]);
+            let width = u16::from_be_bytes([segment[3], segment[4]]);
+            let sampling = segment[6..]
+                .chunks_exact(3)
+                .take(usize::from(segment[5]))
+                .map(|c| (c[1] >> 4, c[1] & 0x0F))
+                .collect();
+            layout.frame = Some(JpegFrame {
+                marker,
+                width,
+                height,
+                sampling,
+            });
+        }
+        i += len.max(2);
+        if marker == 0xDA {
+            layout.scan = true;
+            // Entropy-coded data: 0xFF is stuffed as FF 00, and FF D0..D7 are restart markers;
+            // any other FF xx is the marker that ends the scan.
+            let start = i;
+            while i < n {
+                if bytes[i] != 0xFF {
+                    i += 1;
+                    continue;
+                }
+                let mut j = i + 1;
+                while j < n && bytes[j] == 0xFF {
+                    j += 1;
+                }
+                match bytes.get(j) {
+                    Some(0x00) | Some(0xD0..=0xD7) => i = j + 1,
+                    Some(_) => break,
+                    None => i = n,
+                }
+            }
+            layout.scan_bytes += (i - start) as u64;
+        }
+    }
+}
+
+/// The width and height in a JPEG's frame header, when it lies within `prefix`.
+pub(super) fn jpeg_size(prefix: &[u8]) -> Option<(u32, u32)> {
+    let frame = jpeg_layout(prefix).frame?;
+    Some((frame.width.into(), frame.height.into()))
+}
+
+/// Refuses the JPEGs the decoder would accept though they are cut short or forged: a file whose
+/// size is above the limits ([`Error::TooLarge`], from the frame header), a file without an
+/// end-of-image marker after its first scan (in entropy-coded data 0xFF is always stuffed as
+/// FF 00, so FF D9 there can only be the marker; a truncated file has none), and a file whose
+/// scan data is too short for the 8 x 8 blocks its frame header claims.
+///
+/// The bound: in a Huffman-coded sequential JPEG (SOF0, SOF1) every block of every component
+/// holds at least two Huffman codes, its DC difference and an AC code or end-of-block, each at
+/// least one bit: at least 2 bits a block, so the scan data is at least `blocks / 4` bytes. In a
+/// progressive one (SOF2) the first DC scan codes every block's DC difference, at least one
+/// bit: at least `blocks / 8` bytes. Blocks are counted without the padding to whole MCUs (a
+/// lower bound), and stuffed bytes and restart markers count as data (an upper bound on the
+/// real data), so no valid file is refused. Arithmetic-coded, lossless and hierarchical frames
+/// get no bound (the decoder refuses them).
+pub(super) fn check_jpeg_structure(bytes: &[u8], path: &Path, limits: &Limits) -> Result<()> {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return Ok(());
+    }
+    let layout = jpeg_layout(bytes);
+    if let Some(JpegFrame {
+        marker,
+        width,
+        height,
+        sampling,
+    }) = &layout.frame
+    {
+        check_size(path, (*width).into(), (*height).into(), limits)?;
+        let h_max = sampling.iter().map(|s| s.0).max().unwrap_or(0);
+        let v_max = sampling.iter().map(|s| s.1).max().unwrap_or(0);
+        let bits_per_block = match marker {
+            0xC0 | 0xC1 => 2,
+            0xC2 => 1,
+            _ => 0,
+        };
+        if bits_per_block > 0
+            && h_max > 0
+            && v_max > 0
+            && sampling.iter().all(|s| s.0 > 0 && s.1 > 0)
+        {
+            let (w, h) = (u64::from(*width), u64::from(*height));
+            let blocks: u64 = sampling
+                .iter()
+                .map(|&(hs, vs)| {
+                    let cw = (w * u64::from(hs)).div_ceil(u64::from(h_max));
+                    let ch = (h * u64::from(vs)).div_ceil(u64::from(v_max));
+                    cw.div_ceil(8) * ch.div_ceil(8)
+                })
+                .sum();
+            let needed = (blocks * bits_per_block).div_ceil(8);
+            if layout.scan && layout.scan_bytes < needed {
+                return Err(unsupported(
+                    path,
+                    format!(
+                        "JPEG scan data is {} bytes, fewer than the {needed} that the {blocks} 8 x 8 \
+                         blocks of its {width} x {height} frame need: the file is truncated or its \
+                         size is forged",
+                        layout.scan_bytes
+                    ),
+                ));
+            }
+        }
+    }
+    if layout.scan && !layout.end {
+        return Err(unsupported(
+            path,
+            "JPEG has no end-of-image marker after its scan data: the file is truncated or corrupt",
+        ));
+    }
+    Ok(())
 }
 
 pub(super) fn encode_tiff<W: Write + std::io::Seek>(

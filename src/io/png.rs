@@ -2,7 +2,7 @@
 //! encoding (8/16-bit grey, RGB, RGBA), including the banded writer that overlaps producing rows
 //! with compressing them.
 
-use std::io::{Cursor, Write};
+use std::io::{Cursor, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -13,7 +13,21 @@ use super::{
     check_size, integer_samples, unsupported, IntegerSamples, Limits, OutputFormat, PngCompression,
 };
 
+/// Room the PNG decoder gets for metadata chunks it keeps (eXIf, which it cannot skip; PLTE,
+/// tRNS and the like are small) beside its row buffers.
+const PNG_METADATA_BYTES: usize = 16 << 20;
+
 pub(super) fn png_error(path: &Path, err: png::DecodingError) -> Error {
+    if let png::DecodingError::LimitsExceeded = err {
+        // The size is checked before the decoder runs, so only a metadata chunk gets here.
+        return unsupported(
+            path,
+            format!(
+                "PNG metadata chunk larger than the {} MiB bumpbake allows for metadata",
+                PNG_METADATA_BYTES >> 20
+            ),
+        );
+    }
     Error::Decode {
         path: path.to_owned(),
         source: image::ImageError::Decoding(image::error::DecodingError::new(
@@ -23,27 +37,88 @@ pub(super) fn png_error(path: &Path, err: png::DecodingError) -> Error {
     }
 }
 
+/// The width and height in a PNG's IHDR chunk, from the first bytes of the file; `None` when
+/// they do not hold a valid signature and IHDR.
+pub(super) fn png_size(prefix: &[u8]) -> Option<(u32, u32)> {
+    let mut decoder = png::Decoder::new(Cursor::new(prefix));
+    let info = decoder.read_header_info().ok()?;
+    Some((info.width, info.height))
+}
+
+/// Whether the PNG that `source` is positioned at (its signature) has an iCCP chunk before its
+/// first IDAT. Only the chunk headers are read: the profile is never inflated (the decoder
+/// skips it, so a small chunk that inflates to gigabytes costs nothing). The position is
+/// restored. Stops at the first chunk header that cannot be read; the decoder reports those.
+fn has_iccp<R: std::io::BufRead + Seek>(source: &mut R) -> std::io::Result<bool> {
+    let start = source.stream_position()?;
+    let mut walk = || -> std::io::Result<bool> {
+        source.seek_relative(8)?;
+        loop {
+            let mut head = [0u8; 8];
+            if source.read_exact(&mut head).is_err() {
+                return Ok(false);
+            }
+            let length = u32::from_be_bytes([head[0], head[1], head[2], head[3]]);
+            match &head[4..] {
+                b"iCCP" => return Ok(true),
+                b"IDAT" | b"IEND" => return Ok(false),
+                // The PNG limit on a chunk length; the decoder refuses the chunk.
+                _ if length > i32::MAX as u32 => return Ok(false),
+                // The data and the CRC.
+                _ => source.seek_relative(i64::from(length) + 4)?,
+            }
+        }
+    };
+    let found = walk();
+    source.seek(SeekFrom::Start(start))?;
+    found
+}
+
 /// A PNG reader past the header, with the size checked against the limits and the colour tags
 /// read. Palettes and low bit depths expand to 8 bits; 16-bit samples stay 16-bit.
-pub(super) fn png_reader<R: std::io::BufRead + std::io::Seek>(
-    source: R,
+///
+/// The size in IHDR is checked before anything else is read ([`Error::TooLarge`] names it).
+/// The decoder's allocations are bounded by its row buffers and [`PNG_METADATA_BYTES`]: text
+/// and ICC chunks are skipped, never inflated (the ICC tag comes from [`has_iccp`]). The CRCs
+/// of all chunks and the zlib Adler-32 of the image data are verified.
+pub(super) fn png_reader<R: std::io::BufRead + Seek>(
+    mut source: R,
     path: &Path,
     limits: &Limits,
 ) -> Result<(png::Reader<R>, ColorTags)> {
+    let io_err = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let icc = has_iccp(&mut source).map_err(io_err)?;
     let mut decoder = png::Decoder::new_with_limits(
         source,
         png::Limits {
-            bytes: usize::try_from(limits.max_pixels.saturating_mul(8)).unwrap_or(usize::MAX),
+            bytes: PNG_METADATA_BYTES,
         },
     );
     decoder.set_transformations(png::Transformations::EXPAND);
+    decoder.set_ignore_iccp_chunk(true);
+    decoder.set_ignore_text_chunk(true);
+    decoder.ignore_checksums(false);
+    let (width, height) = {
+        let info = decoder.read_header_info().map_err(|e| png_error(path, e))?;
+        (info.width, info.height)
+    };
+    check_size(path, width.into(), height.into(), limits)?;
+    // A row after expansion is at most 8 bytes a pixel (16-bit RGBA) and a filter byte; the
+    // decoder keeps a row or two.
+    let rows = (width as usize).saturating_add(1).saturating_mul(16);
+    decoder.set_limits(png::Limits {
+        bytes: rows.saturating_add(PNG_METADATA_BYTES),
+    });
     let reader = decoder.read_info().map_err(|e| png_error(path, e))?;
     let info = reader.info();
     check_size(path, info.width.into(), info.height.into(), limits)?;
     let tags = ColorTags {
         srgb: info.srgb.is_some(),
         gamma: info.gama_chunk.map(|g| g.into_value()),
-        icc: info.icc_profile.is_some(),
+        icc,
     };
     Ok((reader, tags))
 }
@@ -57,6 +132,8 @@ pub(super) fn decode_png(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
     let frame = reader
         .next_frame(&mut buf)
         .map_err(|e| png_error(path, e))?;
+    // The rest of the file to IEND, every chunk's CRC checked: the streamed reader does the same.
+    reader.finish().map_err(|e| png_error(path, e))?;
     buf.truncate(frame.buffer_size());
     let channels = frame.color_type.samples();
     let samples = match frame.bit_depth {

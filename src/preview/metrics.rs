@@ -18,8 +18,8 @@ pub fn texcoord_errors(textures: &Textures, scene: &Scene) -> Result<Grid<Option
     Ok(texcoord_errors_counted(textures, scene)?.0)
 }
 
-/// [`texcoord_errors`], also counting the exact reference walks that stopped at
-/// [`MAX_CELLS`](crate::parallax::MAX_CELLS) cells (their pixels' errors are then measured against the fallback).
+/// [`texcoord_errors`], also counting the exact reference walks that stopped at their share of
+/// [`Scene::exact_cell_budget`] (their pixels' errors are then measured against the fallback).
 ///
 /// When the scene's method is itself [`Method::Exact`], the error is 0 by construction (the
 /// same deterministic function of the same ray) and no ray is traced: an optimisation only;
@@ -37,6 +37,7 @@ pub fn texcoord_errors_counted(
     };
     let (tw, th) = (textures.height.width(), textures.height.height());
     let same = scene.parallax.method == Method::Exact;
+    let max_cells = scene.exact_cells_per_ray(w as u64 * h as u64);
     let mut out = vec![None; w * h];
     let capped: u64 = out
         .par_chunks_mut(w)
@@ -51,7 +52,8 @@ pub fn texcoord_errors_counted(
                     }
                     let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
                     let a = parallax::trace(&textures.height, &scene.parallax, sp.uv, v);
-                    let (b, c) = parallax::trace_walk(&textures.height, &exact, sp.uv, v);
+                    let (b, c) =
+                        parallax::trace_walk_within(&textures.height, &exact, sp.uv, v, max_cells);
                     capped += u64::from(c);
                     texel_distance(a.uv, b.uv, tw, th)
                 });

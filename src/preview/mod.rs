@@ -42,7 +42,8 @@ use crate::codec::direction;
 use crate::error::{Error, Result};
 use crate::image::{Grid, OutputImage, Samples};
 use crate::parallax::{
-    self, sample_count, shadowed_exact_walk, shadowed_march, to_tangent, Method, ParallaxOptions,
+    self, sample_count, shadowed_exact_walk_within, shadowed_march, to_tangent, Method,
+    ParallaxOptions,
 };
 
 /// The surface (`--shape`).
@@ -138,7 +139,21 @@ pub struct Scene {
     pub parallax: ParallaxOptions,
     /// Linear colour where no surface is seen. Default 0.02 grey.
     pub background: Vec3,
+    /// The most texel cells the exact walks of one pass over the picture may visit in all
+    /// (eye rays, shadow rays, or the error reference's rays). The pass's rays share it evenly,
+    /// each up to [`MAX_CELLS`](crate::parallax::MAX_CELLS) ([`Scene::exact_cells_per_ray`]);
+    /// a ray that reaches its share stops there and is counted as capped. This bounds the time of
+    /// `--method exact` at grazing views whatever the map and the scale. Default
+    /// [`EXACT_CELL_BUDGET`].
+    pub exact_cell_budget: u64,
 }
+
+/// The default [`Scene::exact_cell_budget`]: 2^31 cell visits per pass. Walking costs about
+/// 12 ns a cell on this project's 2-core machine (a 512 x 512 grazing exact preview with shadows
+/// over a noise map spent 108 s on 2^33), so a pass ends within about half a minute whatever
+/// the view and the scale; a 1024 x 1024 picture's rays get 2048 cells each, several times what
+/// a ray crossing a 4096-texel map at 60 degrees needs.
+pub const EXACT_CELL_BUDGET: u64 = 1 << 31;
 
 impl Default for Scene {
     fn default() -> Self {
@@ -161,6 +176,7 @@ impl Default for Scene {
             shadows: false,
             parallax: ParallaxOptions::default(),
             background: Vec3::splat(0.02),
+            exact_cell_budget: EXACT_CELL_BUDGET,
         }
     }
 }
@@ -172,6 +188,25 @@ pub const MAX_VIEW_ANGLE: f64 = 89.99;
 pub const MAX_SIDE: usize = 16384;
 
 impl Scene {
+    /// The cells each of `rays` exact walks may visit: an even share of
+    /// [`Scene::exact_cell_budget`], at least 1 and at most
+    /// [`MAX_CELLS`](crate::parallax::MAX_CELLS).
+    pub fn exact_cells_per_ray(&self, rays: u64) -> u32 {
+        let share = self.exact_cell_budget / rays.max(1);
+        share.clamp(1, u64::from(crate::parallax::MAX_CELLS)) as u32
+    }
+
+    /// The exact walks one picture pass makes: one per sample, and one more per sample toward the
+    /// light with shadows.
+    pub fn picture_rays(&self) -> u64 {
+        let samples = self.width as u64 * self.height as u64 * u64::from(self.spp);
+        if self.shadows {
+            2 * samples
+        } else {
+            samples
+        }
+    }
+
     /// Checks every option.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidOption(m));
@@ -355,10 +390,11 @@ fn light_at(scene: &Scene, pos: DVec3) -> Vec3 {
 
 /// The linear colour of one surface point, and how many of its exact walks (eye ray, shadow
 /// ray) stopped at the cell cap.
-fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> (Vec3, u32) {
+fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint, max_cells: u32) -> (Vec3, u32) {
     let v = to_tangent(sp.t, sp.b, sp.n, sp.view);
     let l = to_tangent(sp.t, sp.b, sp.n, light_at(scene, sp.pos));
-    let (hit, eye_capped) = parallax::trace_walk(&textures.height, &scene.parallax, sp.uv, v);
+    let (hit, eye_capped) =
+        parallax::trace_walk_within(&textures.height, &scene.parallax, sp.uv, v, max_cells);
     let mut capped = u32::from(eye_capped);
     let n = direction(textures.normal.sample(hit.uv)).unwrap_or(Vec3::Z);
     let albedo = textures.color.sample(hit.uv);
@@ -374,7 +410,7 @@ fn shade(textures: &Textures, scene: &Scene, sp: &SurfacePoint) -> (Vec3, u32) {
         };
         !if p.method == Method::Exact {
             let (shadowed, shadow_capped) =
-                shadowed_exact_walk(&textures.height, p.scale, p.bias, start, l);
+                shadowed_exact_walk_within(&textures.height, p.scale, p.bias, start, l, max_cells);
             capped += u32::from(shadow_capped);
             shadowed
         } else {
@@ -438,13 +474,14 @@ pub fn render(textures: &Textures, scene: &Scene) -> Result<Grid<Vec3>> {
 }
 
 /// [`render`], also counting the exact walks (eye rays under [`Method::Exact`], and their shadow
-/// rays with [`Scene::shadows`]) that stopped at [`MAX_CELLS`](crate::parallax::MAX_CELLS) cells and so returned
-/// the fallback instead of the intersection.
+/// rays with [`Scene::shadows`]) that stopped at their share of [`Scene::exact_cell_budget`]
+/// ([`Scene::exact_cells_per_ray`]) and so returned the fallback instead of the intersection.
 pub fn render_counted(textures: &Textures, scene: &Scene) -> Result<(Grid<Vec3>, u64)> {
     scene.validate()?;
     let camera = Camera::new(scene);
     let (w, h) = (scene.width, scene.height);
     let offsets: Vec<(f64, f64)> = (0..scene.spp).map(halton).collect();
+    let max_cells = scene.exact_cells_per_ray(scene.picture_rays());
     let mut out = vec![Vec3::ZERO; w * h];
     let capped: u64 = out
         .par_chunks_mut(w)
@@ -457,7 +494,7 @@ pub fn render_counted(textures: &Textures, scene: &Scene) -> Result<(Grid<Vec3>,
                     let dir = camera.ray(x as f64 + ox, y as f64 + oy, w, h);
                     sum += match surface_point(scene, &camera, dir) {
                         Some(sp) => {
-                            let (colour, c) = shade(textures, scene, &sp);
+                            let (colour, c) = shade(textures, scene, &sp, max_cells);
                             capped += u64::from(c);
                             colour.clamp(Vec3::ZERO, Vec3::ONE)
                         }

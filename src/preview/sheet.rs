@@ -134,7 +134,10 @@ impl SheetOptions {
             ));
         }
         if self.methods.is_empty() || self.angles_deg.is_empty() {
-            return bad("a contact sheet needs at least one method and one view angle".into());
+            return Err(Error::invalid_value(
+                "sheet-methods",
+                "and `sheet-angles` must each name at least one",
+            ));
         }
         if let Some(a) = self
             .angles_deg
@@ -199,6 +202,8 @@ pub fn contact_sheet(
         );
         for (c, &method) in methods.iter().enumerate() {
             let cell_scene = Scene {
+                // The sheet's passes (a picture and an error map per cell) share the budget.
+                exact_cell_budget: scene.exact_cell_budget / (2 * cols * rows) as u64,
                 view_angle_deg: angle,
                 width: cell,
                 height: cell,

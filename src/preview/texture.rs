@@ -1,9 +1,16 @@
 //! Textures of a preview: colour maps (sRGB, decoded to linear), normal maps (decoded with the
 //! codec, or computed from the height map) and the bilinear wrap sampler they share.
+//!
+//! A preview is a viewer: texels it cannot show as stored (a normal without a direction, a colour
+//! that is not finite) are drawn as a neutral value rather than refused, and every texture says
+//! which ones in [`Texture::replaced`], so the caller can warn. Refusing would leave no way to
+//! look at a map with one bad texel (the preview has no `on-degenerate` option), and drawing
+//! NaN would not be safe: bilinear sampling spreads a NaN over every pixel whose footprint
+//! touches it, and shading then clamps it to black.
 
 use glam::{Vec2, Vec3};
 
-use crate::codec::{code_to_component, direction, reconstruct_z, Convention};
+use crate::codec::{code_to_component, direction, reconstruct_z, Convention, Defects};
 use crate::error::{Error, Result};
 use crate::heights::{height_to_normals, NormalOptions};
 use crate::image::{Grid, HeightMap, RawImage, Samples};
@@ -17,6 +24,7 @@ pub struct Texture {
     width: usize,
     height: usize,
     data: Vec<Vec3>,
+    replaced: Defects,
 }
 
 impl Texture {
@@ -34,6 +42,7 @@ impl Texture {
             width: w,
             height: h,
             data,
+            replaced: Defects::default(),
         }
     }
 
@@ -43,7 +52,24 @@ impl Texture {
             width: 1,
             height: 1,
             data: vec![value; 4],
+            replaced: Defects::default(),
         }
+    }
+
+    /// The texels of the source image that this texture does not show as stored, because they
+    /// cannot be drawn: how many, and the first [`MAX_LISTED`](crate::codec::MAX_LISTED) as
+    /// (x, y) of the source image (row 0 at the top) in raster order, like the lists of `check`.
+    ///
+    /// - [`normal_texture`]: texels without a direction (a zero vector, or a NaN or infinite
+    ///   component), drawn as the flat normal +Z.
+    /// - [`color_texture`]: texels with a NaN or infinite channel among those shown (alpha is
+    ///   ignored, grey images use their first channel), drawn black.
+    ///
+    /// Empty for every other texture, and for every integer-coded image (its codes always decode
+    /// to finite, non-zero values). A caller showing a preview of a non-empty list should warn:
+    /// the picture is not the map as stored.
+    pub fn replaced(&self) -> &Defects {
+        &self.replaced
     }
 
     /// Width in texels.
@@ -91,6 +117,10 @@ pub fn linear_to_srgb(c: f32) -> f32 {
 
 /// A colour map from a decoded image: integer samples are sRGB-encoded and decoded to linear,
 /// float (OpenEXR) samples are linear already. Grey images give grey; alpha is ignored.
+///
+/// Texels with a NaN or infinite channel are drawn black and listed in [`Texture::replaced`]
+/// (black is how a NaN texel rendered before, through the final clamp; now it no longer spreads
+/// to its neighbours through the bilinear filter).
 pub fn color_texture(image: &RawImage) -> Texture {
     let float = matches!(image.samples(), Samples::F32(_));
     let lut: Vec<f32> = match image.samples() {
@@ -106,12 +136,22 @@ pub fn color_texture(image: &RawImage) -> Texture {
             _ => srgb_to_linear(image.unit(i, c)),
         }
     };
+    let mut replaced = Defects::default();
     let grid = Grid::from_fn(image.width(), image.height(), |x, y| {
         let i = y * image.width() + x;
-        Vec3::new(channel(i, 0), channel(i, 1), channel(i, 2))
+        let c = Vec3::new(channel(i, 0), channel(i, 1), channel(i, 2));
+        if c.is_finite() {
+            c
+        } else {
+            replaced.push(x, y);
+            Vec3::ZERO
+        }
     })
     .unwrap_or_else(|_| Grid::from_vec(1, 1, vec![Vec3::splat(0.5)]).expect("1 x 1"));
-    Texture::from_grid(&grid)
+    Texture {
+        replaced,
+        ..Texture::from_grid(&grid)
+    }
 }
 
 /// The neutral checker used without a colour map: 8 x 8 squares, linear 0.2 and 0.6.
@@ -129,7 +169,12 @@ pub fn checker_texture() -> Texture {
 
 /// A tangent-space normal map from a decoded image: `n = normalize(2 c - 1)` per texel (integer
 /// codes through [`code_to_component`], floats as stored), +Y up after the `convention` flip,
-/// z reconstructed for two-channel images. Texels without a direction become +Z.
+/// z reconstructed for two-channel images.
+///
+/// Texels without a direction (zero, NaN or infinite) are drawn as the flat normal +Z and listed
+/// in [`Texture::replaced`]. The transcoding commands refuse such maps unless told
+/// `on-degenerate` flat; a preview is a viewer, so it shows the rest of the map, and the caller
+/// warns with the count and the first texels.
 pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Texture> {
     if image.channels() < 2 {
         return Err(Error::InvalidOption(
@@ -148,6 +193,7 @@ pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Textur
         Convention::OpenGl => 1.0,
         Convention::DirectX => -1.0,
     };
+    let mut replaced = Defects::default();
     let grid = Grid::from_fn(image.width(), image.height(), |x, y| {
         let i = y * image.width() + x;
         let (nx, ny) = (component(i, 0), flip * component(i, 1));
@@ -156,9 +202,15 @@ pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Textur
         } else {
             component(i, 2)
         };
-        direction(Vec3::new(nx, ny, nz)).unwrap_or(Vec3::Z)
+        direction(Vec3::new(nx, ny, nz)).unwrap_or_else(|| {
+            replaced.push(x, y);
+            Vec3::Z
+        })
     })?;
-    Ok(Texture::from_grid(&grid))
+    Ok(Texture {
+        replaced,
+        ..Texture::from_grid(&grid)
+    })
 }
 
 /// A tangent-space normal map computed from `heights` with the height-to-normal kernel (its

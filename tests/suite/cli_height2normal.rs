@@ -482,7 +482,7 @@ fn usage_errors_exit_2() {
 }
 
 #[test]
-fn bad_option_values_exit_1_without_output() {
+fn bad_option_values_are_usage_errors_without_output() {
     let dir = temp_dir();
     let good = dir.path().join("good.png");
     ImageBuffer::from_fn(8, 8, |x, _| Luma([x as u8 * 30]))
@@ -495,11 +495,13 @@ fn bad_option_values_exit_1_without_output() {
         ("--strength=-1", "strength"),
         ("--strength=NaN", "strength"),
     ] {
-        assert_fails(
-            dir.path(),
-            &["height2normal", s(&good), "-o", s(&o), extra],
-            says,
-        );
+        // A value the library refuses is a usage error (exit 2), like clap's own refusals.
+        let before = files_in(dir.path());
+        let out = run(&["height2normal", s(&good), "-o", s(&o), extra]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra}: {stderr}");
+        assert!(stderr.contains(says), "{extra}: {stderr}");
+        assert_eq!(files_in(dir.path()), before, "{extra} left a file");
     }
     assert_fails(
         dir.path(),

@@ -733,7 +733,8 @@ fn cli_encode_round_best_fit_convention_and_errors() {
         "--channels",
         "rg",
     ]);
-    assert_eq!(out.status.code(), Some(1));
+    // best-fit with rg is a refused option combination: a usage error.
+    assert_eq!(out.status.code(), Some(2));
     assert_eq!(
         run(&[
             "encode",

@@ -1120,7 +1120,7 @@ fn cli_bad_inputs_exit_1_naming_the_file() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("h.png"));
 
     let o = run(&["preview", "-o", s(&out), "--view-angle", "90"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2), "a refused value is a usage error");
     assert!(String::from_utf8_lossy(&o.stderr).contains("--view-angle"));
 
     let o = run(&["preview", "-o", s(&out), "--method", "magic"]);

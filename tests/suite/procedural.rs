@@ -741,19 +741,22 @@ fn cli_refuses_bad_arguments() {
         let r = run(&args);
         assert_eq!(r.status.code(), Some(2), "{args:?}");
     }
-    // Failed runs: exit 1 with a message, nothing written.
-    for (args, needle) in [
+    // Refused values (exit 2, usage) and failed runs (exit 1): a message, nothing written.
+    for (args, needle, code) in [
         (
             vec!["procedural", "bricks", "-o", o, "--rows", "3"],
             "--rows",
+            2,
         ),
         (
             vec!["procedural", "bumps", "-o", o, "--bump-size", "0.7"],
             "--bump-size",
+            2,
         ),
         (
             vec!["procedural", "bumps", "-o", o, "--strength=-1"],
             "strength",
+            2,
         ),
         (
             vec![
@@ -767,14 +770,17 @@ fn cli_refuses_bad_arguments() {
                 "0.4",
             ],
             "--sphere-radius",
+            2,
         ),
         (
             vec!["procedural", "bumps", "-o", o, "--height-out", o],
             "same file",
+            1,
         ),
         (
             vec!["procedural", "bumps", "-o", s(&dir.path().join("x.bmp"))],
             "unsupported",
+            1,
         ),
         (
             vec![
@@ -788,10 +794,11 @@ fn cli_refuses_bad_arguments() {
                 "1000000",
             ],
             "limit",
+            1,
         ),
     ] {
         let r = run(&args);
-        assert_eq!(r.status.code(), Some(1), "{args:?}");
+        assert_eq!(r.status.code(), Some(code), "{args:?}");
         let err = String::from_utf8_lossy(&r.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }

@@ -256,7 +256,7 @@ pub struct CheckArgs {
     pub reconstruct_z: bool,
     /// Largest accepted | |2c - 1| - 1 | (default sqrt(3) / (2^bits - 1), the round-to-nearest
     /// bound; 0.001 for float maps). Best-fit maps are short by design: raise it or leave unit out.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub unit_tolerance: Option<f64>,
     #[command(flatten)]
     pub run: RunArgs,

@@ -28,17 +28,17 @@ pub struct Args {
     pub filter: FilterChoice,
     /// Rise of the full [0, 1] height range, in texels of the output (the default is
     /// `Strength::default()`, the kernel's default strength).
-    #[arg(long, default_value_t = NormalOptions::default().strength,
+    #[arg(long, allow_negative_numbers = true, default_value_t = NormalOptions::default().strength,
           conflicts_with_all = ["world_height", "world_width"])]
     pub strength: f32,
     /// Height range in world units (with --world-width): strength = H * pixels / W.
-    #[arg(long, requires = "world_width")]
+    #[arg(long, requires = "world_width", allow_negative_numbers = true)]
     pub world_height: Option<f64>,
     /// Width the map covers in world units (with --world-height).
-    #[arg(long, requires = "world_height")]
+    #[arg(long, requires = "world_height", allow_negative_numbers = true)]
     pub world_width: Option<f64>,
     /// The lecture's BumpDensity: texture coordinates times D (the map repeats D times, slopes grow by D).
-    #[arg(long, default_value_t = defaults().density)]
+    #[arg(long, default_value_t = defaults().density, allow_negative_numbers = true)]
     pub density: f64,
     /// Beyond the border: wrap (tileable), clamp, or mirror.
     #[arg(long, default_value_t = defaults().edge)]

@@ -1,7 +1,7 @@
 //! The `bumpbake` command: parses arguments, runs one subcommand of the library, picks the exit code.
 //!
 //! Exit codes: 0 success, 1 a failed run (the message names the file and the problem), 2 a usage
-//! error (from clap).
+//! error (clap's refusals, and every option value the library's `validate` refuses).
 
 mod codec_cmds;
 mod common;
@@ -40,6 +40,21 @@ enum Command {
     Preview(Box<preview::Args>),
 }
 
+/// 2 for a bad option value (a usage error, like clap's own refusals), 1 for a failed run.
+fn exit_code(err: &anyhow::Error) -> u8 {
+    let usage = err.chain().any(|cause| {
+        matches!(
+            cause.downcast_ref::<bumpbake::Error>(),
+            Some(bumpbake::Error::InvalidValue { .. })
+        )
+    });
+    if usage {
+        2
+    } else {
+        1
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -62,7 +77,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("bumpbake: error: {}", common::error_chain(&err));
-            ExitCode::from(1)
+            ExitCode::from(exit_code(&err))
         }
     }
 }

@@ -51,10 +51,10 @@ pub struct Args {
     #[arg(long, default_value_t = scene().shape)]
     pub shape: Shape,
     /// Vertical field of view, degrees.
-    #[arg(long, default_value_t = scene().fov_deg)]
+    #[arg(long, default_value_t = scene().fov_deg, allow_negative_numbers = true)]
     pub fov: f64,
     /// Texture repeats across the view (plane) or per latitude span (sphere).
-    #[arg(long, default_value_t = scene().tiles)]
+    #[arg(long, default_value_t = scene().tiles, allow_negative_numbers = true)]
     pub tiles: f32,
     /// Camera angle from the surface normal, degrees (0 to 89.99).
     #[arg(long, default_value_t = scene().view_angle_deg, allow_negative_numbers = true)]
@@ -75,19 +75,19 @@ pub struct Args {
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
     pub light_point: Option<Vec3>,
     /// Ambient term.
-    #[arg(long, default_value_t = scene().ambient)]
+    #[arg(long, default_value_t = scene().ambient, allow_negative_numbers = true)]
     pub ambient: f32,
     /// Blinn-Phong specular weight.
-    #[arg(long, default_value_t = scene().specular)]
+    #[arg(long, default_value_t = scene().specular, allow_negative_numbers = true)]
     pub specular: f32,
     /// Blinn-Phong exponent.
-    #[arg(long, default_value_t = scene().shininess)]
+    #[arg(long, default_value_t = scene().shininess, allow_negative_numbers = true)]
     pub shininess: f32,
     /// Method: none, parallax, offset-limited, steep, pom, relief, exact.
     #[arg(long, default_value_t = parallax().method)]
     pub method: Method,
     /// Scale of h_sb = scale * h - bias, texture-coordinate units (relief thickness / texture size).
-    #[arg(long, default_value_t = parallax().scale)]
+    #[arg(long, default_value_t = parallax().scale, allow_negative_numbers = true)]
     pub scale: f32,
     /// Bias of h_sb = scale * h - bias: positive lowers the surface. Default scale / 2 (the relief
     /// centred on the polygon).
@@ -120,7 +120,7 @@ pub struct Args {
     pub filter: Filter,
     /// Strength of a normal map computed from --height (default: scale x map width, so the
     /// shading matches the parallax geometry).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub strength: Option<f32>,
     /// Edge mode of a normal map computed from --height: wrap (as the preview samples
     /// textures), clamp or mirror.
@@ -133,7 +133,7 @@ pub struct Args {
     #[arg(long)]
     pub sheet: Option<PathBuf>,
     /// View angles of the sheet's rows, degrees.
-    #[arg(long, value_delimiter = ',', default_values_t = sheet().angles_deg)]
+    #[arg(long, value_delimiter = ',', default_values_t = sheet().angles_deg, allow_negative_numbers = true)]
     pub sheet_angles: Vec<f64>,
     /// Methods of the sheet's columns.
     #[arg(long, value_delimiter = ',', default_values_t = sheet().methods)]
@@ -229,10 +229,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let capped = report.exact_capped_rays;
     if capped > 0 {
         eprintln!(
-            "bumpbake: warning: {capped} exact-walk ray(s) stopped at the cap of {} texel cells and \
-             fell back to the bottom of the height range, so the exact picture and the error \
-             reference are not exact there; lower --view-angle or --scale, or use a smaller map",
-            bumpbake::parallax::MAX_CELLS
+            "bumpbake: warning: {capped} exact-walk ray(s) stopped at their share of the exact \
+             walk's budget ({} texel cells per ray for the picture) and fell back to the bottom of \
+             the height range, so the exact picture and the error reference are not exact there; \
+             lower --view-angle or --scale, or use a smaller picture or map",
+            report.exact_cells_per_ray
         );
     }
 
@@ -266,6 +267,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fields.insert("height".into(), json!(scene.height));
         fields.insert("method".into(), json!(scene.parallax.method.name()));
         fields.insert("exact_capped_rays".into(), json!(capped));
+        fields.insert(
+            "exact_cells_per_ray".into(),
+            json!(report.exact_cells_per_ray),
+        );
         fields.insert(
             "options".into(),
             json!({

@@ -36,7 +36,7 @@ pub struct Common {
     pub size: Size,
     /// Rise of the full [0, 1] height range in texels of the output (as in height2normal).
     /// Default: the pattern's natural relief (bumps: the lecture's, B W / (2 D)).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub strength: Option<f64>,
     /// +Y up (opengl: glTF, Blender, Unity) or down (directx: Unreal, 3ds Max).
     #[arg(long, default_value_t = PatternOptions::default().convention)]
@@ -56,10 +56,10 @@ pub enum PatternCmd {
     /// The lecture's grid of round bumps: p = fract(D uv) - 0.5, normal (p, 1) / sqrt(|p|^2 + 1) inside |p|^2 < B.
     Bumps {
         /// BumpDensity D: bumps per texture width and height.
-        #[arg(long, default_value_t = Bumps::default().density)]
+        #[arg(long, default_value_t = Bumps::default().density, allow_negative_numbers = true)]
         density: f64,
         /// BumpSize B: a bump covers |p|^2 < B (at most 0.5).
-        #[arg(long, default_value_t = Bumps::default().bump_size)]
+        #[arg(long, default_value_t = Bumps::default().bump_size, allow_negative_numbers = true)]
         bump_size: f64,
         #[command(flatten)]
         common: Common,
@@ -98,10 +98,10 @@ pub enum PatternCmd {
         #[arg(long, default_value_t = Bricks::default().rows)]
         rows: u32,
         /// Mortar joint width, as a fraction of the brick height.
-        #[arg(long, default_value_t = Bricks::default().mortar)]
+        #[arg(long, default_value_t = Bricks::default().mortar, allow_negative_numbers = true)]
         mortar: f64,
         /// Bevel width, as a fraction of the brick height.
-        #[arg(long, default_value_t = Bricks::default().bevel)]
+        #[arg(long, default_value_t = Bricks::default().bevel, allow_negative_numbers = true)]
         bevel: f64,
         #[command(flatten)]
         common: Common,
@@ -115,7 +115,7 @@ pub enum PatternCmd {
         #[arg(long, default_value_t = Noise::default().octaves)]
         octaves: u32,
         /// Amplitude ratio between octaves.
-        #[arg(long, default_value_t = Noise::default().gain)]
+        #[arg(long, default_value_t = Noise::default().gain, allow_negative_numbers = true)]
         gain: f64,
         /// Seed: the same seed gives the same map.
         #[arg(long, default_value_t = Noise::default().seed)]
@@ -129,13 +129,13 @@ pub enum PatternCmd {
 #[derive(ClapArgs, Debug)]
 pub struct CapArgs {
     /// Caps per texture width and height.
-    #[arg(long, default_value_t = Domes::default().density)]
+    #[arg(long, default_value_t = Domes::default().density, allow_negative_numbers = true)]
     density: f64,
     /// Rim radius in cell units (at most 0.5).
-    #[arg(long, default_value_t = Domes::default().radius)]
+    #[arg(long, default_value_t = Domes::default().radius, allow_negative_numbers = true)]
     radius: f64,
     /// Sphere radius in cell units (at least --radius).
-    #[arg(long, default_value_t = Domes::default().sphere_radius)]
+    #[arg(long, default_value_t = Domes::default().sphere_radius, allow_negative_numbers = true)]
     sphere_radius: f64,
 }
 

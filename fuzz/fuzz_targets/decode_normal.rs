@@ -1,0 +1,5 @@
+//! `cargo fuzz run decode_normal`: see `bumpbake_fuzz::targets::decode_normal` for what it feeds and asserts.
+
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| bumpbake_fuzz::targets::decode_normal(data));
