@@ -6,6 +6,7 @@ use std::fs;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use super::cleanup::Pending;
 use crate::error::{Error, Result};
 
 /// Where `path` points: the file itself resolved when it exists (links, `.` and `..` followed),
@@ -154,10 +155,11 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
             source,
         };
         let mut temp = temp_beside(&path, ".bumpbake-")?;
+        let pending = Pending::new(temp.path());
         temp.write_all(&bytes).map_err(io_err)?;
         set_output_mode(temp.as_file(), &path).map_err(io_err)?;
         temp.as_file().sync_all().map_err(io_err)?;
-        staged.push((path, temp.into_temp_path()));
+        staged.push((path, temp.into_temp_path(), pending));
     }
     // Puts a moved-aside file back over `target`.
     let restore = |target: &Path, backup: tempfile::TempPath| {
@@ -176,7 +178,7 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
             }
         }
     };
-    for (path, temp) in staged {
+    for (path, temp, _pending) in staged {
         let io_err = |source| Error::Io {
             path: path.clone(),
             source,
@@ -222,6 +224,7 @@ pub fn write_atomically(
         source,
     };
     let temp = temp_beside(path, ".bumpbake-")?;
+    let _pending = Pending::new(temp.path());
     let (file, temp_path) = temp.into_parts();
     let mut writer = BufWriter::new(file);
     // On any error `temp_path` is dropped here, which deletes the partial file.

@@ -5,6 +5,7 @@
 //! allocated, so a forged header cannot exhaust memory. Outputs go to a temporary file in the
 //! target directory that is renamed over the target only when complete.
 
+mod cleanup;
 mod exr;
 mod fs;
 mod height;
@@ -17,6 +18,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::image::{Format, OutputImage, RawImage, Samples};
 
+pub use cleanup::{pending_outputs, remove_pending_outputs_then};
 pub use fs::{
     check_output_set, ensure_distinct, output_dir, same_file, write_all_or_none, write_atomically,
 };

@@ -358,3 +358,54 @@ fn a_grazing_exact_preview_reports_its_share_of_the_budget() {
     assert_eq!(v["exact_cells_per_ray"], 1 << 20);
     let _ = std::fs::remove_file(&out);
 }
+
+/// Defect 12: SIGINT or SIGTERM left `.bumpbake-*.tmp` files of hundreds of MB beside the target.
+#[test]
+fn an_interrupted_run_leaves_no_temporary_file() {
+    let dir = temp_dir();
+    let height = dir.path().join("h.png");
+    crate::util::run_ok(&[
+        "procedural",
+        "noise",
+        "--size",
+        "2048",
+        "-o",
+        s(&dir.path().join("n.png")),
+        "--height-out",
+        s(&height),
+    ]);
+    let out = dir.path().join("o.png");
+    for signal in ["-INT", "-TERM"] {
+        // `high` compression writes slowly, so the temporary file exists for a while.
+        let mut child = Command::new(bin())
+            .args([
+                "height2normal",
+                s(&height),
+                "-o",
+                s(&out),
+                "--png-compression",
+                "high",
+            ])
+            .spawn()
+            .expect("start bumpbake");
+        let temp_seen = (0..400).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(25));
+            files_in(dir.path())
+                .iter()
+                .any(|f| f.starts_with(".bumpbake-"))
+        });
+        assert!(temp_seen, "no temporary file appeared to interrupt");
+        let killed = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .expect("run kill");
+        assert!(killed.success());
+        let status = child.wait().expect("wait for bumpbake");
+        assert_eq!(status.code(), Some(130), "{signal}");
+        assert_eq!(
+            files_in(dir.path()),
+            ["h.png", "n.png"],
+            "{signal} left files behind"
+        );
+    }
+}

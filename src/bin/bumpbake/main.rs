@@ -55,7 +55,19 @@ fn exit_code(err: &anyhow::Error) -> u8 {
     }
 }
 
+/// On SIGINT, SIGTERM or SIGHUP: remove the temporary outputs being written and exit with
+/// 128 + the signal's usual number (130 for an interrupt), leaving the targets as they were.
+fn remove_outputs_on_signal() {
+    let installed = ctrlc::set_handler(|| {
+        bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130))
+    });
+    if let Err(err) = installed {
+        eprintln!("bumpbake: warning: cannot handle interrupts ({err}); an interrupted run may leave .bumpbake-*.tmp files");
+    }
+}
+
 fn main() -> ExitCode {
+    remove_outputs_on_signal();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(err) => {
