@@ -15,6 +15,7 @@ bench:
 lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --all-targets -- -D warnings
+	RUSTDOCFLAGS='-D warnings' $(CARGO) doc --no-deps --lib --quiet
 
 # The README's first set-up command: build, then bake a bundled fixture.
 demo: build

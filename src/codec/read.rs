@@ -203,9 +203,9 @@ pub struct MapOptions {
 }
 
 /// A decoded normal map as a [`NormalSource`]: the stored vectors, converted between conventions
-/// and optionally normalised, for [`encode_normal_image_with`]. Built by [`MapReader::new`],
-/// which refuses maps with degenerate or out-of-range texels unless the options accept them, so
-/// no NaN ever reaches an encoder.
+/// and optionally normalised, for [`encode_normal_image_with`](super::encode_normal_image_with).
+/// Built by [`MapReader::new`], which refuses maps with degenerate or out-of-range texels unless
+/// the options accept them, so no NaN ever reaches an encoder.
 pub struct MapReader<'a> {
     image: &'a RawImage,
     options: MapOptions,

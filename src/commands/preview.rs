@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::Vec3;
 
 use super::RunOptions;
-use crate::codec::Convention;
+use crate::codec::{Convention, Defects};
 use crate::error::{Error, Result};
 use crate::heights::{EdgeMode, Filter, NormalOptions};
 use crate::io::{self, HeightChannel, OutputFormat};
@@ -110,6 +110,10 @@ pub struct PreviewReport {
     pub exact_capped_rays: u64,
     /// The cells each exact walk of the picture may visit ([`Scene::exact_cells_per_ray`]).
     pub exact_cells_per_ray: u32,
+    /// Texels of the normal map without a direction (zero or non-finite), drawn flat (+Z).
+    pub normal_replaced: Defects,
+    /// Texels of the colour map with a non-finite channel, drawn black.
+    pub color_replaced: Defects,
 }
 
 /// Checks every output before any work: at least one, pictures only, existing directories,
@@ -214,6 +218,8 @@ pub fn preview(
         sheet_cells: Vec::new(),
         exact_capped_rays: 0,
         exact_cells_per_ray: scene.exact_cells_per_ray(scene.picture_rays()),
+        normal_replaced: textures.normal.replaced().clone(),
+        color_replaced: textures.color.replaced().clone(),
     };
     run.install(|| {
         if let Some(path) = &files.output {

@@ -325,7 +325,8 @@ pub fn write_normal_png_rgb8(
     })
 }
 
-/// A height map with its kernel options, as a [`NormalSource`](crate::codec::NormalSource) for [`crate::codec::encode_normal_image`].
+/// A height map with its kernel options, as a [`NormalSource`] for
+/// [`crate::codec::encode_normal_image`].
 pub struct HeightToNormals<'a> {
     /// The heights.
     pub heights: &'a HeightMap,

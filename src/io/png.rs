@@ -210,7 +210,7 @@ pub(super) fn encode_png<W: Write>(
 /// Writes an 8-bit RGB PNG whose rows are produced in bands by `produce(rows, bytes)` (3 bytes a
 /// texel), atomically. Producing band k + 1 runs in parallel with compressing band k (rayon's
 /// `join`), so the caller's work hides behind the sequential encoder. The pixels are those
-/// [`write_image`] writes (the bytes differ: the stream is cut into smaller IDAT chunks).
+/// [`super::write_image`] writes (the bytes differ: the stream is cut into smaller IDAT chunks).
 pub fn write_png_rgb8_bands(
     path: &Path,
     width: usize,

@@ -409,3 +409,52 @@ fn an_interrupted_run_leaves_no_temporary_file() {
         );
     }
 }
+
+/// Defect 16: NaN normals were drawn flat, and NaN colours black, without a word.
+#[test]
+fn preview_warns_about_the_texels_it_cannot_draw_as_stored() {
+    use bumpbake::image::{OutputImage, Samples};
+    let dir = temp_dir();
+    let normal = dir.path().join("n.exr");
+    let color = dir.path().join("c.exr");
+    // 2 x 2, one bad texel each, at (x 1, y 0).
+    let mut n = vec![0.0f32, 0.0, 1.0].repeat(4);
+    n[3] = f32::NAN;
+    let mut c = vec![0.5f32; 12];
+    c[5] = f32::INFINITY;
+    for (path, samples) in [(&normal, n), (&color, c)] {
+        let image = OutputImage {
+            width: 2,
+            height: 2,
+            channels: 3,
+            samples: Samples::F32(samples),
+        };
+        bumpbake::io::write_image(&image, path).unwrap();
+    }
+    let out = dir.path().join("p.png");
+    let o = run(&[
+        "preview",
+        "--normal",
+        s(&normal),
+        "--color",
+        s(&color),
+        "--size",
+        "8",
+        "-o",
+        s(&out),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("n.exr: 1 texel(s) without a direction"),
+        "{err}"
+    );
+    assert!(
+        err.contains("c.exr: 1 texel(s) with a non-finite channel"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["normal_replaced"]["first"], serde_json::json!([[1, 0]]));
+    assert_eq!(v["color_replaced"]["count"], 1);
+}

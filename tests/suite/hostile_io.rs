@@ -388,14 +388,25 @@ fn a_sparse_vast_tga_is_refused_from_its_header_in_little_memory() {
 fn endless_devices_are_refused_without_reading_them() {
     // /dev/zero never ends: the readers must stop after its first bytes, whatever its name says
     // it is (a TGA of zeros has no pixels; the other formats have signatures it lacks).
+    // The old reader ran out of memory and said so ("out of memory"); each must give the
+    // reason its first bytes show.
     let dir = temp_dir();
-    let mut paths = vec![std::path::PathBuf::from("/dev/zero")];
-    for ext in ["tga", "png", "exr", "jpg", "tif"] {
+    let mut paths = vec![(
+        std::path::PathBuf::from("/dev/zero"),
+        "not a recognised image",
+    )];
+    for (ext, reason) in [
+        ("tga", "image has no pixels (0 x 0)"),
+        ("png", "cannot decode image"),
+        ("exr", "cannot decode OpenEXR"),
+        ("jpg", "cannot decode image"),
+        ("tif", "cannot decode image"),
+    ] {
         let link = dir.path().join(format!("zero.{ext}"));
         std::os::unix::fs::symlink("/dev/zero", &link).unwrap();
-        paths.push(link);
+        paths.push((link, reason));
     }
-    for path in &paths {
+    for (path, reason) in &paths {
         for command in ["check", "height2normal"] {
             let output = dir.path().join("out.png");
             let mut args = vec![command, s(path)];
@@ -404,7 +415,12 @@ fn endless_devices_are_refused_without_reading_them() {
             }
             let out = run_limited(64, &args);
             assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
-            assert!(stderr(&out).contains(s(path)), "{args:?}: {}", stderr(&out));
+            let expected = format!("{}: {reason}", s(path));
+            assert!(
+                stderr(&out).contains(&expected),
+                "{args:?}: {}",
+                stderr(&out)
+            );
         }
     }
 }
@@ -746,7 +762,9 @@ fn valid_jpegs_pass_the_scan_data_bound() {
 
 #[test]
 fn png_above_the_limit_is_refused_naming_its_size() {
-    let png = grey_png(100, 100, &[0; 10000], &[]);
+    // RGB: a row (300 bytes) is above what the old decoder allowed for 16 pixels (128 bytes),
+    // so it failed inside the decoder with "limits are exceeded".
+    let png = png_of(100, 100, 3, &[0; 30000], &[]);
     let dir = temp_dir();
     let path = dir.path().join("big.png");
     std::fs::write(&path, &png).unwrap();

@@ -226,6 +226,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sheet: args.sheet.clone(),
     };
     let report = commands::preview(&files, &args.options(), &args.run.options())?;
+    for (path, defects, what) in [
+        (
+            &args.normal,
+            &report.normal_replaced,
+            "without a direction (zero or non-finite) drawn flat (+Z)",
+        ),
+        (
+            &args.color,
+            &report.color_replaced,
+            "with a non-finite channel drawn black",
+        ),
+    ] {
+        if let (Some(path), true) = (path, defects.count > 0) {
+            eprintln!(
+                "bumpbake: warning: {}: {} texel(s) {what}, first at {}",
+                path.display(),
+                defects.count,
+                bumpbake::format_coords(&defects.first)
+            );
+        }
+    }
     let capped = report.exact_capped_rays;
     if capped > 0 {
         eprintln!(
@@ -267,6 +288,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fields.insert("height".into(), json!(scene.height));
         fields.insert("method".into(), json!(scene.parallax.method.name()));
         fields.insert("exact_capped_rays".into(), json!(capped));
+        let defects = |d: &bumpbake::Defects| json!({"count": d.count, "first": d.first.iter().map(|&(x, y)| json!([x, y])).collect::<Vec<_>>()});
+        fields.insert("normal_replaced".into(), defects(&report.normal_replaced));
+        fields.insert("color_replaced".into(), defects(&report.color_replaced));
         fields.insert(
             "exact_cells_per_ray".into(),
             json!(report.exact_cells_per_ray),
