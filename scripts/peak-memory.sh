@@ -20,9 +20,8 @@ printf '| command | wall s | peak MiB | bytes per pixel |\n| --- | --- | --- | -
 measure() {
   local label=$1
   shift
-  local stats
-  stats=$( { /usr/bin/time -f '%e %M' "$bin" "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -n 1)
-  read -r secs kib <<<"$stats"
+  /usr/bin/time -o time.txt -f '%e %M' "$bin" "$@" >/dev/null 2>&1
+  read -r secs kib <time.txt
   awk -v l="$label" -v s="$secs" -v k="$kib" -v p="$pixels" \
     'BEGIN { printf "| %s | %.2f | %.0f | %.1f |\n", l, s, k / 1024, k * 1024 / p }'
 }

@@ -17,11 +17,14 @@
 //!
 //! Every dependency between modules points down this list; no module uses one above it:
 //!
-//! 1. [`error`] and [`image`]: the error type and the in-memory image types.
+//! 1. [`error`], then [`image`]: the error type and the in-memory image types.
 //! 2. [`codec`] (normals as colours, no files) and [`io`] (bytes and files, no kernels).
-//! 3. [`heights`] (height to normals), [`parallax`], [`procedural`].
-//! 4. [`preview`], which renders with all of them.
-//! 5. [`commands`]: each command as one call on paths, with its options struct.
+//! 3. [`heights`] (height to normals) and [`parallax`].
+//! 4. [`procedural`], which shares the height kernel's `normal_from_slopes`.
+//! 5. [`preview`], which renders with all of them.
+//! 6. [`commands`]: each command as one call on paths, with its options struct.
+//!
+//! `tests/suite/architecture.rs` holds the same table and fails on an edge that points up.
 //!
 //! The conventions (axes, signs, units) are in `docs/conventions.md`, the numerics in
 //! `docs/numerics.md` and the parallax family in `docs/parallax.md`; tests pin them.

@@ -42,6 +42,25 @@ pub enum Known {
     Reproduce,
 }
 
+/// The largest single allocation a fuzz input may make (the fuzz crate's allocator aborts past
+/// it): every target decodes at most 2^16 pixels, 1 MiB even as four f32 channels.
+pub const MAX_ALLOCATION: usize = 256 << 20;
+
+/// Known bug (decode_height-1, decode_normal-2): an OpenEXR part whose blocks the exr crate
+/// sizes above [`MAX_ALLOCATION`]. `src/io/exr.rs` checks a block's memory with the tile clamped
+/// to the layer (`tile_size.min(width)`), but the exr crate bounds a chunk's byte count by
+/// `Header::max_block_byte_size`, from the whole tile, and allocates what the chunk header says:
+/// a 599-byte file with a 5 x 4 layer in 268435520 x 64 tiles allocates 2 GiB.
+pub fn exr_oversized_blocks(bytes: &[u8]) -> bool {
+    let Ok(meta) = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
+    else {
+        return false;
+    };
+    meta.headers
+        .iter()
+        .any(|h| h.max_block_byte_size() > MAX_ALLOCATION)
+}
+
 /// The input extensions `decode_height` and `decode_normal` pick from with their first byte.
 pub const DECODE_EXTENSIONS: [&str; 5] = ["png", "tif", "tga", "jpg", "exr"];
 
@@ -125,6 +144,11 @@ impl<'a> Input<'a> {
 /// every height channel extracts finite heights (in [0, 1] for integer samples), or is refused
 /// for a documented reason (alpha asked of an image without one; non-finite float samples).
 pub fn decode_height(data: &[u8]) {
+    decode_height_with(data, Known::Skip);
+}
+
+/// [`decode_height`], reproducing or skipping the known bugs.
+pub fn decode_height_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&DECODE_EXTENSIONS);
     let bytes = input.rest();
@@ -132,6 +156,9 @@ pub fn decode_height(data: &[u8]) {
     let limits = Limits {
         max_pixels: 1 << 16,
     };
+    if known == Known::Skip && exr_oversized_blocks(bytes) {
+        return;
+    }
     let image = match decode_image(bytes, Path::new(&name), &limits) {
         Ok(image) => image,
         Err(err) => {
@@ -188,6 +215,11 @@ pub fn decode_height(data: &[u8]) {
 /// unit directions when normalising, and codes within the quantizer's angle bound (best fit
 /// never worse than round).
 pub fn decode_normal(data: &[u8]) {
+    decode_normal_with(data, Known::Skip);
+}
+
+/// [`decode_normal`], reproducing or skipping the known bugs.
+pub fn decode_normal_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&DECODE_EXTENSIONS);
     let flags = input.byte();
@@ -235,6 +267,9 @@ pub fn decode_normal(data: &[u8]) {
     let limits = Limits {
         max_pixels: 1 << 16,
     };
+    if known == Known::Skip && exr_oversized_blocks(bytes) {
+        return;
+    }
     let Ok(image) = decode_image(bytes, path, &limits) else {
         return;
     };
@@ -361,24 +396,21 @@ pub fn decode_normal(data: &[u8]) {
         return;
     }
     // Unit directions stored as RGB codes: the decoded direction is within round to nearest's
-    // bound asin(sqrt(3) / max) of the direction, and best fit is never worse than round.
+    // bound asin(sqrt(3) / max) of the direction, and best fit is never worse than round. Codes
+    // are decoded as d = 2q - max in f64 (exact; the direction of d / max): decoding in f32
+    // moves a 16-bit direction by 6e-8 rad, more than best fit gains (decode_normal-3).
     let bound = (3f64.sqrt() / max_code).asin() + 1e-6;
+    let decode = |q: [u32; 3]| glam::DVec3::from_array(q.map(|q| 2.0 * f64::from(q) - max_code));
     for i in 0..texels {
         let n = reader.vector(i).as_dvec3();
-        let decoded = glam::DVec3::new(
-            f64::from(code_to_component(code(3 * i), max_code as f32)),
-            f64::from(code_to_component(code(3 * i + 1), max_code as f32)),
-            f64::from(code_to_component(code(3 * i + 2), max_code as f32)),
-        );
+        let decoded = decode([code(3 * i), code(3 * i + 1), code(3 * i + 2)]);
         let stored = angle(n, decoded);
         let rounded = if max_code == 255.0 {
             encode_rgb8(reader.vector(i)).map(u32::from)
         } else {
             encode_rgb16(reader.vector(i)).map(u32::from)
         };
-        let rounded = glam::DVec3::from_array(
-            rounded.map(|q| f64::from(code_to_component(q, max_code as f32))),
-        );
+        let rounded = decode(rounded);
         let round_angle = angle(n, rounded);
         assert!(
             stored <= bound,
@@ -421,6 +453,11 @@ const OUTPUTS: [(&str, Bits, Channels); 6] = [
 /// the reported size and every normal is unit: float outputs within 1e-3, colour outputs within
 /// the quantisation tolerance as stored, and within 1e-3 once `commands::decode` has read them.
 pub fn height2normal_file(data: &[u8]) {
+    height2normal_file_with(data, Known::Skip);
+}
+
+/// [`height2normal_file`], reproducing or skipping the known bugs.
+pub fn height2normal_file_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&["png", "exr"]);
     let (out_ext, bits, channels) = input.pick(&OUTPUTS);
@@ -457,6 +494,9 @@ pub fn height2normal_file(data: &[u8]) {
         layout: NormalLayout { bits, channels },
     };
     let bytes = input.rest();
+    if known == Known::Skip && exr_oversized_blocks(bytes) {
+        return;
+    }
 
     let dir = tempfile::tempdir().expect("temporary directory");
     let in_path = dir.path().join(format!("in.{ext}"));
@@ -655,13 +695,16 @@ pub fn kernels_with(data: &[u8], known: Known) {
             &mut input,
             &[1.0, 0.0, 8.0, 100.0, 1e20, 1e30, 3.4e38, -1.0],
         ),
-        density: f64_any(&mut input, &[1.0, 2.0, 0.5, 4.0, 0.3, 1e6, 1e300, 0.0]),
+        density: f64_any(
+            &mut input,
+            &[1.0, 2.0, 0.5, 4.0, 0.3, 1e6, 1e300, 0.0, f64::MAX, 1e-300],
+        ),
         edge: input.pick(&EdgeMode::ALL),
         convention: input.pick(&[Convention::OpenGl, Convention::DirectX]),
         invert_x: input.flag(),
         depth: input.flag(),
     };
-    normals(&heights, &options);
+    normals(&heights, &options, known);
 
     let parallax = ParallaxOptions {
         method: input.pick(&Method::ALL),
@@ -689,7 +732,13 @@ pub fn kernels_with(data: &[u8], known: Known) {
 }
 
 /// The normal-map half of [`kernels`].
-fn normals(heights: &HeightMap, options: &NormalOptions) {
+fn normals(heights: &HeightMap, options: &NormalOptions, known: Known) {
+    // Known bug (kernels-3): a density that `validate` accepts (any finite density at strength
+    // 0) whose sample coordinates D (x + 0.5) - 0.5 overflow f64 gives NaN normals.
+    let side = heights.width().max(heights.height()) as f64;
+    if known == Known::Skip && !(options.density * (side + 0.5)).is_finite() {
+        return;
+    }
     let valid = options.validate().is_ok() && check_finite_heights(heights).is_ok();
     let result = height_to_normals(heights, options, |n| n);
     let rgb8 = height_to_normals_rgb8(heights, options);
@@ -743,9 +792,12 @@ fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3
         }
         return;
     }
-    let hit = trace(field, options, t, v);
-    let (walked, capped) = bumpbake::parallax::trace_walk(field, options, t, v);
-    assert_eq!(hit, walked, "trace_walk is not trace");
+    // `trace_walk`, and for the exact walk `exact_walk` (each walk can take 2^20 cells, so each
+    // is taken once: `trace` is `trace_walk(..).0` by definition).
+    let (hit, capped) = bumpbake::parallax::trace_walk(field, options, t, v);
+    if options.method != Method::Exact {
+        assert_eq!(trace(field, options, t, v), hit, "trace_walk is not trace");
+    }
     assert!(
         hit.uv.is_finite() && hit.z.is_finite(),
         "hit {hit:?} for {options:?} t {t} v {v}"
@@ -767,7 +819,8 @@ fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3
         ray_slope(v)
     };
     let offset = (hit.uv - t).as_dvec2().length();
-    let limit = z.abs().max(bottom.abs()).max(top.abs()) * f64::from(d.length()) * (1.0 + 1e-5)
+    // |D| in f64: its square underflows f32 for views within 1e-19 of the normal (kernels-2).
+    let limit = z.abs().max(bottom.abs()).max(top.abs()) * d.as_dvec2().length() * (1.0 + 1e-5)
         + 1e-6 * (f64::from(t.length()) + 1.0);
     if options.method != Method::None {
         assert!(
@@ -780,7 +833,11 @@ fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3
     if options.method == Method::Exact && options.scale != 0.0 {
         let walk = exact_walk(field, options.scale, options.bias, t, v);
         assert!(walk.cells <= MAX_CELLS);
-        assert_eq!(walk.capped, capped);
+        assert_eq!(
+            (walk.hit, walk.capped),
+            (hit, capped),
+            "trace_walk is not exact_walk"
+        );
         assert!(!capped || walk.cells == MAX_CELLS);
     } else {
         assert!(!capped, "{:?} reported a capped walk", options.method);

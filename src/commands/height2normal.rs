@@ -171,7 +171,7 @@ pub fn height2normal(
     options.validate()?;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
-    io::ensure_distinct(input, output)?;
+    io::check_output_set(&[("output", output)], &[input])?;
     let (heights, source) = io::read_height(input, options.channel, &run.limits)?;
     let kernel = options
         .kernel(source.bits, heights.width())

@@ -70,6 +70,21 @@ impl Default for PreviewOptions {
 }
 
 impl PreviewOptions {
+    /// Checks the options: the scene (with the bias resolved) and the strength. The sheet's
+    /// layout is checked when a sheet is written ([`SheetOptions::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        self.resolved_scene().validate()?;
+        if let Some(s) = self.strength {
+            if !(s.is_finite() && s >= 0.0) {
+                return Err(Error::invalid_value(
+                    "strength",
+                    format!("must be a finite number >= 0, got {s}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The scene with the bias resolved.
     pub fn resolved_scene(&self) -> Scene {
         let mut scene = self.scene.clone();
@@ -200,10 +215,11 @@ pub fn preview(
 ) -> Result<PreviewReport> {
     run.validate()?;
     check_outputs(files)?;
+    options.validate()?;
     let scene = options.resolved_scene();
-    scene.validate()?;
-    let size_name = files.output.as_deref().unwrap_or(Path::new("preview"));
-    run.check_output_size(size_name, scene.width, scene.height)?;
+    if let Some(output) = &files.output {
+        run.check_output_size(output, scene.width, scene.height)?;
+    }
     if files.sheet.is_some() {
         options.sheet.validate(run.limits.max_pixels)?;
     }

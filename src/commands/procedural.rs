@@ -31,6 +31,14 @@ impl Default for ProceduralOptions {
     }
 }
 
+impl ProceduralOptions {
+    /// Checks the options that do not depend on the pattern (see also [`Pattern::validate`] and
+    /// the sample budget, [`crate::procedural::check_budget`]).
+    pub fn validate(&self) -> Result<()> {
+        self.pattern.validate()
+    }
+}
+
 /// What a `procedural` run wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ProceduralReport {
@@ -76,6 +84,10 @@ pub fn procedural(
 ) -> Result<ProceduralReport> {
     run.validate()?;
     let Size { width, height } = options.size;
+    pattern.validate()?;
+    options.validate()?;
+    run.check_output_size(output, width, height)?;
+    crate::procedural::check_budget(pattern, width, height, &options.pattern)?;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
     let mut outputs = vec![("output", output)];
@@ -87,10 +99,7 @@ pub fn procedural(
         None => None,
     };
     io::check_output_set(&outputs, &[])?;
-    run.check_output_size(output, width, height)?;
-    pattern.validate()?;
-    options.pattern.validate()?;
-    crate::procedural::check_budget(pattern, width, height, &options.pattern)?;
+
     let strength = options.pattern.strength_for(pattern, width, height);
 
     let files = run.install(|| {

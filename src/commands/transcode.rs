@@ -71,6 +71,40 @@ pub struct ConvertOptions {
     pub repair: RepairOptions,
 }
 
+impl EncodeOptions {
+    /// Checks the options: best fit needs rgb channels (a two-channel map's z is reconstructed
+    /// from x and y, so a shortened vector would tilt).
+    pub fn validate(&self) -> Result<()> {
+        best_fit_needs_rgb(self.quantize, Some(self.layout.channels))
+    }
+}
+
+impl DecodeOptions {
+    /// Checks the options (every combination is valid; here for symmetry with the others).
+    pub fn validate(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl ConvertOptions {
+    /// Checks the options: best fit needs rgb channels when they are given (when they follow
+    /// the input, the input decides, and the refusal comes after reading it).
+    pub fn validate(&self) -> Result<()> {
+        best_fit_needs_rgb(self.quantize, self.channels)
+    }
+}
+
+fn best_fit_needs_rgb(quantize: Quantize, channels: Option<Channels>) -> Result<()> {
+    if quantize == Quantize::BestFit && channels == Some(Channels::Rg) {
+        return Err(Error::invalid_value(
+            "quantize",
+            "best-fit needs rgb `channels`: a two-channel map's z is reconstructed, not \
+             renormalised",
+        ));
+    }
+    Ok(())
+}
+
 /// What a transcode read and wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TranscodeReport {
@@ -99,7 +133,7 @@ pub struct TranscodeReport {
 /// Reads `input` (refusing the output path if it names the input).
 fn read_input(input: &Path, output: &Path, run: &RunOptions) -> Result<RawImage> {
     run.validate()?;
-    io::ensure_distinct(input, output)?;
+    io::check_output_set(&[("output", output)], &[input])?;
     io::read_image(input, &run.limits)
 }
 
@@ -144,6 +178,7 @@ pub fn encode(
     options: &EncodeOptions,
     run: &RunOptions,
 ) -> Result<TranscodeReport> {
+    options.validate()?;
     let storage = options.layout.storage(output)?;
     if storage == Storage::Float {
         return Err(Error::Unsupported {
@@ -180,6 +215,7 @@ pub fn decode(
     options: &DecodeOptions,
     run: &RunOptions,
 ) -> Result<TranscodeReport> {
+    options.validate()?;
     if OutputFormat::from_path(output)? != OutputFormat::Exr {
         return Err(Error::Unsupported {
             path: output.to_owned(),
@@ -209,6 +245,7 @@ pub fn convert(
     options: &ConvertOptions,
     run: &RunOptions,
 ) -> Result<TranscodeReport> {
+    options.validate()?;
     if OutputFormat::from_path(output)? == OutputFormat::Exr {
         return Err(Error::Unsupported {
             path: output.to_owned(),

@@ -23,7 +23,9 @@ pub use stencil::{EdgeMode, Filter, Pair, Stencil};
 /// Options of the height-to-normal kernel. `Default` gives the documented defaults.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NormalOptions {
-    /// Derivative stencil. Default: [`Filter::Central4`] (chosen by measurement; see the README).
+    /// Derivative stencil. Default: [`Filter::Central4`], what `auto` picks for float and 16-bit
+    /// heights (`docs/numerics.md`, "Why `auto` picks what it picks"); a command reading 8-bit
+    /// files resolves its own choice with `commands::FilterChoice`.
     pub filter: Filter,
     /// S: the rise, in texels of the output map, of the full [0, 1] height range. Default 1.
     pub strength: f32,

@@ -62,19 +62,19 @@ pub fn check_output_set(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<(
         let dir = output_dir(path);
         if !dir.is_dir() {
             return Err(problem(format!(
-                "{option}: directory {} does not exist",
+                "`{option}`: directory {} does not exist",
                 dir.display()
             )));
         }
         if path.file_name().is_none() {
-            return Err(problem(format!("{option}: not a file name")));
+            return Err(problem(format!("`{option}`: not a file name")));
         }
         for input in inputs {
             ensure_distinct(input, path)?;
         }
         if let Some(&(other, other_path)) = outputs[..k].iter().find(|(_, p)| same_file(p, path)) {
             return Err(problem(format!(
-                "{option} and {other} ({}) name the same file",
+                "`{option}` and `{other}` ({}) name the same file",
                 other_path.display()
             )));
         }

@@ -84,7 +84,7 @@ impl Extraction {
             }
             HeightChannel::A => {
                 return Err(Error::InvalidOption(
-                    "height channel a: the image has no alpha channel".into(),
+                    "`channel` a: the image has no alpha channel".into(),
                 ))
             }
             // Grey images: every colour channel is the grey one.

@@ -144,3 +144,14 @@ fn kernels_1_trace_with_samples_min_above_max() {
 fn kernels_2_huge_heights_near_normal_view() {
     replay("kernels-2.bin");
 }
+
+/// Strength 0 and density `f64::MAX` on a 4 x 4 map (written by hand from the reasoning below;
+/// the fuzzer reaches it once `f64::MAX` is among its densities): `NormalOptions::validate`
+/// accepts it (S x D = 0 is finite), the sample coordinate D (x + 0.5) - 0.5 overflows to
+/// infinity for x >= 1, `bilinear_taps` gets NaN from `rem_euclid` and the normals are
+/// (NaN, NaN, 0).
+#[test]
+#[ignore = "bug: density * (x + 0.5) overflows f64 in heights::run_kernel / rows::bilinear_taps; NaN normals for options validate accepts"]
+fn kernels_3_density_overflow_gives_nan_normals() {
+    replay("kernels-3.bin");
+}

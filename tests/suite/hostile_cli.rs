@@ -418,7 +418,7 @@ fn preview_warns_about_the_texels_it_cannot_draw_as_stored() {
     let normal = dir.path().join("n.exr");
     let color = dir.path().join("c.exr");
     // 2 x 2, one bad texel each, at (x 1, y 0).
-    let mut n = vec![0.0f32, 0.0, 1.0].repeat(4);
+    let mut n = [0.0f32, 0.0, 1.0].repeat(4);
     n[3] = f32::NAN;
     let mut c = vec![0.5f32; 12];
     c[5] = f32::INFINITY;

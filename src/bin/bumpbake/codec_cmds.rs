@@ -93,14 +93,21 @@ pub struct EncodeArgs {
     pub run: RunArgs,
 }
 
+impl EncodeArgs {
+    /// The library's options for these flags.
+    pub fn options(&self) -> EncodeOptions {
+        EncodeOptions {
+            layout: self.layout.layout(),
+            convention: self.convention,
+            quantize: self.quantize,
+            repair: self.repair.options(),
+        }
+    }
+}
+
 pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    let options = EncodeOptions {
-        layout: args.layout.layout(),
-        convention: args.convention,
-        quantize: args.quantize,
-        repair: args.repair.options(),
-    };
+    let options = args.options();
     let out = commands::encode(&args.input, &args.output, &options, &args.run.options())?;
     warn_replaced(&args.input, &out);
     if args.run.json {
@@ -143,13 +150,20 @@ pub struct DecodeArgs {
     pub run: RunArgs,
 }
 
+impl DecodeArgs {
+    /// The library's options for these flags.
+    pub fn options(&self) -> DecodeOptions {
+        DecodeOptions {
+            convention: self.convention,
+            reconstruct_z: self.reconstruct_z,
+            repair: self.repair.options(),
+        }
+    }
+}
+
 pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    let options = DecodeOptions {
-        convention: args.convention,
-        reconstruct_z: args.reconstruct_z,
-        repair: args.repair.options(),
-    };
+    let options = args.options();
     let out = commands::decode(&args.input, &args.output, &options, &args.run.options())?;
     warn_replaced(&args.input, &out);
     if args.run.json {
@@ -205,18 +219,25 @@ pub struct ConvertArgs {
     pub run: RunArgs,
 }
 
+impl ConvertArgs {
+    /// The library's options for these flags.
+    pub fn options(&self) -> ConvertOptions {
+        ConvertOptions {
+            from: self.from,
+            to: self.to,
+            invert_x: self.invert_x,
+            reconstruct_z: self.reconstruct_z,
+            bits: self.bits,
+            channels: self.channels,
+            quantize: self.quantize,
+            repair: self.repair.options(),
+        }
+    }
+}
+
 pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    let options = ConvertOptions {
-        from: args.from,
-        to: args.to,
-        invert_x: args.invert_x,
-        reconstruct_z: args.reconstruct_z,
-        bits: args.bits,
-        channels: args.channels,
-        quantize: args.quantize,
-        repair: args.repair.options(),
-    };
+    let options = args.options();
     let out = commands::convert(&args.input, &args.output, &options, &args.run.options())?;
     warn_replaced(&args.input, &out);
     if args.run.json {
@@ -262,12 +283,19 @@ pub struct CheckArgs {
     pub run: RunArgs,
 }
 
+impl CheckArgs {
+    /// The library's options for these flags.
+    pub fn options(&self) -> CheckOptions {
+        CheckOptions {
+            reconstruct_z: self.reconstruct_z,
+            unit_tolerance: self.unit_tolerance,
+        }
+    }
+}
+
 pub fn check(args: CheckArgs) -> anyhow::Result<()> {
     let summary = Summary::start();
-    let options = CheckOptions {
-        reconstruct_z: args.reconstruct_z,
-        unit_tolerance: args.unit_tolerance,
-    };
+    let options = args.options();
     let report = commands::check(&args.input, &options, &args.run.options())?;
     let selected = args.strict.clone().map(|s| s.0).unwrap_or_default();
     let failed = report.failures(&selected);

@@ -65,6 +65,35 @@ impl NormalOutputArgs {
     }
 }
 
+/// A comma-separated list as one flag value (`--sheet-angles 0,45,70`): shown in `--help` the
+/// way it is typed, and parsed with the element type's `FromStr`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CommaList<T>(pub Vec<T>);
+
+impl<T> std::str::FromStr for CommaList<T>
+where
+    T: std::str::FromStr,
+    T::Err: std::fmt::Display,
+{
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        s.split(',')
+            .map(|item| {
+                let item = item.trim();
+                item.parse().map_err(|e| format!("'{item}': {e}"))
+            })
+            .collect::<Result<_, _>>()
+            .map(CommaList)
+    }
+}
+
+impl<T: std::fmt::Display> std::fmt::Display for CommaList<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let items: Vec<String> = self.0.iter().map(T::to_string).collect();
+        f.write_str(&items.join(","))
+    }
+}
+
 /// The error and its causes, joined by ": ", without repeating a cause already in the message,
 /// with the library's option names shown as this tool's flags ([`as_flags`]).
 pub fn error_chain(err: &anyhow::Error) -> String {

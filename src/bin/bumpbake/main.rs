@@ -97,7 +97,11 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bumpbake::commands::{Height2NormalOptions, PreviewOptions, RunOptions};
+    use bumpbake::commands::{
+        ConvertOptions, DecodeOptions, EncodeOptions, Height2NormalOptions, PreviewOptions,
+        ProceduralOptions, RunOptions,
+    };
+    use bumpbake::{CheckOptions, Pattern};
 
     fn parse(args: &[&str]) -> Command {
         let mut argv = vec!["bumpbake"];
@@ -120,6 +124,47 @@ mod tests {
             panic!("preview");
         };
         assert_eq!(args.options(), PreviewOptions::default());
+
+        let Command::Encode(args) = parse(&["encode", "n.exr", "-o", "n.png"]) else {
+            panic!("encode");
+        };
+        assert_eq!(args.options(), EncodeOptions::default());
+        let Command::Decode(args) = parse(&["decode", "n.png", "-o", "n.exr"]) else {
+            panic!("decode");
+        };
+        assert_eq!(args.options(), DecodeOptions::default());
+        let Command::Convert(args) = parse(&["convert", "n.png", "-o", "m.png"]) else {
+            panic!("convert");
+        };
+        assert_eq!(args.options(), ConvertOptions::default());
+        let Command::Check(args) = parse(&["check", "n.png"]) else {
+            panic!("check");
+        };
+        assert_eq!(args.options(), CheckOptions::default());
+
+        // Every pattern: its parameters and the shared options.
+        use bumpbake::procedural::{Bricks, Bumps, Domes, Noise, Sine};
+        for (name, default) in [
+            ("bumps", Pattern::Bumps(Bumps::default())),
+            ("sine", Pattern::Sine(Sine::default())),
+            ("domes", Pattern::Domes(Domes::default())),
+            (
+                "dimples",
+                Pattern::Domes(Domes {
+                    dimples: true,
+                    ..Domes::default()
+                }),
+            ),
+            ("bricks", Pattern::Bricks(Bricks::default())),
+            ("noise", Pattern::Noise(Noise::default())),
+        ] {
+            let Command::Procedural(args) = parse(&["procedural", name, "-o", "p.png"]) else {
+                panic!("procedural");
+            };
+            let (pattern, common) = args.pattern.split();
+            assert_eq!(pattern, default, "{name}");
+            assert_eq!(common.options(), ProceduralOptions::default(), "{name}");
+        }
     }
 
     #[test]

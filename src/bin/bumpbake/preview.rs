@@ -15,7 +15,7 @@ use bumpbake::{Convention, EdgeMode, Filter, Method, ParallaxOptions, Scene, Vec
 use clap::Args as ClapArgs;
 use serde_json::json;
 
-use crate::common::{path_json, RunArgs, Summary};
+use crate::common::{path_json, CommaList, RunArgs, Summary};
 
 fn scene() -> Scene {
     Scene::default()
@@ -132,12 +132,12 @@ pub struct Args {
     /// Also write a labelled contact sheet here: methods in columns, view angles in rows.
     #[arg(long)]
     pub sheet: Option<PathBuf>,
-    /// View angles of the sheet's rows, degrees.
-    #[arg(long, value_delimiter = ',', default_values_t = sheet().angles_deg, allow_negative_numbers = true)]
-    pub sheet_angles: Vec<f64>,
-    /// Methods of the sheet's columns.
-    #[arg(long, value_delimiter = ',', default_values_t = sheet().methods)]
-    pub sheet_methods: Vec<Method>,
+    /// View angles of the sheet's rows, degrees, comma-separated.
+    #[arg(long, allow_negative_numbers = true, default_value_t = CommaList(sheet().angles_deg))]
+    pub sheet_angles: CommaList<f64>,
+    /// Methods of the sheet's columns, comma-separated.
+    #[arg(long, default_value_t = CommaList(sheet().methods))]
+    pub sheet_methods: CommaList<Method>,
     /// Side of one sheet cell, pixels.
     #[arg(long, default_value_t = sheet().cell)]
     pub cell: usize,
@@ -206,8 +206,8 @@ impl Args {
             strength: self.strength,
             edge: self.edge,
             sheet: SheetOptions {
-                angles_deg: self.sheet_angles.clone(),
-                methods: self.sheet_methods.clone(),
+                angles_deg: self.sheet_angles.0.clone(),
+                methods: self.sheet_methods.0.clone(),
                 cell: self.cell,
             },
             error_stats: self.run.json,

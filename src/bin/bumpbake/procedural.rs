@@ -42,8 +42,7 @@ pub struct Common {
     #[arg(long, default_value_t = PatternOptions::default().convention)]
     pub convention: Convention,
     /// K x K samples per texel, normals summed then normalised (anti-aliases slope discontinuities).
-    #[arg(long, default_value_t = PatternOptions::default().supersample,
-          value_parser = clap::value_parser!(u32).range(1..=16))]
+    #[arg(long, default_value_t = PatternOptions::default().supersample)]
     pub supersample: u32,
     #[command(flatten)]
     pub layout: NormalOutputArgs,
@@ -140,7 +139,7 @@ pub struct CapArgs {
 }
 
 impl PatternCmd {
-    fn split(self) -> (Pattern, Common) {
+    pub fn split(self) -> (Pattern, Common) {
         let caps = |cap: CapArgs, dimples| Domes {
             density: cap.density,
             radius: cap.radius,
@@ -190,18 +189,25 @@ impl PatternCmd {
     }
 }
 
+impl Common {
+    /// The library's options for these flags.
+    pub fn options(&self) -> ProceduralOptions {
+        ProceduralOptions {
+            size: self.size,
+            pattern: PatternOptions {
+                strength: self.strength,
+                convention: self.convention,
+                supersample: self.supersample,
+            },
+            layout: self.layout.layout(),
+        }
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let summary = Summary::start();
     let (pattern, common) = args.pattern.split();
-    let options = ProceduralOptions {
-        size: common.size,
-        pattern: PatternOptions {
-            strength: common.strength,
-            convention: common.convention,
-            supersample: common.supersample,
-        },
-        layout: common.layout.layout(),
-    };
+    let options = common.options();
     let report = commands::procedural(
         &pattern,
         &common.output,
