@@ -204,7 +204,10 @@ impl ParallaxOptions {
 pub fn sample_count(vz: f32, min: u32, max: u32) -> u32 {
     let w = vz.clamp(0.0, 1.0);
     let n = max as f32 + (min as f32 - max as f32) * w;
-    (n.round() as u32).clamp(min.max(1), max.max(1))
+    // Ordered bounds: a caller that skipped `ParallaxOptions::validate` (min above max) gets a
+    // count between the two instead of a panic in `clamp`.
+    let (lo, hi) = (min.min(max).max(1), max.max(min).max(1));
+    (n.round() as u32).clamp(lo, hi)
 }
 
 /// Where a method stopped: the corrected texture coordinate `uv` (not reduced to [0, 1)) and the

@@ -20,6 +20,9 @@ use rows::{bilinear_taps, lerp, PerTexel, PlanarRgb8, RowBuffers, RowEncoder};
 use stencil::{gradient_row, RowScratch};
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};
 
+/// The largest density accepted: 1e30, like the largest height.
+pub const MAX_DENSITY: f64 = 1e30;
+
 /// Options of the height-to-normal kernel. `Default` gives the documented defaults.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NormalOptions {
@@ -86,10 +89,12 @@ impl NormalOptions {
                 ),
             ));
         }
-        if !(self.density.is_finite() && self.density > 0.0) {
+        // Bounded so that the sample coordinate D (x + 0.5) stays far inside f64 for every
+        // column of the largest map (2^26 wide at most), whatever the strength.
+        if !(self.density.is_finite() && self.density > 0.0 && self.density <= MAX_DENSITY) {
             return Err(Error::invalid_value(
                 "density",
-                format!("must be a finite number > 0, got {}", self.density),
+                format!("must be a number > 0 and at most {MAX_DENSITY:e}, got {}", self.density),
             ));
         }
         // The slope factor S * D is applied in f32: it must be finite there, or a flat texel

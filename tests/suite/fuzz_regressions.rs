@@ -133,7 +133,6 @@ fn decode_normal_1_best_fit_within_f32_rounding_of_round() {
 /// `trace` with `samples_min` 29 above `samples_max` 1 (options `validate` refuses) on a steep,
 /// POM or relief march: `sample_count` panics in `u32::clamp` ("min > max").
 #[test]
-#[ignore = "bug: parallax::sample_count panics (u32::clamp min > max) when samples_min > samples_max; trace does not validate"]
 fn kernels_1_trace_with_samples_min_above_max() {
     replay("kernels-1.bin");
 }
@@ -151,7 +150,6 @@ fn kernels_2_huge_heights_near_normal_view() {
 /// infinity for x >= 1, `bilinear_taps` gets NaN from `rem_euclid` and the normals are
 /// (NaN, NaN, 0).
 #[test]
-#[ignore = "bug: density * (x + 0.5) overflows f64 in heights::run_kernel / rows::bilinear_taps; NaN normals for options validate accepts"]
 fn kernels_3_density_overflow_gives_nan_normals() {
     replay("kernels-3.bin");
 }
