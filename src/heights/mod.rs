@@ -94,7 +94,10 @@ impl NormalOptions {
         if !(self.density.is_finite() && self.density > 0.0 && self.density <= MAX_DENSITY) {
             return Err(Error::invalid_value(
                 "density",
-                format!("must be a number > 0 and at most {MAX_DENSITY:e}, got {}", self.density),
+                format!(
+                    "must be a number > 0 and at most {MAX_DENSITY:e}, got {}",
+                    self.density
+                ),
             ));
         }
         // The slope factor S * D is applied in f32: it must be finite there, or a flat texel

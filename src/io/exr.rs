@@ -112,8 +112,11 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
         ));
     }
     let block_pixels = match header.blocks {
+        // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
+        // bytes by the declared tile's size, so a forged tile of 2^28 x 64 pixels on a 5 x 4
+        // layer would let one chunk claim gigabytes. Real files' tiles (64 x 64, 256 x 256) pass.
         exr::meta::BlockDescription::Tiles(tiles) => {
-            tiles.tile_size.0.min(width) as u64 * tiles.tile_size.1.min(height) as u64
+            (tiles.tile_size.0 as u64).saturating_mul(tiles.tile_size.1 as u64)
         }
         exr::meta::BlockDescription::ScanLines => {
             header.compression.scan_lines_per_block().min(height) as u64 * width as u64

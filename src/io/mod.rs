@@ -1,6 +1,7 @@
 //! Reading and writing maps: PNG, TIFF, TGA, JPEG and OpenEXR, with decode limits and atomic writes.
 //!
-//! Decoders work on bytes in memory ([`decode_image`]); [`read_image`] is the thin path wrapper.
+//! Decoders work on bytes in memory ([`decode_image`]); [`read_image`] is the thin path wrapper,
+//! which reads a file's header first and the rest through a bound on its length.
 //! Sizes are checked against [`Limits`] from the file's header, before any pixel buffer is
 //! allocated, so a forged header cannot exhaust memory. Outputs go to a temporary file in the
 //! target directory that is renamed over the target only when complete.
@@ -95,10 +96,13 @@ pub fn read_image(path: &Path, limits: &Limits) -> Result<RawImage> {
         .filter(|m| m.is_file())
         .map(|m| m.len());
     bound.check(length.unwrap_or(0), path)?;
+    let most = bound.bytes.saturating_add(1);
     if let Some(length) = length {
-        bytes.reserve_exact(usize::try_from(length.min(bound.bytes + 1)).unwrap_or(0));
+        // One allocation for a file of known length; if it fails, reading reports it.
+        let more = length.min(most).saturating_sub(bytes.len() as u64);
+        let _ = bytes.try_reserve_exact(usize::try_from(more).unwrap_or(usize::MAX));
     }
-    let rest = (bound.bytes + 1).saturating_sub(bytes.len() as u64);
+    let rest = most.saturating_sub(bytes.len() as u64);
     (&mut file)
         .take(rest)
         .read_to_end(&mut bytes)

@@ -105,7 +105,6 @@ fn a_small_input_replays_in_1_gib() {
 /// check (`src/io/exr.rs` clamps the tile to the layer) and the exr crate, which bounds a chunk
 /// by `Header::max_block_byte_size` of the whole tile (206 GB), allocates the 2 GiB.
 #[test]
-#[ignore = "bug: src/io/exr.rs block check clamps the tile to the layer; exr allocates 2 GiB for a forged chunk"]
 fn decode_height_1_exr_forged_tile_size_allocates_2_gib() {
     replay_in_1_gib(
         "decode_height_1_exr_forged_tile_size_allocates_2_gib",
@@ -115,7 +114,6 @@ fn decode_height_1_exr_forged_tile_size_allocates_2_gib() {
 
 /// The same through `decode_normal`: tiles of 117440576 x 192, a chunk of 1701995426 bytes.
 #[test]
-#[ignore = "bug: src/io/exr.rs block check clamps the tile to the layer; exr allocates 1.6 GiB for a forged chunk"]
 fn decode_normal_2_exr_forged_tile_size_allocates_1_6_gib() {
     replay_in_1_gib(
         "decode_normal_2_exr_forged_tile_size_allocates_1_6_gib",
