@@ -46,11 +46,12 @@ pub use codec::{
     CheckReport, Convention, Defects, FlatColour, MapOptions, MapReader, NormalSource,
     OnDegenerate, Quantize, Storage,
 };
+pub use commands::write_normal_png_rgb8;
 pub use error::{format_coords, Error, Result};
 pub use glam::Vec3;
 pub use heights::{
-    height_to_normals, height_to_normals_rgb8, normal_from_slopes, write_normal_png_rgb8, EdgeMode,
-    Filter, HeightToNormals, NormalOptions, Pair, Stencil,
+    height_to_normals, height_to_normals_rgb8, normal_from_slopes, EdgeMode, Filter,
+    HeightToNormals, NormalOptions, Pair, Stencil,
 };
 pub use image::{check_finite_heights, Grid, HeightMap, OutputImage, RawImage, Samples};
 pub use parallax::{exact, trace, HeightField, Method, ParallaxOptions};

@@ -7,8 +7,12 @@ use std::str::FromStr;
 use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::Result;
-use crate::heights::{write_normal_png_rgb8, EdgeMode, Filter, HeightToNormals, NormalOptions};
+use crate::heights::{
+    height_to_normals_rgb8, normal_rows_rgb8, EdgeMode, Filter, HeightToNormals, NormalOptions,
+};
 use crate::image::SourceInfo;
+use crate::image::{check_finite_heights, HeightMap, OutputImage, Samples};
+use crate::io::WriteOptions;
 use crate::io::{self, HeightChannel, OutputFormat};
 
 /// A named filter, or `auto`: chosen from the input's precision once its header is read.
@@ -204,5 +208,39 @@ pub fn height2normal(
         kernel,
         bits,
         channels: stored_channels,
+    })
+}
+
+/// Computes the 8-bit RGB normal map of `heights` and writes it to the PNG file `path`
+/// (atomically, as [`crate::io::write_image`]), overlapping the kernel with PNG encoding: while
+/// one band of rows is compressed, the next is computed. PNG encoding is sequential and costs
+/// more than the kernel on two cores, so the kernel's time is mostly hidden. The pixels are
+/// those of [`height_to_normals_rgb8`]; the bytes do not depend on the thread count. Density
+/// other than 1 computes the whole map first (its gradient planes span the map).
+pub fn write_normal_png_rgb8(
+    heights: &HeightMap,
+    options: &NormalOptions,
+    path: &std::path::Path,
+    write: &WriteOptions,
+) -> Result<()> {
+    options.validate()?;
+    check_finite_heights(heights)?;
+    let (width, height) = (heights.width(), heights.height());
+    if options.density != 1.0 {
+        let grid = height_to_normals_rgb8(heights, options)?;
+        let image = OutputImage {
+            width,
+            height,
+            channels: 3,
+            samples: Samples::U8(grid.into_vec().into_flattened()),
+        };
+        return crate::io::write_image_with(&image, path, write);
+    }
+    // Bands of about 1 MiB of output keep both stages busy without holding the whole map.
+    let band_rows = ((1 << 20) / (3 * width)).clamp(1, height);
+    let compression = write.png_compression;
+    crate::io::write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
+        let (texels, _) = out.as_chunks_mut::<3>();
+        normal_rows_rgb8(heights, options, rows.start, texels);
     })
 }

@@ -13,8 +13,7 @@ mod stencil;
 
 use crate::codec::{Convention, NormalSource};
 use crate::error::{Error, Result};
-use crate::image::{check_finite_heights, Grid, HeightMap, OutputImage, Samples};
-use crate::io::WriteOptions;
+use crate::image::{check_finite_heights, Grid, HeightMap};
 
 use rows::{bilinear_taps, lerp, PerTexel, PlanarRgb8, RowBuffers, RowEncoder};
 use stencil::{gradient_row, RowScratch};
@@ -301,38 +300,20 @@ fn unit_density_rows<T, R>(
     );
 }
 
-/// Computes the 8-bit RGB normal map of `heights` and writes it to the PNG file `path`
-/// (atomically, as [`crate::io::write_image`]), overlapping the kernel with PNG encoding: while
-/// one band of rows is compressed, the next is computed. PNG encoding is sequential and costs
-/// more than the kernel on two cores, so the kernel's time is mostly hidden. The pixels are
-/// those of [`height_to_normals_rgb8`]; the bytes do not depend on the thread count. Density other than 1 computes the
-/// whole map first (its gradient planes span the map).
-pub fn write_normal_png_rgb8(
+/// The 8-bit RGB normals of the rows `first_row..` that fill `out` (whole rows, raster order),
+/// the codes of [`height_to_normals_rgb8`]: the band producer behind a writer that overlaps the
+/// kernel with encoding (`commands::write_normal_png_rgb8`). Density must be 1 (other densities
+/// sample gradient planes that span the whole map). The caller checks `options` and the heights
+/// once for all bands ([`NormalOptions::validate`], [`check_finite_heights`]); unchecked input
+/// gives wrong codes, never undefined behaviour.
+pub fn normal_rows_rgb8(
     heights: &HeightMap,
     options: &NormalOptions,
-    path: &std::path::Path,
-    write: &WriteOptions,
-) -> Result<()> {
-    options.validate()?;
-    check_finite_heights(heights)?;
-    let (width, height) = (heights.width(), heights.height());
-    if options.density != 1.0 {
-        let grid = height_to_normals_rgb8(heights, options)?;
-        let image = OutputImage {
-            width,
-            height,
-            channels: 3,
-            samples: Samples::U8(grid.into_vec().into_flattened()),
-        };
-        return crate::io::write_image_with(&image, path, write);
-    }
-    // Bands of about 1 MiB of output keep both stages busy without holding the whole map.
-    let band_rows = ((1 << 20) / (3 * width)).clamp(1, height);
-    let compression = write.png_compression;
-    crate::io::write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
-        let (texels, _) = out.as_chunks_mut::<3>();
-        unit_density_rows(heights, options, &PlanarRgb8, rows.start, texels);
-    })
+    first_row: usize,
+    out: &mut [[u8; 3]],
+) {
+    debug_assert_eq!(options.density, 1.0, "bands need density 1");
+    unit_density_rows(heights, options, &PlanarRgb8, first_row, out);
 }
 
 /// A height map with its kernel options, as a [`NormalSource`] for
