@@ -5,7 +5,8 @@
 //!
 //! Messages name options as the command line spells them without dashes, in backticks
 //! (`` `max-pixels` ``): a front end renders them its own way (the binary as `--max-pixels`, a
-//! manifest reader as a key). Nothing in the library names a command-line flag.
+//! manifest reader as a key). No library message names a command-line flag (doc comments may
+//! show command lines as examples).
 
 use std::path::PathBuf;
 
