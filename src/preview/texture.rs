@@ -10,8 +10,8 @@
 
 use glam::{Vec2, Vec3};
 
-use crate::codec::{code_to_component, direction, reconstruct_z, Convention, Defects};
-use crate::error::{Error, Result};
+use crate::codec::{check_normal_layout, direction, reads_xy, texel_vector, Convention, Defects};
+use crate::error::Result;
 use crate::heights::{height_to_normals, NormalOptions};
 use crate::image::{Grid, HeightMap, RawImage, Samples};
 use crate::parallax::{wrap_axis, HeightField};
@@ -176,32 +176,19 @@ pub fn checker_texture() -> Texture {
 /// `on-degenerate` flat; a preview is a viewer, so it shows the rest of the map, and the caller
 /// warns with the count and the first texels.
 pub fn normal_texture(image: &RawImage, convention: Convention) -> Result<Texture> {
-    if image.channels() < 2 {
-        return Err(Error::InvalidOption(
-            "a normal map needs at least two channels (x, y), got a grey image".into(),
-        ));
-    }
-    let component = |i: usize, c: usize| -> f32 {
-        let k = i * image.channels() + c;
-        match &image.samples() {
-            Samples::U8(v) => code_to_component(u32::from(v[k]), 255.0),
-            Samples::U16(v) => code_to_component(u32::from(v[k]), 65535.0),
-            Samples::F32(v) => v[k],
-        }
-    };
+    // The codec's texel decoder, so a colour means here what it means to `decode` and `check`.
+    check_normal_layout(image)?;
+    let xy = reads_xy(image, false);
     let flip = match convention {
         Convention::OpenGl => 1.0,
         Convention::DirectX => -1.0,
     };
     let mut replaced = Defects::default();
     let grid = Grid::from_fn(image.width(), image.height(), |x, y| {
-        let i = y * image.width() + x;
-        let (nx, ny) = (component(i, 0), flip * component(i, 1));
-        let nz = if image.channels() == 2 {
-            reconstruct_z(nx, ny)
-        } else {
-            component(i, 2)
-        };
+        let v = texel_vector(image, y * image.width() + x, xy);
+        // z = sqrt(1 - x^2 - y^2) does not depend on y's sign, so flipping after decoding is
+        // the same as flipping before.
+        let (nx, ny, nz) = (v.x, flip * v.y, v.z);
         direction(Vec3::new(nx, ny, nz)).unwrap_or_else(|| {
             replaced.push(x, y);
             Vec3::Z

@@ -459,6 +459,19 @@ fn a_file_longer_than_its_header_needs_is_refused_naming_the_bound() {
     assert_eq!(image.samples(), &Samples::U8(expected));
 }
 
+#[test]
+fn a_file_past_the_first_bytes_is_read_without_a_pixel_limit() {
+    // With no limit (`max-pixels` u64::MAX) the bound saturates rather than overflows: a
+    // 256 x 256 TGA (65554 bytes, past the first 64 KiB) is read whole.
+    let dir = temp_dir();
+    let path = dir.path().join("wide.tga");
+    let mut bytes = tga_header(256, 256);
+    bytes.extend((0..256 * 256).map(|i| (i % 251) as u8));
+    std::fs::write(&path, &bytes).unwrap();
+    let image = read_image(&path, &limits(u64::MAX)).unwrap();
+    assert_eq!(image.samples(), &Samples::U8(bytes[18..].to_vec()));
+}
+
 #[cfg(unix)]
 #[test]
 fn an_endless_pipe_is_read_only_to_its_bound() {
