@@ -31,35 +31,10 @@ use bumpbake::{
 };
 use glam::Vec2;
 
-/// Bugs the fuzzer found that are not fixed yet (each has an ignored regression test in
-/// `tests/suite/fuzz_regressions.rs`): the fuzz targets step around them so that a run looks for
-/// new ones; the regression tests reproduce them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Known {
-    /// Step around the known bugs (the fuzz targets).
-    Skip,
-    /// Run into them (the regression tests).
-    Reproduce,
-}
-
 /// The largest single allocation a fuzz input may make (the fuzz crate's allocator aborts past
-/// it): every target decodes at most 2^16 pixels, 1 MiB even as four f32 channels.
+/// it): every target decodes at most 2^16 pixels, 1 MiB even as four f32 channels. The forged
+/// OpenEXR tiles of decode_height-1 and decode_normal-2 made the exr crate allocate 2 GiB.
 pub const MAX_ALLOCATION: usize = 256 << 20;
-
-/// Known bug (decode_height-1, decode_normal-2): an OpenEXR part whose blocks the exr crate
-/// sizes above [`MAX_ALLOCATION`]. `src/io/exr.rs` checks a block's memory with the tile clamped
-/// to the layer (`tile_size.min(width)`), but the exr crate bounds a chunk's byte count by
-/// `Header::max_block_byte_size`, from the whole tile, and allocates what the chunk header says:
-/// a 599-byte file with a 5 x 4 layer in 268435520 x 64 tiles allocates 2 GiB.
-pub fn exr_oversized_blocks(bytes: &[u8]) -> bool {
-    let Ok(meta) = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
-    else {
-        return false;
-    };
-    meta.headers
-        .iter()
-        .any(|h| h.max_block_byte_size() > MAX_ALLOCATION)
-}
 
 /// The input extensions `decode_height` and `decode_normal` pick from with their first byte.
 pub const DECODE_EXTENSIONS: [&str; 5] = ["png", "tif", "tga", "jpg", "exr"];
@@ -144,11 +119,6 @@ impl<'a> Input<'a> {
 /// every height channel extracts finite heights (in [0, 1] for integer samples), or is refused
 /// for a documented reason (alpha asked of an image without one; non-finite float samples).
 pub fn decode_height(data: &[u8]) {
-    decode_height_with(data, Known::Skip);
-}
-
-/// [`decode_height`], reproducing or skipping the known bugs.
-pub fn decode_height_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&DECODE_EXTENSIONS);
     let bytes = input.rest();
@@ -156,9 +126,6 @@ pub fn decode_height_with(data: &[u8], known: Known) {
     let limits = Limits {
         max_pixels: 1 << 16,
     };
-    if known == Known::Skip && exr_oversized_blocks(bytes) {
-        return;
-    }
     let image = match decode_image(bytes, Path::new(&name), &limits) {
         Ok(image) => image,
         Err(err) => {
@@ -215,11 +182,6 @@ pub fn decode_height_with(data: &[u8], known: Known) {
 /// unit directions when normalising, and codes within the quantizer's angle bound (best fit
 /// never worse than round).
 pub fn decode_normal(data: &[u8]) {
-    decode_normal_with(data, Known::Skip);
-}
-
-/// [`decode_normal`], reproducing or skipping the known bugs.
-pub fn decode_normal_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&DECODE_EXTENSIONS);
     let flags = input.byte();
@@ -267,9 +229,6 @@ pub fn decode_normal_with(data: &[u8], known: Known) {
     let limits = Limits {
         max_pixels: 1 << 16,
     };
-    if known == Known::Skip && exr_oversized_blocks(bytes) {
-        return;
-    }
     let Ok(image) = decode_image(bytes, path, &limits) else {
         return;
     };
@@ -453,11 +412,6 @@ const OUTPUTS: [(&str, Bits, Channels); 6] = [
 /// the reported size and every normal is unit: float outputs within 1e-3, colour outputs within
 /// the quantisation tolerance as stored, and within 1e-3 once `commands::decode` has read them.
 pub fn height2normal_file(data: &[u8]) {
-    height2normal_file_with(data, Known::Skip);
-}
-
-/// [`height2normal_file`], reproducing or skipping the known bugs.
-pub fn height2normal_file_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let ext = input.pick(&["png", "exr"]);
     let (out_ext, bits, channels) = input.pick(&OUTPUTS);
@@ -494,9 +448,6 @@ pub fn height2normal_file_with(data: &[u8], known: Known) {
         layout: NormalLayout { bits, channels },
     };
     let bytes = input.rest();
-    if known == Known::Skip && exr_oversized_blocks(bytes) {
-        return;
-    }
 
     let dir = tempfile::tempdir().expect("temporary directory");
     let in_path = dir.path().join(format!("in.{ext}"));
@@ -672,11 +623,6 @@ fn f64_any(input: &mut Input<'_>, nice: &[f64]) -> f64 {
 /// every hit is finite, its height within the scaled range and its offset bounded by the
 /// grazing guard; `trace_walk` is `trace` and is capped only by the exact walk.
 pub fn kernels(data: &[u8]) {
-    kernels_with(data, Known::Skip);
-}
-
-/// [`kernels`], reproducing or skipping the known bugs.
-pub fn kernels_with(data: &[u8], known: Known) {
     let mut input = Input::new(data);
     let width = 1 + usize::from(input.byte() % 16);
     let height = 1 + usize::from(input.byte() % 16);
@@ -704,7 +650,7 @@ pub fn kernels_with(data: &[u8], known: Known) {
         invert_x: input.flag(),
         depth: input.flag(),
     };
-    normals(&heights, &options, known);
+    normals(&heights, &options);
 
     let parallax = ParallaxOptions {
         method: input.pick(&Method::ALL),
@@ -727,18 +673,14 @@ pub fn kernels_with(data: &[u8], known: Known) {
             f32_any(&mut input, &[0.0, 0.8, -0.3, 1e-3]),
             f32_any(&mut input, &[1.0, 0.8, 1e-4, 0.0, -0.5]),
         );
-        parallax_ray(&field, &parallax, t, v, known);
+        parallax_ray(&field, &parallax, t, v);
     }
 }
 
 /// The normal-map half of [`kernels`].
-fn normals(heights: &HeightMap, options: &NormalOptions, known: Known) {
-    // Known bug (kernels-3): a density that `validate` accepts (any finite density at strength
-    // 0) whose sample coordinates D (x + 0.5) - 0.5 overflow f64 gives NaN normals.
-    let side = heights.width().max(heights.height()) as f64;
-    if known == Known::Skip && !(options.density * (side + 0.5)).is_finite() {
-        return;
-    }
+fn normals(heights: &HeightMap, options: &NormalOptions) {
+    // `Ok` exactly for valid options and usable heights (kernels-3: strength 0 with density
+    // f64::MAX validated, and D (x + 0.5) overflowed f64 into NaN normals).
     let valid = options.validate().is_ok() && check_finite_heights(heights).is_ok();
     let result = height_to_normals(heights, options, |n| n);
     let rgb8 = height_to_normals_rgb8(heights, options);
@@ -773,7 +715,7 @@ fn normals(heights: &HeightMap, options: &NormalOptions, known: Known) {
 }
 
 /// The parallax half of [`kernels`]: one ray.
-fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3, known: Known) {
+fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3) {
     if !(t.is_finite() && t.abs().max_element() <= 1e6) {
         return;
     }
@@ -782,12 +724,10 @@ fn parallax_ray(field: &HeightField, options: &ParallaxOptions, t: Vec2, v: Vec3
         return;
     };
     if options.validate().is_err() {
-        // No contract for invalid options, but no panic: the bounded methods only (the exact
-        // walk with a NaN scale would walk its full cap of cells).
-        // Known bug (kernels-1): `samples_min > samples_max` panics in `sample_count`'s clamp.
-        let known_bug = options.samples_min > options.samples_max
-            && matches!(options.method, Method::Steep | Method::Pom | Method::Relief);
-        if options.method != Method::Exact && !(known_bug && known == Known::Skip) {
+        // No contract for invalid options, but no panic (kernels-1: `samples_min` above
+        // `samples_max` panicked in `sample_count`): the bounded methods only (the exact walk
+        // with a NaN scale would walk its full cap of cells).
+        if options.method != Method::Exact {
             let _ = trace(field, options, t, v);
         }
         return;
