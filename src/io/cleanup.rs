@@ -50,8 +50,3 @@ pub fn remove_pending_outputs_then<T>(then: impl FnOnce(usize) -> T) -> T {
     }
     then(list.len())
 }
-
-/// How many temporary outputs are registered now (for tests).
-pub fn pending_outputs() -> usize {
-    pending().len()
-}

@@ -19,7 +19,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::image::{Format, OutputImage, RawImage, Samples};
 
-pub use cleanup::{pending_outputs, remove_pending_outputs_then};
+pub use cleanup::remove_pending_outputs_then;
 pub use fs::{
     check_output_set, ensure_distinct, output_dir, same_file, write_all_or_none, write_atomically,
 };

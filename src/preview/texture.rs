@@ -168,7 +168,7 @@ pub fn checker_texture() -> Texture {
 }
 
 /// A tangent-space normal map from a decoded image: `n = normalize(2 c - 1)` per texel (integer
-/// codes through [`code_to_component`], floats as stored), +Y up after the `convention` flip,
+/// codes through [`texel_vector`](crate::codec::texel_vector), floats as stored), +Y up after the `convention` flip,
 /// z reconstructed for two-channel images.
 ///
 /// Texels without a direction (zero, NaN or infinite) are drawn as the flat normal +Z and listed
