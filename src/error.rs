@@ -122,6 +122,11 @@ pub enum Error {
         /// What is wrong with its value, e.g. `must be in 0..=89.99 degrees, got 90`.
         reason: String,
     },
+    /// A batch plan that cannot run as given: a glob matching nothing, two jobs writing one
+    /// output, an output outside the output root. Found before any work starts, so the whole
+    /// batch is refused (a usage error).
+    #[error("{0}")]
+    Plan(String),
     /// Texels without a direction (zero or non-finite vectors) found while decoding a normal map.
     #[error(
         "{}: {count} texel(s) have no direction (zero or non-finite vector), first at {}; \

@@ -10,6 +10,8 @@
 //!   [`check_map`] validates a stored normal map.
 //! - [`trace`] and [`exact`]: the parallax family and its exact reference ([`Method`]).
 //! - [`render`]: a lit, parallax-corrected preview of a texture set ([`Scene`], [`Textures`]).
+//! - [`batch`]: many files through the commands: globs, output patterns, plan checks, shards,
+//!   content-hash state for incremental runs, and a scheduler that shares one pool.
 //! - [`commands`]: the `bumpbake` commands on files, one options struct each, whose `Default`
 //!   is the single definition of every default the command line and a manifest use.
 //!
@@ -19,7 +21,8 @@
 //!
 //! 1. [`error`], then [`image`]: the error type and the in-memory image types.
 //! 2. [`codec`] (normals as colours, no files) and [`io`] (bytes and files, no kernels).
-//! 3. [`heights`] (height to normals) and [`parallax`].
+//! 3. [`heights`] (height to normals), [`parallax`], and [`batch`] (planning, checking and
+//!    scheduling many files; it knows files and threads, not what a task computes).
 //! 4. [`procedural`], which shares the height kernel's `normal_from_slopes`.
 //! 5. [`preview`], which renders with all of them.
 //! 6. [`commands`]: each command as one call on paths, with its options struct.
@@ -31,6 +34,7 @@
 
 #![warn(missing_docs)]
 
+pub mod batch;
 pub mod codec;
 pub mod commands;
 pub mod error;

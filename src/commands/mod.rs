@@ -50,7 +50,12 @@ pub use transcode::{
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct RunOptions {
     /// Worker threads; 0 (the default) is one per core. Outputs are identical for every count.
+    /// Ignored with [`RunOptions::in_caller_pool`].
     pub threads: usize,
+    /// Run on the rayon pool the caller is already running on instead of starting one. The
+    /// batch engine runs many files on one pool sized to the cores, so that the threads of
+    /// files running at once never add up past the cores (`crate::batch`). Default off.
+    pub in_caller_pool: bool,
     /// Decode limits, checked from each file's header before decoding.
     pub limits: Limits,
     /// Writer options (PNG compression).
@@ -76,8 +81,12 @@ impl RunOptions {
         Ok(())
     }
 
-    /// Runs `work` on a pool of [`RunOptions::threads`] workers.
+    /// Runs `work` on a pool of [`RunOptions::threads`] workers, or on the caller's pool with
+    /// [`RunOptions::in_caller_pool`].
     pub fn install<T: Send>(&self, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+        if self.in_caller_pool {
+            return work();
+        }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(self.threads)
             .build()

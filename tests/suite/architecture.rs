@@ -11,6 +11,7 @@ const LAYERS: [(&str, u32); 9] = [
     ("io", 2),
     ("heights", 3),
     ("parallax", 3),
+    ("batch", 3),
     ("procedural", 4),
     ("preview", 5),
     ("commands", 6),

@@ -39,6 +39,7 @@ impl RunArgs {
             write: WriteOptions {
                 png_compression: self.png_compression,
             },
+            in_caller_pool: false,
         }
     }
 }
