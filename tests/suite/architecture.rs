@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 /// The layer of each top-level module; a module may use only modules of a lower layer.
-const LAYERS: [(&str, u32); 9] = [
+const LAYERS: [(&str, u32); 10] = [
     ("error", 0),
     ("image", 1),
     ("codec", 2),
