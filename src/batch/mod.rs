@@ -28,7 +28,7 @@ pub mod state;
 
 use std::path::PathBuf;
 
-pub use paths::{expand_inputs, normalize, InputMatch, OutputPattern, DEFAULT_MAX_FILES};
+pub use paths::{absolute, expand_inputs, normalize, InputMatch, OutputPattern, DEFAULT_MAX_FILES};
 pub use plan::{check_plan, Shard};
 pub use schedule::{run, Event, Outcome, Schedule};
 pub use state::{hash_file, Freshness, State, STATE_FILE_PREFIX};

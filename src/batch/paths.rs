@@ -59,6 +59,12 @@ pub fn normalize(path: &Path) -> PathBuf {
     out.iter().collect()
 }
 
+/// `path` made absolute (against the current folder) and normalized ([`normalize`]), without
+/// following links: for comparing paths spelled differently (`./a` and `a`).
+pub fn absolute(path: &Path) -> PathBuf {
+    normalize(&std::path::absolute(path).unwrap_or_else(|_| path.to_owned()))
+}
+
 /// The files `pattern` names, relative to `base` (an absolute pattern ignores `base`), sorted
 /// by path so every run plans them in the same order. A plain path must name an existing file;
 /// a glob must match at least one file and at most `max_files`. Directories are never inputs.
@@ -113,7 +119,7 @@ pub fn expand_inputs(
             std::path::MAIN_SEPARATOR
         )
     };
-    let root = base.join(root);
+    let root = normalize(&base.join(root));
     let entries = glob::glob(&full).map_err(|e| fail(format!("not a valid glob: {e}")))?;
     let mut matches = Vec::new();
     for entry in entries {
@@ -126,7 +132,7 @@ pub fn expand_inputs(
                 "matches more than {max_files} files (raise `max-files` if that is meant)"
             )));
         }
-        let relative = path
+        let relative = normalize(&path)
             .strip_prefix(&root)
             .map(Path::to_owned)
             .map_err(|_| fail(format!("{} is outside the glob's root", path.display())))?;

@@ -6,7 +6,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use super::paths::normalize;
+use super::paths::{absolute, normalize};
 use super::Task;
 use crate::error::{Error, Result};
 
@@ -50,7 +50,7 @@ pub fn check_plan<W>(tasks: &[Task<W>], root: &Path, allow_outside: bool) -> Res
             root.display()
         ))
     })?;
-    let lexical_root = normalize(root);
+    let lexical_root = absolute(root);
     let mut inputs: HashMap<PathBuf, usize> = HashMap::new();
     for (k, task) in tasks.iter().enumerate() {
         for input in &task.inputs {
@@ -72,7 +72,7 @@ pub fn check_plan<W>(tasks: &[Task<W>], root: &Path, allow_outside: bool) -> Res
             }
             let real = resolve(output);
             if !allow_outside {
-                if !normalize(output).starts_with(&lexical_root) {
+                if !absolute(output).starts_with(&lexical_root) {
                     return Err(fail(format!(
                         "is outside the output root {} (allow it with `allow-outside`)",
                         root.display()
@@ -135,8 +135,8 @@ impl Shard {
         let Some(path) = path else {
             return task.origin.clone();
         };
-        let path = normalize(path);
-        let rel = path.strip_prefix(normalize(root)).unwrap_or(&path);
+        let path = absolute(path);
+        let rel = path.strip_prefix(absolute(root)).unwrap_or(&path);
         rel.components()
             .map(|c| c.as_os_str().to_string_lossy().into_owned())
             .collect::<Vec<_>>()

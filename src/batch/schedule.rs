@@ -51,7 +51,7 @@ impl Schedule {
 
 /// What happened to one task.
 #[derive(Debug)]
-pub enum Outcome<R> {
+pub enum Outcome<R, E = String> {
     /// It ran and succeeded, in `ms` milliseconds.
     Done {
         /// What the task returned.
@@ -61,8 +61,8 @@ pub enum Outcome<R> {
     },
     /// It ran and failed.
     Failed {
-        /// The error, as the user sees it.
-        error: String,
+        /// The error (for a panic: its message, through `E: From<String>`).
+        error: E,
         /// Wall time until it failed.
         ms: f64,
     },
@@ -73,7 +73,7 @@ pub enum Outcome<R> {
 }
 
 /// Progress, reported on the calling thread as tasks start and finish.
-pub enum Event<'a, R> {
+pub enum Event<'a, R, E = String> {
     /// Task `index` started.
     Started {
         /// Its position in the task list.
@@ -84,13 +84,13 @@ pub enum Event<'a, R> {
         /// Its position in the task list.
         index: usize,
         /// How it ended.
-        outcome: &'a Outcome<R>,
+        outcome: &'a Outcome<R, E>,
     },
 }
 
-enum Message<R> {
+enum Message<R, E> {
     Started(usize),
-    Finished(usize, Outcome<R>),
+    Finished(usize, Outcome<R, E>),
 }
 
 /// Runs every task with `exec` as `schedule` says, calling `on_event` on this thread as tasks
@@ -99,14 +99,14 @@ enum Message<R> {
 /// When `interrupted` becomes true (a signal handler sets it), no new task starts and
 /// `on_interrupt` is called at once with the outcomes so far (started, unfinished tasks as
 /// [`Outcome::Interrupted`]); it must not return (it ends the process).
-pub fn run<W: Sync, R: Send>(
+pub fn run<W: Sync, R: Send, E: Send + From<String>>(
     tasks: &[Task<W>],
     schedule: &Schedule,
     interrupted: &AtomicBool,
-    mut on_event: impl FnMut(Event<R>),
-    on_interrupt: impl FnOnce(Vec<Outcome<R>>) -> Infallible,
-    exec: impl Fn(&Task<W>) -> std::result::Result<R, String> + Sync,
-) -> Result<Vec<Outcome<R>>> {
+    mut on_event: impl FnMut(Event<R, E>),
+    on_interrupt: impl FnOnce(Vec<Outcome<R, E>>) -> Infallible,
+    exec: impl Fn(&Task<W>) -> std::result::Result<R, E> + Sync,
+) -> Result<Vec<Outcome<R, E>>> {
     let threads = schedule.worker_threads();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -115,9 +115,9 @@ pub fn run<W: Sync, R: Send>(
     let lanes = schedule.concurrent_files().clamp(1, tasks.len().max(1));
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
-    let mut outcomes: Vec<Option<Outcome<R>>> = (0..tasks.len()).map(|_| None).collect();
+    let mut outcomes: Vec<Option<Outcome<R, E>>> = (0..tasks.len()).map(|_| None).collect();
     let mut started = vec![false; tasks.len()];
-    let (sender, receiver) = mpsc::channel::<Message<R>>();
+    let (sender, receiver) = mpsc::channel::<Message<R, E>>();
     let mut on_interrupt = Some(on_interrupt);
     std::thread::scope(|scope| {
         for _ in 0..lanes {
@@ -139,11 +139,11 @@ pub fn run<W: Sync, R: Send>(
                     Ok(Ok(result)) => Outcome::Done { result, ms },
                     Ok(Err(error)) => Outcome::Failed { error, ms },
                     Err(panic) => Outcome::Failed {
-                        error: format!(
+                        error: E::from(format!(
                             "{}: internal error (a bug in bumpbake, please report it): {}",
                             task.origin,
                             panic_text(&*panic)
-                        ),
+                        )),
                         ms,
                     },
                 };
@@ -181,7 +181,7 @@ pub fn run<W: Sync, R: Send>(
     Ok(finish(outcomes, &started))
 }
 
-fn finish<R>(outcomes: Vec<Option<Outcome<R>>>, started: &[bool]) -> Vec<Outcome<R>> {
+fn finish<R, E>(outcomes: Vec<Option<Outcome<R, E>>>, started: &[bool]) -> Vec<Outcome<R, E>> {
     outcomes
         .into_iter()
         .zip(started)

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use super::paths::normalize;
+use super::paths::absolute;
 use super::plan::Shard;
 use super::Task;
 use crate::error::{Error, Result};
@@ -43,8 +43,8 @@ pub fn hash_file(path: &Path) -> Result<String> {
 
 /// A path as recorded: relative to the root when inside it, with `/` separators.
 fn record_name(path: &Path, root: &Path) -> String {
-    let path = normalize(path);
-    let rel = path.strip_prefix(normalize(root)).unwrap_or(&path);
+    let path = absolute(path);
+    let rel = path.strip_prefix(absolute(root)).unwrap_or(&path);
     rel.components()
         .map(|c| c.as_os_str().to_string_lossy().into_owned())
         .collect::<Vec<_>>()

@@ -109,7 +109,12 @@ pub fn output_dir(path: &Path) -> PathBuf {
 /// A temporary file named `prefix...tmp` in the directory of `target`. A missing directory, or
 /// one that cannot take the file, is reported naming the target and the directory: the
 /// temporary name means nothing to the user.
+///
+/// The name carries this process's id (`.bumpbake-1234-XXXXXX.tmp`), so that a later run can tell
+/// a file left by a killed process from one another process is still writing
+/// ([`remove_stale_temporaries`]).
 fn temp_beside(target: &Path, prefix: &str) -> Result<tempfile::NamedTempFile> {
+    let prefix = format!("{prefix}{}-", std::process::id());
     let dir = output_dir(target);
     let problem = |reason: String| Error::Unsupported {
         path: target.to_owned(),
@@ -126,7 +131,7 @@ fn temp_beside(target: &Path, prefix: &str) -> Result<tempfile::NamedTempFile> {
         }
     }
     tempfile::Builder::new()
-        .prefix(prefix)
+        .prefix(&prefix)
         .suffix(".tmp")
         .tempfile_in(&dir)
         .map_err(|e| Error::Io {
@@ -212,6 +217,45 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
     }
     // Success: dropping the moved-aside files deletes them.
     Ok(())
+}
+
+/// Removes the temporary outputs a killed run left in `dir`: files named `.bumpbake-PID-*.tmp`
+/// whose process PID no longer runs. A run that is interrupted removes its own; only SIGKILL or
+/// a power cut leaves them, and the next batch over the folder clears them. Files of processes
+/// still running (another shard writing the same folder) are left alone, and so are moved-aside
+/// originals (`.bumpbake-backup-*`). Does nothing where process ids cannot be checked (no
+/// `/proc`). Returns the files removed.
+pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
+    let proc = Path::new("/proc/self");
+    if !proc.exists() {
+        return Vec::new();
+    }
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for entry in entries.filter_map(|e| e.ok()) {
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let Some(rest) = name.strip_prefix(".bumpbake-") else {
+            continue;
+        };
+        let Some((pid, _)) = rest.split_once('-') else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
+        if !name.ends_with(".tmp") || pid == std::process::id() {
+            continue;
+        }
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if !alive && is_file && fs::remove_file(entry.path()).is_ok() {
+            removed.push(entry.path());
+        }
+    }
+    removed
 }
 
 /// Runs `write` on a temporary file in `path`'s directory and renames it to `path` on success.

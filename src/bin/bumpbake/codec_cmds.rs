@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::bail;
 use bumpbake::commands::{
     self, CheckList, ConvertOptions, DecodeOptions, EncodeOptions, RepairOptions, TranscodeReport,
 };
@@ -15,7 +14,9 @@ use bumpbake::{
 use clap::Args as ClapArgs;
 use serde_json::{json, Map, Value};
 
-use crate::common::{path_json, NormalOutputArgs, RunArgs, Summary};
+use crate::common::{path_json, FileReport, NormalOutputArgs, RunArgs};
+use crate::many::{self, EngineArgs, ManyRun, Mode, NamingArgs};
+use crate::Command;
 
 /// Options shared by the commands that read a normal map and write another.
 #[derive(ClapArgs, Debug, Clone)]
@@ -45,16 +46,51 @@ fn defects_json(d: &Defects) -> Value {
     })
 }
 
-/// Prints the replacement warning for texels replaced with +Z.
-fn warn_replaced(input: &Path, report: &TranscodeReport) {
+/// The replacement warning for texels replaced with +Z, if any were.
+fn replaced_warning(input: &Path, report: &TranscodeReport) -> Vec<String> {
     let d = &report.degenerate_replaced;
-    if d.count > 0 {
-        eprintln!(
-            "bumpbake: warning: {}: replaced {} texel(s) without a direction with +Z, first at {}",
-            input.display(),
-            d.count,
-            format_coords(&d.first)
-        );
+    if d.count == 0 {
+        return Vec::new();
+    }
+    vec![format!(
+        "{}: replaced {} texel(s) without a direction with +Z, first at {}",
+        input.display(),
+        d.count,
+        format_coords(&d.first)
+    )]
+}
+
+/// Runs a command that maps each input to one output: the single-file form, or many through
+/// the engine.
+#[allow(clippy::too_many_arguments)]
+fn run_transcode<A: Clone>(
+    name: &'static str,
+    args: &A,
+    paths: (&[PathBuf], Option<&Path>),
+    naming: &NamingArgs,
+    engine: &EngineArgs,
+    run: &RunArgs,
+    matches: &clap::ArgMatches,
+    ext: Option<&'static str>,
+    single: impl Fn(&A) -> anyhow::Result<FileReport>,
+    for_file: impl Fn(&A, &Path, Option<&Path>) -> Command,
+) -> anyhow::Result<()> {
+    match many::mode(paths.0, paths.1, naming)? {
+        Mode::Single => crate::common::run_single(run.json, || single(args)),
+        Mode::Many => many::run(
+            ManyRun {
+                command: name,
+                inputs: paths.0,
+                suffix: "",
+                ext,
+                naming: Some(naming),
+                engine,
+                threads: run.threads,
+                json: run.json,
+                matches,
+            },
+            |input, output| for_file(args, input, output),
+        ),
     }
 }
 
@@ -71,13 +107,15 @@ fn base_fields(command: &str, input: &Path, output: Option<&Path>) -> Map<String
 // ---------------------------------------------------------------------------------------------
 // encode
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct EncodeArgs {
     /// Float normals in [-1, 1], opengl convention: OpenEXR with R G B (or R G, z reconstructed).
-    pub input: PathBuf,
-    /// Colour map to write: .png or .tif/.tiff.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Several with --out-dir: one colour map each.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    /// Colour map to write (one input): .png or .tif/.tiff.
+    #[arg(short, long, conflicts_with = "out_dir")]
+    pub output: Option<PathBuf>,
     #[command(flatten)]
     pub layout: NormalOutputArgs,
     /// Convention of the output: opengl (+Y up) or directx (+Y down; green negated).
@@ -91,6 +129,10 @@ pub struct EncodeArgs {
     pub repair: RepairArgs,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub naming: NamingArgs,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }
 
 impl EncodeArgs {
@@ -105,39 +147,66 @@ impl EncodeArgs {
     }
 }
 
-pub fn encode(args: EncodeArgs) -> anyhow::Result<()> {
-    let summary = Summary::start();
+pub fn encode(args: EncodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    run_transcode(
+        "encode",
+        &args,
+        (&args.inputs, args.output.as_deref()),
+        &args.naming,
+        &args.engine,
+        &args.run,
+        matches,
+        Some("png"),
+        |a| execute_encode(a, false),
+        |a, input, output| {
+            Command::Encode(EncodeArgs {
+                inputs: vec![input.to_owned()],
+                output: output.map(Path::to_owned),
+                naming: NamingArgs::default(),
+                ..a.clone()
+            })
+        },
+    )
+}
+
+/// Runs the single-file form; `shared_pool` runs it on the caller's pool.
+pub fn execute_encode(args: &EncodeArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let out = commands::encode(&args.input, &args.output, &options, &args.run.options())?;
-    warn_replaced(&args.input, &out);
-    if args.run.json {
-        let mut f = base_fields("encode", &args.input, Some(&args.output));
-        f.insert("width".into(), json!(out.width));
-        f.insert("height".into(), json!(out.height));
-        f.insert("bits".into(), json!(out.bits));
-        f.insert("channels".into(), json!(out.channels));
-        f.insert("convention".into(), json!(args.convention.name()));
-        f.insert("quantize".into(), json!(args.quantize.name()));
-        f.insert(
-            "degenerate_replaced".into(),
-            json!(out.degenerate_replaced.count),
-        );
-        f.insert("out_of_range_renormalized".into(), json!(out.out_of_range));
-        summary.print(f);
-    }
-    Ok(())
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let out = commands::encode(input, output, &options, &run)?;
+    let mut f = base_fields("encode", input, Some(output));
+    f.insert("width".into(), json!(out.width));
+    f.insert("height".into(), json!(out.height));
+    f.insert("bits".into(), json!(out.bits));
+    f.insert("channels".into(), json!(out.channels));
+    f.insert("convention".into(), json!(args.convention.name()));
+    f.insert("quantize".into(), json!(args.quantize.name()));
+    f.insert(
+        "degenerate_replaced".into(),
+        json!(out.degenerate_replaced.count),
+    );
+    f.insert("out_of_range_renormalized".into(), json!(out.out_of_range));
+    Ok(FileReport {
+        fields: f,
+        warnings: replaced_warning(input, &out),
+        ..FileReport::default()
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
 // decode
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct DecodeArgs {
-    /// Colour map (PNG, TIFF, TGA; 8 or 16 bits) or float normals (OpenEXR).
-    pub input: PathBuf,
-    /// Float normals to write (.exr): n = normalize(2c - 1), opengl convention.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Colour map (PNG, TIFF, TGA; 8 or 16 bits) or float normals (OpenEXR). Several with
+    /// --out-dir: one float map each.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    /// Float normals to write (one input; .exr): n = normalize(2c - 1), opengl convention.
+    #[arg(short, long, conflicts_with = "out_dir")]
+    pub output: Option<PathBuf>,
     /// Convention of the input: opengl (+Y up) or directx (+Y down; green negated on read).
     #[arg(long, default_value_t = DecodeOptions::default().convention)]
     pub convention: Convention,
@@ -148,6 +217,10 @@ pub struct DecodeArgs {
     pub repair: RepairArgs,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub naming: NamingArgs,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }
 
 impl DecodeArgs {
@@ -161,37 +234,64 @@ impl DecodeArgs {
     }
 }
 
-pub fn decode(args: DecodeArgs) -> anyhow::Result<()> {
-    let summary = Summary::start();
+pub fn decode(args: DecodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    run_transcode(
+        "decode",
+        &args,
+        (&args.inputs, args.output.as_deref()),
+        &args.naming,
+        &args.engine,
+        &args.run,
+        matches,
+        Some("exr"),
+        |a| execute_decode(a, false),
+        |a, input, output| {
+            Command::Decode(DecodeArgs {
+                inputs: vec![input.to_owned()],
+                output: output.map(Path::to_owned),
+                naming: NamingArgs::default(),
+                ..a.clone()
+            })
+        },
+    )
+}
+
+/// Runs the single-file form; `shared_pool` runs it on the caller's pool.
+pub fn execute_decode(args: &DecodeArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let out = commands::decode(&args.input, &args.output, &options, &args.run.options())?;
-    warn_replaced(&args.input, &out);
-    if args.run.json {
-        let mut f = base_fields("decode", &args.input, Some(&args.output));
-        f.insert("width".into(), json!(out.width));
-        f.insert("height".into(), json!(out.height));
-        f.insert("input_bits".into(), json!(out.input_bits));
-        f.insert("convention".into(), json!(args.convention.name()));
-        f.insert("reconstruct_z".into(), json!(args.reconstruct_z));
-        f.insert(
-            "degenerate_replaced".into(),
-            json!(out.degenerate_replaced.count),
-        );
-        summary.print(f);
-    }
-    Ok(())
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let out = commands::decode(input, output, &options, &run)?;
+    let mut f = base_fields("decode", input, Some(output));
+    f.insert("width".into(), json!(out.width));
+    f.insert("height".into(), json!(out.height));
+    f.insert("input_bits".into(), json!(out.input_bits));
+    f.insert("convention".into(), json!(args.convention.name()));
+    f.insert("reconstruct_z".into(), json!(args.reconstruct_z));
+    f.insert(
+        "degenerate_replaced".into(),
+        json!(out.degenerate_replaced.count),
+    );
+    Ok(FileReport {
+        fields: f,
+        warnings: replaced_warning(input, &out),
+        ..FileReport::default()
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
 // convert
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct ConvertArgs {
-    /// Colour map (PNG, TIFF, TGA; 8 or 16 bits) or float normals (OpenEXR).
-    pub input: PathBuf,
-    /// Colour map to write: .png or .tif/.tiff.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Colour map (PNG, TIFF, TGA; 8 or 16 bits) or float normals (OpenEXR). Several with
+    /// --out-dir: one colour map each.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    /// Colour map to write (one input): .png or .tif/.tiff.
+    #[arg(short, long, conflicts_with = "out_dir")]
+    pub output: Option<PathBuf>,
     /// Convention of the input.
     #[arg(long, default_value_t = ConvertOptions::default().from)]
     pub from: Convention,
@@ -217,6 +317,10 @@ pub struct ConvertArgs {
     pub repair: RepairArgs,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub naming: NamingArgs,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }
 
 impl ConvertArgs {
@@ -235,39 +339,66 @@ impl ConvertArgs {
     }
 }
 
-pub fn convert(args: ConvertArgs) -> anyhow::Result<()> {
-    let summary = Summary::start();
+pub fn convert(args: ConvertArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    run_transcode(
+        "convert",
+        &args,
+        (&args.inputs, args.output.as_deref()),
+        &args.naming,
+        &args.engine,
+        &args.run,
+        matches,
+        None,
+        |a| execute_convert(a, false),
+        |a, input, output| {
+            Command::Convert(ConvertArgs {
+                inputs: vec![input.to_owned()],
+                output: output.map(Path::to_owned),
+                naming: NamingArgs::default(),
+                ..a.clone()
+            })
+        },
+    )
+}
+
+/// Runs the single-file form; `shared_pool` runs it on the caller's pool.
+pub fn execute_convert(args: &ConvertArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let out = commands::convert(&args.input, &args.output, &options, &args.run.options())?;
-    warn_replaced(&args.input, &out);
-    if args.run.json {
-        let mut f = base_fields("convert", &args.input, Some(&args.output));
-        f.insert("width".into(), json!(out.width));
-        f.insert("height".into(), json!(out.height));
-        f.insert("input_bits".into(), json!(out.input_bits));
-        f.insert("bits".into(), json!(out.bits));
-        f.insert("channels".into(), json!(out.channels));
-        f.insert("from".into(), json!(out.from.name()));
-        f.insert("to".into(), json!(out.to.name()));
-        f.insert("invert_x".into(), json!(args.invert_x));
-        f.insert("renormalize".into(), json!(out.normalized));
-        f.insert("quantize".into(), json!(args.quantize.name()));
-        f.insert(
-            "degenerate_replaced".into(),
-            json!(out.degenerate_replaced.count),
-        );
-        summary.print(f);
-    }
-    Ok(())
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let out = commands::convert(input, output, &options, &run)?;
+    let mut f = base_fields("convert", input, Some(output));
+    f.insert("width".into(), json!(out.width));
+    f.insert("height".into(), json!(out.height));
+    f.insert("input_bits".into(), json!(out.input_bits));
+    f.insert("bits".into(), json!(out.bits));
+    f.insert("channels".into(), json!(out.channels));
+    f.insert("from".into(), json!(out.from.name()));
+    f.insert("to".into(), json!(out.to.name()));
+    f.insert("invert_x".into(), json!(args.invert_x));
+    f.insert("renormalize".into(), json!(out.normalized));
+    f.insert("quantize".into(), json!(args.quantize.name()));
+    f.insert(
+        "degenerate_replaced".into(),
+        json!(out.degenerate_replaced.count),
+    );
+    Ok(FileReport {
+        fields: f,
+        warnings: replaced_warning(input, &out),
+        ..FileReport::default()
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
 // check
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct CheckArgs {
-    /// Normal map: PNG, TIFF, TGA (8/16-bit colours) or OpenEXR (float normals in [-1, 1]).
-    pub input: PathBuf,
+    /// Normal map(s): PNG, TIFF, TGA (8/16-bit colours) or OpenEXR (float normals in [-1, 1]).
+    /// Several: a report each, in the order given.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
     /// Exit 1 when a selected check fails: --strict (all) or --strict=unit,degenerate,
     /// below-surface,range,color-tag.
     #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "all")]
@@ -281,6 +412,8 @@ pub struct CheckArgs {
     pub unit_tolerance: Option<f64>,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }
 
 impl CheckArgs {
@@ -293,80 +426,118 @@ impl CheckArgs {
     }
 }
 
-pub fn check(args: CheckArgs) -> anyhow::Result<()> {
-    let summary = Summary::start();
+pub fn check(args: CheckArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    if args.inputs.len() == 1 && args.engine.report.is_none() {
+        return crate::common::run_single(args.run.json, || execute_check(&args, false));
+    }
+    many::run(
+        ManyRun {
+            command: "check",
+            inputs: &args.inputs,
+            suffix: "",
+            ext: None,
+            naming: None,
+            engine: &args.engine,
+            threads: args.run.threads,
+            json: args.run.json,
+            matches,
+        },
+        |input, _| {
+            Command::Check(CheckArgs {
+                inputs: vec![input.to_owned()],
+                ..args.clone()
+            })
+        },
+    )
+}
+
+/// Checks one map; a failed `--strict` check is the report's `failure`. `shared_pool` runs it
+/// on the caller's pool.
+pub fn execute_check(args: &CheckArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let [input] = &args.inputs[..] else {
+        anyhow::bail!(
+            "internal error: check of {} inputs as one",
+            args.inputs.len()
+        );
+    };
     let options = args.options();
-    let report = commands::check(&args.input, &options, &args.run.options())?;
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let report = commands::check(input, &options, &run)?;
     let selected = args.strict.clone().map(|s| s.0).unwrap_or_default();
     let failed = report.failures(&selected);
     let name = |c: &Check| c.name();
 
-    if args.run.json {
-        let mut f = base_fields("check", &args.input, None);
-        f.insert("width".into(), json!(report.width));
-        f.insert("height".into(), json!(report.height));
-        f.insert("bits".into(), json!(report.bits));
-        f.insert("channels".into(), json!(report.channels));
-        f.insert("format".into(), json!(report.format.name()));
-        f.insert("reconstructed_z".into(), json!(report.reconstructed_z));
-        f.insert(
-            "length".into(),
-            json!({
-                "min": report.length_min,
-                "mean": report.length_mean,
-                "max": report.length_max,
-                "tolerance": report.unit_tolerance,
-            }),
-        );
-        f.insert("non_unit".into(), defects_json(&report.non_unit));
-        f.insert("degenerate".into(), defects_json(&report.degenerate));
-        f.insert("below_surface".into(), defects_json(&report.below_surface));
-        f.insert("out_of_range".into(), defects_json(&report.out_of_range));
-        f.insert(
-            "color_tags".into(),
-            json!({
-                "srgb": report.tags.srgb,
-                "gamma": report.tags.gamma,
-                "icc": report.tags.icc,
-            }),
-        );
-        // JSON keys use the American spelling, as `color_tags` and the `color-tag` check do.
-        f.insert(
-            "flat_color".into(),
-            match &report.flat {
-                Some(flat) => json!({"code": flat.code, "count": flat.count, "kind": flat.kind}),
-                None => Value::Null,
-            },
-        );
-        f.insert(
-            "strict".into(),
-            json!(selected.iter().map(name).collect::<Vec<_>>()),
-        );
-        f.insert(
-            "failed".into(),
-            json!(failed.iter().map(name).collect::<Vec<_>>()),
-        );
-        f.insert("passed".into(), json!(failed.is_empty()));
-        summary.print(f);
-    } else {
-        print_report(&args.input, &report);
-    }
-    if !failed.is_empty() {
-        bail!(
+    let mut f = base_fields("check", input, None);
+    f.insert("width".into(), json!(report.width));
+    f.insert("height".into(), json!(report.height));
+    f.insert("bits".into(), json!(report.bits));
+    f.insert("channels".into(), json!(report.channels));
+    f.insert("format".into(), json!(report.format.name()));
+    f.insert("reconstructed_z".into(), json!(report.reconstructed_z));
+    f.insert(
+        "length".into(),
+        json!({
+            "min": report.length_min,
+            "mean": report.length_mean,
+            "max": report.length_max,
+            "tolerance": report.unit_tolerance,
+        }),
+    );
+    f.insert("non_unit".into(), defects_json(&report.non_unit));
+    f.insert("degenerate".into(), defects_json(&report.degenerate));
+    f.insert("below_surface".into(), defects_json(&report.below_surface));
+    f.insert("out_of_range".into(), defects_json(&report.out_of_range));
+    f.insert(
+        "color_tags".into(),
+        json!({
+            "srgb": report.tags.srgb,
+            "gamma": report.tags.gamma,
+            "icc": report.tags.icc,
+        }),
+    );
+    // JSON keys use the American spelling, as `color_tags` and the `color-tag` check do.
+    f.insert(
+        "flat_color".into(),
+        match &report.flat {
+            Some(flat) => json!({"code": flat.code, "count": flat.count, "kind": flat.kind}),
+            None => Value::Null,
+        },
+    );
+    f.insert(
+        "strict".into(),
+        json!(selected.iter().map(name).collect::<Vec<_>>()),
+    );
+    f.insert(
+        "failed".into(),
+        json!(failed.iter().map(name).collect::<Vec<_>>()),
+    );
+    f.insert("passed".into(), json!(failed.is_empty()));
+    let failure = (!failed.is_empty()).then(|| {
+        format!(
             "{}: fails check(s): {}",
-            args.input.display(),
+            input.display(),
             failed.iter().map(name).collect::<Vec<_>>().join(", ")
-        );
-    }
-    Ok(())
+        )
+    });
+    Ok(FileReport {
+        fields: f,
+        text: Some(text_report(input, &report)),
+        warnings: Vec::new(),
+        failure,
+    })
 }
 
-fn print_report(input: &Path, r: &bumpbake::CheckReport) {
-    let line = |label: &str, d: &Defects| {
+/// The human-readable check report.
+fn text_report(input: &Path, r: &bumpbake::CheckReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let line = |out: &mut String, label: &str, d: &Defects| {
         if d.is_empty() {
-            println!("  {label}: 0");
+            let _ = writeln!(out, "  {label}: 0");
         } else {
-            println!(
+            let _ = writeln!(
+                out,
                 "  {label}: {}, first at {}",
                 d.count,
                 format_coords(&d.first)
@@ -378,7 +549,8 @@ fn print_report(input: &Path, r: &bumpbake::CheckReport) {
     } else {
         format!("{}-bit", r.bits)
     };
-    println!(
+    let _ = writeln!(
+        out,
         "{}: {} x {}, {depth}, {} channel(s), {}{}",
         input.display(),
         r.width,
@@ -391,17 +563,18 @@ fn print_report(input: &Path, r: &bumpbake::CheckReport) {
             ""
         }
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  decoded length: min {:.5}, mean {:.5}, max {:.5} (tolerance {:.5})",
         r.length_min, r.length_mean, r.length_max, r.unit_tolerance
     );
-    line("non-unit", &r.non_unit);
-    line("degenerate (zero or non-finite)", &r.degenerate);
-    line("below the surface (z < 0)", &r.below_surface);
+    line(&mut out, "non-unit", &r.non_unit);
+    line(&mut out, "degenerate (zero or non-finite)", &r.degenerate);
+    line(&mut out, "below the surface (z < 0)", &r.below_surface);
     if !r.reconstructed_z && r.below_surface.count == (r.width * r.height) as u64 {
-        println!("  (every texel points down: a two-channel map stored with blue 0? try --reconstruct-z)");
+        let _ = writeln!(out, "  (every texel points down: a two-channel map stored with blue 0? try --reconstruct-z)");
     }
-    line("components outside [-1, 1]", &r.out_of_range);
+    line(&mut out, "components outside [-1, 1]", &r.out_of_range);
     let mut tags = Vec::new();
     if r.tags.srgb {
         tags.push("sRGB chunk".to_string());
@@ -413,18 +586,20 @@ fn print_report(input: &Path, r: &bumpbake::CheckReport) {
         tags.push("ICC profile".to_string());
     }
     if tags.is_empty() {
-        println!("  colour tags: none");
+        let _ = writeln!(out, "  colour tags: none");
     } else {
-        println!(
+        let _ = writeln!(out,
             "  colour tags: {} (normal maps are linear data; the tag is wrong, bumpbake ignores it)",
             tags.join(", ")
         );
     }
-    match &r.flat {
-        Some(f) => println!(
+    let _ = match &r.flat {
+        Some(f) => writeln!(
+            out,
             "  flat colour: ({}, {}, {}) in {} texel(s) ({})",
             f.code[0], f.code[1], f.code[2], f.count, f.kind
         ),
-        None => println!("  flat colour: none"),
-    }
+        None => writeln!(out, "  flat colour: none"),
+    };
+    out
 }

@@ -178,6 +178,48 @@ impl Summary {
     }
 }
 
+/// What one file's run produced: the same for the single-file printout and a batch report.
+#[derive(Debug, Default)]
+pub struct FileReport {
+    /// The `--json` object (without `time_ms` and `peak_rss_mib`, which the caller adds).
+    pub fields: serde_json::Map<String, serde_json::Value>,
+    /// A human-readable report for stdout (`check`).
+    pub text: Option<String>,
+    /// Warnings for stderr, each naming its file.
+    pub warnings: Vec<String>,
+    /// Set when the run completed but its verdict is a failure (a `check --strict` that
+    /// fails): the error message, printed after the report.
+    pub failure: Option<String>,
+}
+
+/// Runs a single-file command, timed from the start, and prints its report ([`FileReport::print`]).
+pub fn run_single(
+    json: bool,
+    run: impl FnOnce() -> anyhow::Result<FileReport>,
+) -> anyhow::Result<()> {
+    let summary = Summary::start();
+    run()?.print(summary, json)
+}
+
+impl FileReport {
+    /// The single-file command's output: warnings on stderr, then the JSON summary (with
+    /// `--json`) or the text report on stdout, then the failure if any.
+    pub fn print(self, summary: Summary, json: bool) -> anyhow::Result<()> {
+        for warning in &self.warnings {
+            eprintln!("bumpbake: warning: {warning}");
+        }
+        if json {
+            summary.print(self.fields);
+        } else if let Some(text) = &self.text {
+            print!("{text}");
+        }
+        match self.failure {
+            Some(failure) => anyhow::bail!(failure),
+            None => Ok(()),
+        }
+    }
+}
+
 /// A path as JSON: a string when it is valid UTF-8, else its bytes shown lossily (never a panic).
 pub fn path_json(path: &Path) -> serde_json::Value {
     serde_json::Value::String(path.to_string_lossy().into_owned())

@@ -1,6 +1,6 @@
 //! `bumpbake height2normal`: height map in, normal map out.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use bumpbake::commands::{self, FilterChoice, Height2NormalOptions, Strength};
 use bumpbake::io::HeightChannel;
@@ -8,19 +8,22 @@ use bumpbake::{Convention, EdgeMode, NormalOptions};
 use clap::Args as ClapArgs;
 use serde_json::json;
 
-use crate::common::{path_json, NormalOutputArgs, RunArgs, Summary};
+use crate::common::{path_json, FileReport, NormalOutputArgs, RunArgs};
+use crate::many::{self, EngineArgs, ManyRun, Mode, NamingArgs};
 
 fn defaults() -> Height2NormalOptions {
     Height2NormalOptions::default()
 }
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
-    /// Height map: PNG (8/16-bit), TIFF, TGA, JPEG or OpenEXR (Y or RGB). Lighter is higher.
-    pub input: PathBuf,
-    /// Normal map to write: .png, .tif/.tiff or .exr (float).
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Height map(s): PNG (8/16-bit), TIFF, TGA, JPEG or OpenEXR (Y or RGB). Lighter is higher.
+    /// Several with --out-dir: one normal map each.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    /// Normal map to write (one input): .png, .tif/.tiff or .exr (float).
+    #[arg(short, long, conflicts_with = "out_dir")]
+    pub output: Option<PathBuf>,
     /// Derivative stencil: forward, central, sobel, prewitt, scharr, central4, central6, farid5, or
     /// auto (central4 for 16-bit and float heights, sobel for 8-bit; see docs/numerics.md). Every
     /// one has unit ramp gain, so --strength means the same under each.
@@ -59,6 +62,10 @@ pub struct Args {
     pub layout: NormalOutputArgs,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub naming: NamingArgs,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }
 
 impl Args {
@@ -81,36 +88,71 @@ impl Args {
     }
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let summary = Summary::start();
-    let options = args.options();
-    let report = commands::height2normal(&args.input, &args.output, &options, &args.run.options())?;
-    if args.run.json {
-        let kernel = &report.kernel;
-        let mut fields = serde_json::Map::new();
-        fields.insert("command".into(), json!("height2normal"));
-        fields.insert("input".into(), path_json(&args.input));
-        fields.insert("output".into(), path_json(&args.output));
-        fields.insert("width".into(), json!(report.width));
-        fields.insert("height".into(), json!(report.height));
-        fields.insert("input_format".into(), json!(report.source.format.name()));
-        fields.insert("input_bits".into(), json!(report.source.bits));
-        fields.insert(
-            "options".into(),
-            json!({
-                "filter": kernel.filter.name(),
-                "strength": kernel.strength,
-                "density": kernel.density,
-                "edge": kernel.edge.name(),
-                "convention": kernel.convention.name(),
-                "invert_x": kernel.invert_x,
-                "depth": kernel.depth,
-                "channel": options.channel.name(),
-                "bits": report.bits,
-                "channels": report.channels,
-            }),
-        );
-        summary.print(fields);
+pub fn run(args: Args, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    match many::mode(&args.inputs, args.output.as_deref(), &args.naming)? {
+        Mode::Single => crate::common::run_single(args.run.json, || execute(&args, false)),
+        Mode::Many => many::run(
+            ManyRun {
+                command: "height2normal",
+                inputs: &args.inputs,
+                suffix: "_n",
+                ext: Some("png"),
+                naming: Some(&args.naming),
+                engine: &args.engine,
+                threads: args.run.threads,
+                json: args.run.json,
+                matches,
+            },
+            |input, output| crate::Command::Height2normal(args.for_file(input, output)),
+        ),
     }
-    Ok(())
+}
+
+impl Args {
+    /// The single-file form of these arguments for one input and output.
+    pub fn for_file(&self, input: &Path, output: Option<&Path>) -> Args {
+        Args {
+            inputs: vec![input.to_owned()],
+            output: output.map(Path::to_owned),
+            naming: NamingArgs::default(),
+            ..self.clone()
+        }
+    }
+}
+
+/// Runs the single-file form (one input, `-o`); `shared_pool` runs it on the caller's pool.
+pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
+    let options = args.options();
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let report = commands::height2normal(input, output, &options, &run)?;
+    let kernel = &report.kernel;
+    let mut fields = serde_json::Map::new();
+    fields.insert("command".into(), json!("height2normal"));
+    fields.insert("input".into(), path_json(input));
+    fields.insert("output".into(), path_json(output));
+    fields.insert("width".into(), json!(report.width));
+    fields.insert("height".into(), json!(report.height));
+    fields.insert("input_format".into(), json!(report.source.format.name()));
+    fields.insert("input_bits".into(), json!(report.source.bits));
+    fields.insert(
+        "options".into(),
+        json!({
+            "filter": kernel.filter.name(),
+            "strength": kernel.strength,
+            "density": kernel.density,
+            "edge": kernel.edge.name(),
+            "convention": kernel.convention.name(),
+            "invert_x": kernel.invert_x,
+            "depth": kernel.depth,
+            "channel": options.channel.name(),
+            "bits": report.bits,
+            "channels": report.channels,
+        }),
+    );
+    Ok(FileReport {
+        fields,
+        ..FileReport::default()
+    })
 }

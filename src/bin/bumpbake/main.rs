@@ -3,15 +3,24 @@
 //! Exit codes: 0 success, 1 a failed run (the message names the file and the problem), 2 a usage
 //! error (clap's refusals, and every option value the library's `validate` refuses).
 
+mod batch;
 mod codec_cmds;
 mod common;
+mod engine;
 mod height2normal;
+mod manifest;
+mod many;
 mod preview;
 mod procedural;
+mod shell;
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::Ordering;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+
+use crate::common::FileReport;
 
 /// Bakes textures for bump mapping: height maps to normal maps, normal-map codecs, procedural
 /// patterns and parallax previews.
@@ -22,8 +31,8 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Subcommand, Debug)]
-enum Command {
+#[derive(Subcommand, Debug, Clone)]
+pub enum Command {
     /// Compute a tangent-space normal map from a height map by finite differences.
     Height2normal(height2normal::Args),
     /// Write an analytic pattern's exact normal map (bumps, sine, domes, dimples, bricks, noise).
@@ -38,6 +47,75 @@ enum Command {
     Check(codec_cmds::CheckArgs),
     /// Render a lit, parallax-corrected preview of a texture set (colour + normal + height).
     Preview(Box<preview::Args>),
+    /// Run a manifest of jobs (TOML): many files, in parallel, incremental, shardable.
+    Batch(batch::Args),
+    /// Print a shell completion script: bash, zsh, fish, powershell or elvish.
+    Completions(shell::CompletionArgs),
+    /// Write man pages (roff), one per command, into a folder.
+    Man(shell::ManArgs),
+}
+
+impl Command {
+    /// The subcommand's name, as typed.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Command::Height2normal(_) => "height2normal",
+            Command::Procedural(_) => "procedural",
+            Command::Encode(_) => "encode",
+            Command::Decode(_) => "decode",
+            Command::Convert(_) => "convert",
+            Command::Check(_) => "check",
+            Command::Preview(_) => "preview",
+            Command::Batch(_) => "batch",
+            Command::Completions(_) => "completions",
+            Command::Man(_) => "man",
+        }
+    }
+}
+
+/// The command-line definition, for the manifest reader and the shell scripts.
+pub fn cli_command() -> clap::Command {
+    Cli::command()
+}
+
+/// A usage error found after parsing (exit 2), e.g. `-o` with several inputs.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// The one input and the output of a single-file command.
+pub fn single_paths<'a>(
+    inputs: &'a [PathBuf],
+    output: Option<&'a Path>,
+) -> anyhow::Result<(&'a Path, &'a Path)> {
+    match (inputs, output) {
+        ([input], Some(output)) => Ok((input, output)),
+        _ => Err(UsageError("give one input and -o OUTPUT".into()).into()),
+    }
+}
+
+/// Runs one file's command; `shared_pool` runs it on the caller's rayon pool (the batch
+/// engine's).
+pub fn execute(command: &Command, shared_pool: bool) -> anyhow::Result<FileReport> {
+    match command {
+        Command::Height2normal(args) => height2normal::execute(args, shared_pool),
+        Command::Procedural(args) => procedural::execute(args, shared_pool),
+        Command::Encode(args) => codec_cmds::execute_encode(args, shared_pool),
+        Command::Decode(args) => codec_cmds::execute_decode(args, shared_pool),
+        Command::Convert(args) => codec_cmds::execute_convert(args, shared_pool),
+        Command::Check(args) => codec_cmds::execute_check(args, shared_pool),
+        Command::Preview(args) => preview::execute(args, shared_pool),
+        Command::Batch(_) | Command::Completions(_) | Command::Man(_) => {
+            anyhow::bail!("internal error: {} is not a file command", command.name())
+        }
+    }
 }
 
 /// 2 for a bad option value (a usage error, like clap's own refusals), 1 for a failed run.
@@ -45,8 +123,9 @@ fn exit_code(err: &anyhow::Error) -> u8 {
     let usage = err.chain().any(|cause| {
         matches!(
             cause.downcast_ref::<bumpbake::Error>(),
-            Some(bumpbake::Error::InvalidValue { .. })
-        )
+            Some(bumpbake::Error::InvalidValue { .. } | bumpbake::Error::Plan(_))
+        ) || cause.is::<UsageError>()
+            || cause.is::<manifest::ManifestError>()
     });
     if usage {
         2
@@ -56,10 +135,15 @@ fn exit_code(err: &anyhow::Error) -> u8 {
 }
 
 /// On SIGINT, SIGTERM or SIGHUP: remove the temporary outputs being written and exit with
-/// 128 + the signal's usual number (130 for an interrupt), leaving the targets as they were.
+/// 130, leaving the targets as they were. While the batch engine runs files, the signal only
+/// asks it to stop: it starts no new file, writes the partial report and state, then exits so.
 fn remove_outputs_on_signal() {
     let installed = ctrlc::set_handler(|| {
-        bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130))
+        if engine::RUNNING.load(Ordering::SeqCst) {
+            engine::INTERRUPTED.store(true, Ordering::SeqCst);
+        } else {
+            bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130))
+        }
     });
     if let Err(err) = installed {
         eprintln!("bumpbake: warning: cannot handle interrupts ({err}); an interrupted run may leave .bumpbake-*.tmp files");
@@ -68,22 +152,32 @@ fn remove_outputs_on_signal() {
 
 fn main() -> ExitCode {
     remove_outputs_on_signal();
-    let cli = match Cli::try_parse() {
-        Ok(cli) => cli,
+    let parsed = Cli::command()
+        .try_get_matches()
+        .and_then(|m| Cli::from_arg_matches(&m).map(|cli| (cli, m)));
+    let (cli, matches) = match parsed {
+        Ok(parsed) => parsed,
         Err(err) => {
             // Help and version print to stdout with exit 0; usage errors exit 2.
             let _ = err.print();
             return ExitCode::from(err.exit_code().clamp(0, 255) as u8);
         }
     };
+    let sub = matches
+        .subcommand()
+        .map(|(_, m)| m.clone())
+        .unwrap_or_default();
     let result = match cli.command {
-        Command::Height2normal(args) => height2normal::run(args),
+        Command::Height2normal(args) => height2normal::run(args, &sub),
         Command::Procedural(args) => procedural::run(args),
-        Command::Encode(args) => codec_cmds::encode(args),
-        Command::Decode(args) => codec_cmds::decode(args),
-        Command::Convert(args) => codec_cmds::convert(args),
-        Command::Check(args) => codec_cmds::check(args),
+        Command::Encode(args) => codec_cmds::encode(args, &sub),
+        Command::Decode(args) => codec_cmds::decode(args, &sub),
+        Command::Convert(args) => codec_cmds::convert(args, &sub),
+        Command::Check(args) => codec_cmds::check(args, &sub),
         Command::Preview(args) => preview::run(*args),
+        Command::Batch(args) => batch::run(args),
+        Command::Completions(args) => shell::completions(args),
+        Command::Man(args) => shell::man(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

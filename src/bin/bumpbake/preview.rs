@@ -15,7 +15,7 @@ use bumpbake::{Convention, EdgeMode, Filter, Method, ParallaxOptions, Scene, Vec
 use clap::Args as ClapArgs;
 use serde_json::json;
 
-use crate::common::{path_json, CommaList, RunArgs, Summary};
+use crate::common::{path_json, CommaList, FileReport, RunArgs};
 
 fn scene() -> Scene {
     Scene::default()
@@ -29,7 +29,7 @@ fn defaults() -> PreviewOptions {
 fn sheet() -> SheetOptions {
     SheetOptions::default()
 }
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
     /// Picture to write (.png, 8-bit sRGB).
     #[arg(short, long)]
@@ -216,7 +216,14 @@ impl Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let summary = Summary::start();
+    crate::common::run_single(args.run.json, || execute(&args, false))
+}
+
+/// Runs the command; `shared_pool` runs it on the caller's pool.
+pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let mut run = args.run.options();
+    run.in_caller_pool = shared_pool;
+    let mut warnings = Vec::new();
     let files = PreviewFiles {
         height: args.height.clone(),
         normal: args.normal.clone(),
@@ -225,7 +232,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         error_out: args.error_out.clone(),
         sheet: args.sheet.clone(),
     };
-    let report = commands::preview(&files, &args.options(), &args.run.options())?;
+    let report = commands::preview(&files, &args.options(), &run)?;
     for (path, defects, what) in [
         (
             &args.normal,
@@ -239,30 +246,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     ] {
         if let (Some(path), true) = (path, defects.count > 0) {
-            eprintln!(
-                "bumpbake: warning: {}: {} texel(s) {what}, first at {}",
+            warnings.push(format!(
+                "{}: {} texel(s) {what}, first at {}",
                 path.display(),
                 defects.count,
                 bumpbake::format_coords(&defects.first)
-            );
+            ));
         }
     }
     let capped = report.exact_capped_rays;
     if capped > 0 {
-        eprintln!(
-            "bumpbake: warning: {capped} exact-walk ray(s) stopped at their share of the exact \
+        warnings.push(format!(
+            "{capped} exact-walk ray(s) stopped at their share of the exact \
              walk's budget ({} texel cells per ray for the picture) and fell back to the bottom of \
              the height range, so the exact picture and the error reference are not exact there; \
              lower --view-angle or --scale, or use a smaller picture or map",
             report.exact_cells_per_ray
-        );
+        ));
     }
 
-    if args.run.json {
+    let mut fields = serde_json::Map::new();
+    {
         let scene = &report.scene;
         let opt_path =
             |p: &Option<PathBuf>| p.as_deref().map_or(serde_json::Value::Null, path_json);
-        let mut fields = serde_json::Map::new();
         if let Some(path) = &args.sheet {
             let cells: Vec<_> = report
                 .sheet_cells
@@ -325,9 +332,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }),
             );
         }
-        summary.print(fields);
     }
-    Ok(())
+    Ok(FileReport {
+        fields,
+        warnings,
+        ..FileReport::default()
+    })
 }
 
 fn round6(x: f64) -> f64 {

@@ -8,9 +8,9 @@ use bumpbake::{Convention, Pattern, PatternOptions};
 use clap::{Args as ClapArgs, Subcommand};
 use serde_json::json;
 
-use crate::common::{path_json, NormalOutputArgs, RunArgs, Summary};
+use crate::common::{path_json, FileReport, NormalOutputArgs, RunArgs};
 
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 #[command(
     subcommand_value_name = "PATTERN",
     subcommand_help_heading = "Patterns"
@@ -21,7 +21,7 @@ pub struct Args {
 }
 
 /// Options every pattern takes.
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct Common {
     /// Normal map to write: .png, .tif/.tiff or .exr (float).
     #[arg(short, long)]
@@ -50,7 +50,7 @@ pub struct Common {
     pub run: RunArgs,
 }
 
-#[derive(Subcommand, Debug)]
+#[derive(Subcommand, Debug, Clone)]
 pub enum PatternCmd {
     /// The lecture's grid of round bumps: p = fract(D uv) - 0.5, normal (p, 1) / sqrt(|p|^2 + 1) inside |p|^2 < B.
     Bumps {
@@ -125,7 +125,7 @@ pub enum PatternCmd {
 }
 
 /// Parameters of domes and dimples.
-#[derive(ClapArgs, Debug)]
+#[derive(ClapArgs, Debug, Clone)]
 pub struct CapArgs {
     /// Caps per texture width and height.
     #[arg(long, default_value_t = Domes::default().density, allow_negative_numbers = true)]
@@ -139,6 +139,18 @@ pub struct CapArgs {
 }
 
 impl PatternCmd {
+    /// The options every pattern takes.
+    pub fn common(&self) -> &Common {
+        match self {
+            PatternCmd::Bumps { common, .. }
+            | PatternCmd::Sine { common, .. }
+            | PatternCmd::Domes { common, .. }
+            | PatternCmd::Dimples { common, .. }
+            | PatternCmd::Bricks { common, .. }
+            | PatternCmd::Noise { common, .. } => common,
+        }
+    }
+
     pub fn split(self) -> (Pattern, Common) {
         let caps = |cap: CapArgs, dimples| Domes {
             density: cap.density,
@@ -205,44 +217,51 @@ impl Common {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let summary = Summary::start();
-    let (pattern, common) = args.pattern.split();
+    let json = args.pattern.common().run.json;
+    crate::common::run_single(json, || execute(&args, false))
+}
+
+/// Runs the command; `shared_pool` runs it on the caller's pool.
+pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
+    let (pattern, common) = args.pattern.clone().split();
     let options = common.options();
+    let mut run = common.run.options();
+    run.in_caller_pool = shared_pool;
     let report = commands::procedural(
         &pattern,
         &common.output,
         common.height_out.as_deref(),
         &options,
-        &common.run.options(),
+        &run,
     )?;
-    if common.run.json {
-        let mut fields = serde_json::Map::new();
-        fields.insert("command".into(), json!("procedural"));
-        fields.insert("pattern".into(), json!(pattern.name()));
-        fields.insert("parameters".into(), parameters(&pattern));
-        fields.insert("output".into(), path_json(&common.output));
-        fields.insert(
-            "height_out".into(),
-            common
-                .height_out
-                .as_deref()
-                .map_or(serde_json::Value::Null, path_json),
-        );
-        fields.insert("width".into(), json!(options.size.width));
-        fields.insert("height".into(), json!(options.size.height));
-        fields.insert("strength".into(), json!(report.strength));
-        fields.insert(
-            "options".into(),
-            json!({
-                "convention": options.pattern.convention.name(),
-                "supersample": options.pattern.supersample,
-                "bits": report.bits,
-                "channels": report.channels,
-            }),
-        );
-        summary.print(fields);
-    }
-    Ok(())
+    let mut fields = serde_json::Map::new();
+    fields.insert("command".into(), json!("procedural"));
+    fields.insert("pattern".into(), json!(pattern.name()));
+    fields.insert("parameters".into(), parameters(&pattern));
+    fields.insert("output".into(), path_json(&common.output));
+    fields.insert(
+        "height_out".into(),
+        common
+            .height_out
+            .as_deref()
+            .map_or(serde_json::Value::Null, path_json),
+    );
+    fields.insert("width".into(), json!(options.size.width));
+    fields.insert("height".into(), json!(options.size.height));
+    fields.insert("strength".into(), json!(report.strength));
+    fields.insert(
+        "options".into(),
+        json!({
+            "convention": options.pattern.convention.name(),
+            "supersample": options.pattern.supersample,
+            "bits": report.bits,
+            "channels": report.channels,
+        }),
+    );
+    Ok(FileReport {
+        fields,
+        ..FileReport::default()
+    })
 }
 
 /// The pattern's parameters as a JSON object, named as on the command line.
