@@ -58,7 +58,7 @@ pub struct Record {
     pub version: String,
     /// The BLAKE3 hash of the task's key (command and resolved options).
     pub options: String,
-    /// Input name ([`record_name`]) to content hash.
+    /// Input name (its path relative to the output root, `/`-separated) to content hash.
     pub inputs: BTreeMap<String, String>,
     /// Output name to content hash.
     pub outputs: BTreeMap<String, String>,

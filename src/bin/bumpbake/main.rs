@@ -182,7 +182,12 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("bumpbake: error: {}", common::error_chain(&err));
+            // A manifest's messages name its keys (`strength`), not flags.
+            let message = match err.downcast_ref::<manifest::ManifestError>() {
+                Some(manifest_error) => manifest_error.to_string(),
+                None => common::error_chain(&err),
+            };
+            eprintln!("bumpbake: error: {message}");
             ExitCode::from(exit_code(&err))
         }
     }

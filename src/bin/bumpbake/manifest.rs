@@ -183,8 +183,12 @@ fn lower(arg: &clap::Arg, key: &str, value: &DeValue) -> Result<Vec<String>, Str
 /// Clap's message without its "error: " and its usage lines.
 fn clap_message(err: &clap::Error) -> String {
     let text = err.render().to_string();
-    let first = text.lines().next().unwrap_or("");
-    first.trim_start_matches("error: ").to_owned()
+    let lines: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.trim().is_empty() && !l.starts_with("Usage:"))
+        .map(str::trim)
+        .collect();
+    lines.join(" ").trim_start_matches("error: ").to_owned()
 }
 
 /// The single-file command of `command` for one input and output.
