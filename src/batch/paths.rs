@@ -132,10 +132,17 @@ pub fn expand_inputs(
                 "matches more than {max_files} files (raise `max-files` if that is meant)"
             )));
         }
-        let relative = normalize(&path)
-            .strip_prefix(&root)
-            .map(Path::to_owned)
-            .map_err(|_| fail(format!("{} is outside the glob's root", path.display())))?;
+        let normalized = normalize(&path);
+        // A root of `.` (a glob whose first component has a wildcard, relative to the current
+        // folder) is above every relative match, though it is no component of one.
+        let relative = if root == Path::new(".") && normalized.is_relative() {
+            normalized
+        } else {
+            normalized
+                .strip_prefix(&root)
+                .map(Path::to_owned)
+                .map_err(|_| fail(format!("{} is outside the glob's root", path.display())))?
+        };
         matches.push(InputMatch { path, relative });
     }
     if matches.is_empty() {

@@ -4,6 +4,7 @@
 mod util;
 
 mod architecture;
+mod batch;
 mod cli_height2normal;
 mod codec;
 mod extremes;

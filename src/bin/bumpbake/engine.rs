@@ -379,7 +379,7 @@ pub fn run(
     let finalize = |outcomes: Vec<Outcome<FileReport, Failure>>,
                     state: &mut Option<State>,
                     interrupted: bool|
-     -> Result<(Value, usize)> {
+     -> Result<(Value, usize, usize)> {
         let mut outcomes = outcomes.into_iter();
         let mut statuses = Vec::with_capacity(selected.len());
         for (&i, decision) in selected.iter().zip(&decisions) {
@@ -509,7 +509,7 @@ pub fn run(
                 eprintln!("bumpbake: interrupted; a rerun finishes the rest");
             }
         }
-        Ok((document, failed + unfinished))
+        Ok((document, failed, unfinished))
     };
 
     let origins: Vec<&str> = runs.iter().map(|&i| tasks[i].origin.as_str()).collect();
@@ -562,11 +562,17 @@ pub fn run(
     RUNNING.store(false, Ordering::SeqCst);
     progress.finish();
     let mut state = state_cell.into_inner();
-    let (_, unsuccessful) = finalize(outcomes, &mut state, false)?;
-    if unsuccessful > 0 {
+    let (_, failed, unfinished) = finalize(outcomes, &mut state, false)?;
+    if failed + unfinished > 0 {
+        // Files not run (after a failure under --fail-fast) are counted apart from failures.
         bail!(
-            "{unsuccessful} of {} file(s) failed{}",
+            "{failed} of {} file(s) failed{}{}",
             selected.len(),
+            if unfinished > 0 {
+                format!(", {unfinished} not run")
+            } else {
+                String::new()
+            },
             match &config.engine.report {
                 Some(path) => format!(" (see {})", path.display()),
                 None => String::new(),

@@ -23,7 +23,7 @@ use std::ffi::OsString;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use bumpbake::batch::{expand_inputs, InputMatch, OutputPattern, Task};
+use bumpbake::batch::{expand_inputs, normalize, InputMatch, OutputPattern, Task};
 use clap::FromArgMatches;
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
@@ -540,6 +540,10 @@ fn lower_job(
     // Each option alone through clap: a bad value is reported at its key.
     let mut option_words: Vec<String> = Vec::new();
     let mut extra_outputs: Vec<PathBuf> = Vec::new();
+    // Which file plays which part (preview's height, normal and colour maps, the extra outputs):
+    // left out of the resolved options as paths, but part of what the task computes, so part of
+    // its key. Without it, swapping two of them looked up to date.
+    let mut roles: Vec<String> = Vec::new();
     for entry in &entries {
         let where_ = |e: &Entry| {
             if e.from_defaults {
@@ -562,6 +566,11 @@ fn lower_job(
             let path = output_path(base, rel, allow_outside)
                 .map_err(|m| at(format!("{}: {m}", where_(entry))))?;
             extra_outputs.push(path.clone());
+            roles.push(format!(
+                "--{}={}",
+                entry.key,
+                normalize(Path::new(rel)).display()
+            ));
             vec![format!("--{}={}", entry.key, path.display())]
         } else {
             lower(arg, entry.key, entry.value.get_ref()).map_err(at)?
@@ -617,6 +626,7 @@ fn lower_job(
                 let found = expand_inputs(rel, base, 1, &origin)
                     .map_err(|e| reader.error(&value.span(), e))?;
                 named.push((name.to_owned(), found[0].path.clone()));
+                roles.push(format!("--{name}={}", normalize(Path::new(rel)).display()));
             }
         }
         ("preview", None) => {}
@@ -744,7 +754,12 @@ fn lower_job(
         sub = sub.subcommand_matches(&words[1]).expect("the pattern");
     }
     let resolved = engine::resolved_options(&words.join(" "), sub);
-    let key = engine::options_key(&words.join(" "), &resolved);
+    let mut key = engine::options_key(&words.join(" "), &resolved);
+    roles.sort();
+    for role in &roles {
+        key.push(' ');
+        key.push_str(role);
+    }
 
     if matched.is_empty() {
         // procedural and preview: one task.
