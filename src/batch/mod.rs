@@ -31,7 +31,7 @@ use std::path::PathBuf;
 pub use paths::{absolute, expand_inputs, normalize, InputMatch, OutputPattern, DEFAULT_MAX_FILES};
 pub use plan::{check_plan, Shard};
 pub use schedule::{run, Event, Outcome, Schedule};
-pub use state::{hash_file, Freshness, State, STATE_FILE_PREFIX};
+pub use state::{hash_file, hash_outputs, Freshness, State, STATE_FILE_PREFIX};
 
 /// One command on named files: the unit a batch plans, checks, skips and runs.
 #[derive(Clone, Debug)]

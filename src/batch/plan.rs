@@ -38,18 +38,21 @@ fn resolve(path: &Path) -> PathBuf {
 
 /// Checks `tasks` as a whole, before any of them runs:
 ///
-/// - unless `allow_outside`, every output lies inside `root`, both as written (no `..` above
+/// - unless `allow_outside`, every output lies inside `root` (which need not exist yet), both as
+///   written (no `..` above
 ///   it) and where it really is (no folder or file on the way is a link that leads out);
 /// - no two tasks write the same file (also through links, `.` and `..`);
 /// - no output is an input of any task: batches never overwrite an input, and a task that
 ///   reads another's output is refused rather than run in an order that is not promised.
 pub fn check_plan<W>(tasks: &[Task<W>], root: &Path, allow_outside: bool) -> Result<()> {
-    let real_root = fs::canonicalize(root).map_err(|e| {
-        Error::Plan(format!(
-            "the output root {} cannot be used: {e}",
+    // The root need not exist yet (`--out-dir` is created after these checks pass).
+    if root.exists() && !root.is_dir() {
+        return Err(Error::Plan(format!(
+            "the output root {} is not a folder",
             root.display()
-        ))
-    })?;
+        )));
+    }
+    let real_root = resolve(root);
     let lexical_root = absolute(root);
     let mut inputs: HashMap<PathBuf, usize> = HashMap::new();
     for (k, task) in tasks.iter().enumerate() {

@@ -51,6 +51,16 @@ fn record_name(path: &Path, root: &Path) -> String {
         .join("/")
 }
 
+/// The content hashes of `task`'s outputs by recorded name (relative to `root`): what
+/// [`State::record`] keeps. Needs no state, so the worker that just wrote the files hashes them
+/// while they are in the page cache.
+pub fn hash_outputs<W>(task: &Task<W>, root: &Path) -> Result<BTreeMap<String, String>> {
+    task.outputs
+        .iter()
+        .map(|output| Ok((record_name(output, root), hash_file(output)?)))
+        .collect()
+}
+
 /// What one task's outputs were made from, and what they were.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Record {
@@ -240,15 +250,21 @@ impl State {
         None
     }
 
-    /// Records that the task named `name` wrote its outputs from `fingerprint`: hashes them.
-    pub fn record<W>(&mut self, name: &str, task: &Task<W>, mut fingerprint: Record) -> Result<()> {
-        for output in &task.outputs {
-            fingerprint
-                .outputs
-                .insert(record_name(output, &self.root), hash_file(output)?);
-        }
+    /// Records that the task named `name` wrote outputs with the content hashes `outputs`
+    /// ([`hash_outputs`]) from `fingerprint`.
+    pub fn record(
+        &mut self,
+        name: &str,
+        mut fingerprint: Record,
+        outputs: BTreeMap<String, String>,
+    ) {
+        fingerprint.outputs = outputs;
         self.own.insert(name.to_owned(), fingerprint);
-        Ok(())
+    }
+
+    /// The output root.
+    pub fn root(&self) -> &Path {
+        &self.root
     }
 
     /// Keeps a skipped task's matching record in this run's own file.

@@ -17,6 +17,7 @@ use anyhow::{bail, Result};
 use bumpbake::batch::{self, Event, Freshness, Outcome, Schedule, Shard, State, Task};
 use clap::ArgMatches;
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use serde_json::{json, Map, Value};
 
 use crate::common::{error_chain, path_json, FileReport};
@@ -130,6 +131,12 @@ impl From<String> for Failure {
             report: None,
         }
     }
+}
+
+/// A file that ran: its report, and with a state file the hashes of what it wrote.
+pub struct Ran {
+    report: FileReport,
+    output_hashes: Option<std::result::Result<BTreeMap<String, String>, String>>,
 }
 
 /// What happens to each task of the shard.
@@ -271,8 +278,10 @@ pub fn run(
             eprintln!("bumpbake: warning: state file {warning}");
         }
     }
+    // Hashing inputs (and, for the freshness test, outputs) is the plan's only real work: spread
+    // it over the cores.
     let decisions: Vec<Decision> = selected
-        .iter()
+        .par_iter()
         .map(|&i| {
             let task = &tasks[i];
             let Some(state) = &state else {
@@ -344,6 +353,10 @@ pub fn run(
             folders.insert(bumpbake::io::output_dir(output));
         }
     }
+    if config.incremental {
+        // The state file lives in the root.
+        folders.insert(config.root.clone());
+    }
     let mut folders: Vec<PathBuf> = folders.into_iter().collect();
     folders.sort();
     for folder in &folders {
@@ -376,21 +389,30 @@ pub fn run(
         .collect();
 
     let mut progress = Progress::new(&config.engine, to_run.len() as u64);
-    let finalize = |outcomes: Vec<Outcome<FileReport, Failure>>,
+    let finalize = |outcomes: Vec<Outcome<Ran, Failure>>,
                     state: &mut Option<State>,
                     interrupted: bool|
      -> Result<(Value, usize, usize)> {
         let mut outcomes = outcomes.into_iter();
         let mut statuses = Vec::with_capacity(selected.len());
+        let mut hashes_of: std::collections::HashMap<usize, BTreeMap<String, String>> =
+            std::collections::HashMap::new();
         for (&i, decision) in selected.iter().zip(&decisions) {
             let status = match decision {
                 Decision::Skip(_, why) => Status::Skipped(why.clone()),
                 Decision::Broken(why) => Status::Failed(why.clone(), None, 0.0),
                 Decision::Run(..) => match outcomes.next().unwrap_or(Outcome::NotRun) {
-                    Outcome::Done { result, ms } => match &result.failure {
-                        Some(f) => Status::Failed(f.clone(), Some(result), ms),
-                        None => Status::Done(result, ms),
-                    },
+                    Outcome::Done { result, ms } => {
+                        match (&result.report.failure, result.output_hashes) {
+                            (Some(f), _) => Status::Failed(f.clone(), Some(result.report), ms),
+                            (None, Some(Err(e))) => Status::Failed(e, Some(result.report), ms),
+                            (None, hashes) => {
+                                hashes_of
+                                    .insert(i, hashes.and_then(|h| h.ok()).unwrap_or_default());
+                                Status::Done(result.report, ms)
+                            }
+                        }
+                    }
                     Outcome::Failed { error, ms } => {
                         Status::Failed(error.message, error.report, ms)
                     }
@@ -401,9 +423,8 @@ pub fn run(
             if let Some(state) = state.as_mut() {
                 match (&status, decision) {
                     (Status::Done(..), Decision::Run(Some(fp), _)) => {
-                        if let Err(e) = state.record(&names[i], &tasks[i], fp.clone()) {
-                            eprintln!("bumpbake: warning: not recorded as up to date: {e}");
-                        }
+                        let hashes = hashes_of.remove(&i).unwrap_or_default();
+                        state.record(&names[i], fp.clone(), hashes);
                     }
                     (Status::Skipped(_), Decision::Skip(fp, _)) => state.keep(&names[i], fp),
                     (Status::Failed(..), _) => state.forget(&names[i]),
@@ -424,7 +445,8 @@ pub fn run(
         let files: Vec<Value> = selected
             .iter()
             .zip(&statuses)
-            .map(|(&i, status)| {
+            .zip(&decisions)
+            .map(|((&i, status), decision)| {
                 let task = &tasks[i];
                 let mut f = Map::new();
                 f.insert("origin".into(), json!(task.origin));
@@ -433,6 +455,13 @@ pub fn run(
                 f.insert("outputs".into(), paths_json(&task.outputs));
                 f.insert("options".into(), json!(options[i]));
                 f.insert("status".into(), json!(status.name()));
+                if let (Decision::Run(_, why), false) =
+                    (decision, matches!(status, Status::Skipped(_)))
+                {
+                    if !why.is_empty() {
+                        f.insert("reason".into(), json!(why));
+                    }
+                }
                 let (report, ms) = match status {
                     Status::Done(r, ms) => (Some(r), Some(*ms)),
                     Status::Failed(error, r, ms) => {
@@ -521,11 +550,11 @@ pub fn run(
         &to_run,
         &config.schedule,
         &INTERRUPTED,
-        |event: Event<FileReport, Failure>| match event {
+        |event: Event<Ran, Failure>| match event {
             Event::Started { index } => progress.started(origins[index]),
             Event::Finished { index, outcome } => {
                 let status = match outcome {
-                    Outcome::Done { result, .. } if result.failure.is_none() => "done",
+                    Outcome::Done { result, .. } if result.report.failure.is_none() => "done",
                     _ => "failed",
                 };
                 match outcome {
@@ -533,10 +562,10 @@ pub fn run(
                         progress.say(&format!("bumpbake: error: {}", error.message))
                     }
                     Outcome::Done { result, .. } => {
-                        for w in &result.warnings {
+                        for w in &result.report.warnings {
                             progress.say(&format!("bumpbake: warning: {w}"));
                         }
-                        if let Some(f) = &result.failure {
+                        if let Some(f) = &result.report.failure {
                             progress.say(&format!("bumpbake: error: {f}"));
                         }
                     }
@@ -553,9 +582,16 @@ pub fn run(
             bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130))
         },
         |task| {
-            crate::execute(task.work, true).map_err(|e| Failure {
+            let report = crate::execute(task.work, true).map_err(|e| Failure {
                 message: error_chain(&e),
                 report: None,
+            })?;
+            let output_hashes = config
+                .incremental
+                .then(|| batch::hash_outputs(task, &config.root).map_err(|e| e.to_string()));
+            Ok(Ran {
+                report,
+                output_hashes,
             })
         },
     )?;

@@ -166,10 +166,8 @@ pub struct ManyRun<'a> {
 pub fn run(many: ManyRun<'_>, make: impl Fn(&Path, Option<&Path>) -> Command) -> Result<()> {
     let (root, pattern) = match many.naming {
         Some(naming) => {
+            // Created by the engine once the plan is checked, so a refused run leaves nothing.
             let dir = naming.out_dir.clone().expect("Mode::Many has --out-dir");
-            std::fs::create_dir_all(&dir).map_err(|e| {
-                anyhow::anyhow!("--out-dir {}: cannot create it: {e}", dir.display())
-            })?;
             (dir, Some(pattern(naming, many.suffix, many.ext)?))
         }
         None => (PathBuf::from("."), None),

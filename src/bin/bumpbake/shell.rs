@@ -37,10 +37,11 @@ pub fn man(args: ManArgs) -> anyhow::Result<()> {
     let mut command = crate::cli_command();
     command.build();
     let mut pages = vec![("bumpbake".to_owned(), command.clone())];
-    for sub in command.get_subcommands() {
+    // clap's own `help` subcommand has nothing a page would add.
+    for sub in command.get_subcommands().filter(|c| c.get_name() != "help") {
         let name = format!("bumpbake-{}", sub.get_name());
         pages.push((name.clone(), sub.clone().display_name(name.clone())));
-        for pattern in sub.get_subcommands() {
+        for pattern in sub.get_subcommands().filter(|c| c.get_name() != "help") {
             let name = format!("{name}-{}", pattern.get_name());
             pages.push((name.clone(), pattern.clone().display_name(name)));
         }
@@ -55,7 +56,8 @@ pub fn man(args: ManArgs) -> anyhow::Result<()> {
                 source,
             })
         })?;
-        println!("{}", path.display());
+        // The list of pages is informational: a closed pipe (`| head`) is not an error.
+        let _ = writeln!(std::io::stdout(), "{}", path.display());
     }
     Ok(())
 }
