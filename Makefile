@@ -1,7 +1,7 @@
 # bumpbake: build, test, benchmark, lint. `make test` is the command CI and the README use.
 CARGO ?= cargo
 
-.PHONY: build test bench lint demo fixtures peers fuzz
+.PHONY: build test bench lint demo fixtures peers fuzz shards
 
 build:
 	$(CARGO) build --release
@@ -9,8 +9,11 @@ build:
 test:
 	$(CARGO) test
 
-bench:
+# Then the batch benchmark (scripts/bench-batch.sh): batch vs a shell loop vs one image of the same
+# pixels; BENCH_REPEATS, BENCH_FILES and BENCH_SIZE shrink it.
+bench: build
 	$(CARGO) bench --bench bench
+	scripts/bench-batch.sh
 
 lint:
 	$(CARGO) fmt --all -- --check
@@ -26,6 +29,11 @@ demo: build
 # use, so it needs the network once). Not part of `make test`.
 peers:
 	scripts/peers.sh
+
+# The README's two ways of distributing a batch (a CI matrix of --shard K/4, and xargs -P 4), run
+# here and checked against one unsharded run, byte for byte. Not part of `make test`.
+shards: build
+	scripts/shard-examples.sh
 
 # Fuzzing: the cargo-fuzz project in fuzz/ (a workspace of its own; fuzz/README.md). Each target
 # runs FUZZ_SECONDS from fuzz/corpus/<target> (grown by every run) and fuzz/seeds/<target>.
