@@ -82,6 +82,29 @@ pub fn check_output_set(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<(
     Ok(())
 }
 
+/// Flushes `file` to the disk (`fsync`) before it is renamed into place, so a power cut never
+/// leaves a renamed but empty output.
+///
+/// On a rayon worker (a batch runs every file on one pool sized to the cores) the sync runs on a
+/// short-lived helper thread while the worker keeps running other queued work, so the cores do
+/// not idle through the disk's latency (about 1 ms a file here, a third of a 512 x 512 map's
+/// whole time). The helper only waits on the disk; it computes nothing.
+fn sync_file(file: &fs::File) -> std::io::Result<()> {
+    if rayon::current_thread_index().is_none() {
+        return file.sync_all();
+    }
+    std::thread::scope(|scope| {
+        let sync = scope.spawn(|| file.sync_all());
+        while !sync.is_finished() {
+            if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                std::thread::sleep(std::time::Duration::from_micros(50));
+            }
+        }
+        sync.join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("the sync thread panicked")))
+    })
+}
+
 /// Temporary files are created private (0600); an output gets the permissions of the file it
 /// replaces, or the usual 0644 for a new file, so build farms and other users can read it.
 fn set_output_mode(file: &fs::File, path: &Path) -> std::io::Result<()> {
@@ -163,7 +186,7 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
         let pending = Pending::new(temp.path());
         temp.write_all(&bytes).map_err(io_err)?;
         set_output_mode(temp.as_file(), &path).map_err(io_err)?;
-        temp.as_file().sync_all().map_err(io_err)?;
+        sync_file(temp.as_file()).map_err(io_err)?;
         staged.push((path, temp.into_temp_path(), pending));
     }
     // Puts a moved-aside file back over `target`.
@@ -275,7 +298,7 @@ pub fn write_atomically(
     write(&mut writer)?;
     let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
     set_output_mode(&file, path).map_err(io_err)?;
-    file.sync_all().map_err(io_err)?;
+    sync_file(&file).map_err(io_err)?;
     drop(file);
     temp_path.persist(path).map_err(|e| io_err(e.error))?;
     Ok(())

@@ -46,11 +46,6 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let threads_ok = bumpbake::commands::RunOptions {
-        threads: args.threads,
-        ..Default::default()
-    };
-    threads_ok.validate()?;
     let loaded = manifest::load(&args.manifest, args.max_files, args.allow_outside)?;
     let root = match &args.out_root {
         Some(dir) => dir.clone(),

@@ -24,6 +24,10 @@ use crate::common::{error_chain, path_json, FileReport};
 use crate::many::{EngineArgs, ProgressMode};
 use crate::Command;
 
+/// The most files in flight at once (`--jobs`): each is a thread waiting on the pool, and each
+/// may hold a map in memory.
+pub const MAX_JOBS: usize = bumpbake::commands::MAX_THREADS;
+
 /// The version recorded in state files: outputs of another version are rebuilt.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
@@ -247,6 +251,22 @@ pub fn run(
     config: &EngineConfig,
 ) -> Result<()> {
     let wall = Instant::now();
+    // Refused before anything starts: a mistyped count would start that many threads.
+    bumpbake::commands::RunOptions {
+        threads: config.schedule.threads,
+        ..Default::default()
+    }
+    .validate()?;
+    if config.schedule.jobs > MAX_JOBS {
+        return Err(bumpbake::Error::invalid_value(
+            "jobs",
+            format!(
+                "must be 0 (one per worker thread) to {MAX_JOBS}, got {}",
+                config.schedule.jobs
+            ),
+        )
+        .into());
+    }
     batch::check_plan(&tasks, &config.root, config.allow_outside)?;
     if let Some(report) = &config.engine.report {
         let clash = tasks
