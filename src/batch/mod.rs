@@ -28,7 +28,9 @@ pub mod state;
 
 use std::path::PathBuf;
 
-pub use paths::{absolute, expand_inputs, normalize, InputMatch, OutputPattern, DEFAULT_MAX_FILES};
+pub use paths::{
+    absolute, expand_inputs, join, normalize, InputMatch, OutputPattern, DEFAULT_MAX_FILES,
+};
 pub use plan::{check_plan, Shard};
 pub use schedule::{run, Event, Outcome, Schedule};
 pub use state::{hash_file, hash_outputs, Freshness, State, STATE_FILE_PREFIX};

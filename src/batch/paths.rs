@@ -59,6 +59,16 @@ pub fn normalize(path: &Path) -> PathBuf {
     out.iter().collect()
 }
 
+/// `rel` under `base`, without a leading `./` when `base` is the current folder (so reports show
+/// `baked/a.png`, as it was written, not `./baked/a.png`).
+pub fn join(base: &Path, rel: &Path) -> PathBuf {
+    if base == Path::new(".") || base.as_os_str().is_empty() {
+        rel.to_owned()
+    } else {
+        base.join(rel)
+    }
+}
+
 /// `path` made absolute (against the current folder) and normalized ([`normalize`]), without
 /// following links: for comparing paths spelled differently (`./a` and `a`).
 pub fn absolute(path: &Path) -> PathBuf {
@@ -80,7 +90,7 @@ pub fn expand_inputs(
         return Err(fail("is empty".into()));
     }
     if !has_wildcard(pattern) {
-        let path = base.join(pattern);
+        let path = join(base, Path::new(pattern));
         if !path.is_file() {
             let why = if path.exists() {
                 "is not a file"
@@ -152,6 +162,21 @@ pub fn expand_inputs(
         )));
     }
     matches.sort_by(|a, b| a.path.cmp(&b.path));
+    // `**` follows links to folders, so a link back up (`self -> .`) reaches the same file by
+    // ever longer paths: each file is an input once, under its shortest path (ties: the first
+    // in sorted order), so its name is the one in the tree without the link.
+    let real = |m: &InputMatch| std::fs::canonicalize(&m.path).unwrap_or_else(|_| m.path.clone());
+    let depth = |p: &Path| p.components().count();
+    let mut shortest: std::collections::HashMap<PathBuf, &Path> = std::collections::HashMap::new();
+    for m in &matches {
+        let kept = shortest.entry(real(m)).or_insert(&m.path);
+        if depth(&m.path) < depth(kept) {
+            *kept = &m.path;
+        }
+    }
+    let keep: std::collections::HashSet<PathBuf> =
+        shortest.values().map(|p| p.to_path_buf()).collect();
+    matches.retain(|m| keep.contains(&m.path));
     Ok(matches)
 }
 
@@ -189,7 +214,18 @@ impl OutputPattern {
                     literal.push('}');
                 }
                 '{' => {
-                    let name: String = chars.by_ref().take_while(|&c| c != '}').collect();
+                    let mut name = String::new();
+                    let mut closed = false;
+                    for c in chars.by_ref() {
+                        if c == '}' {
+                            closed = true;
+                            break;
+                        }
+                        name.push(c);
+                    }
+                    if !closed {
+                        return Err(format!("`{text}`: unmatched {{ (write {{{{ for a brace)"));
+                    }
                     let piece = match name.as_str() {
                         "stem" => Piece::Stem,
                         "name" => Piece::Name,
@@ -292,6 +328,9 @@ mod tests {
             .unwrap_err()
             .contains("unmatched"));
         assert!(OutputPattern::parse("").is_err());
+        assert!(OutputPattern::parse("o/{stem")
+            .unwrap_err()
+            .contains("unmatched {"));
     }
 
     #[test]

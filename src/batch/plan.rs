@@ -10,30 +10,23 @@ use super::paths::{absolute, normalize};
 use super::Task;
 use crate::error::{Error, Result};
 
-/// Where `path` really is: its deepest existing ancestor resolved (links followed; the path
-/// itself when it exists, so a link to a file resolves to its target), the rest appended.
+/// Where `path` really is: the longest prefix of it, as written, that exists, resolved by the
+/// filesystem (links followed, so `link/..` means what the kernel makes of it), then the rest,
+/// which does not exist and so holds no link, normalized ([`normalize`]) onto it.
 fn resolve(path: &Path) -> PathBuf {
-    let path = normalize(path);
-    let mut existing = path.as_path();
-    let mut rest = Vec::new();
-    loop {
-        if let Ok(real) = fs::canonicalize(existing) {
-            let mut out = real;
-            out.extend(rest.iter().rev());
-            return out;
-        }
-        match (existing.parent(), existing.file_name()) {
-            (Some(parent), Some(name)) => {
-                rest.push(name.to_owned());
-                existing = if parent.as_os_str().is_empty() {
-                    Path::new(".")
-                } else {
-                    parent
-                };
-            }
-            _ => return path,
+    let components: Vec<_> = path.components().collect();
+    for k in (0..=components.len()).rev() {
+        let prefix: PathBuf = if k == 0 {
+            PathBuf::from(".")
+        } else {
+            components[..k].iter().collect()
+        };
+        if let Ok(real) = fs::canonicalize(&prefix) {
+            let rest: PathBuf = components[k..].iter().collect();
+            return normalize(&real.join(rest));
         }
     }
+    absolute(path)
 }
 
 /// Checks `tasks` as a whole, before any of them runs:
@@ -70,21 +63,21 @@ pub fn check_plan<W>(tasks: &[Task<W>], root: &Path, allow_outside: bool) -> Res
                     output.display()
                 ))
             };
-            if output.file_name().is_none() {
-                return Err(fail("is not a file name".into()));
+            if output.file_name().is_none() || output.is_dir() {
+                return Err(fail("is a folder, not a file name".into()));
             }
             let real = resolve(output);
             if !allow_outside {
                 if !absolute(output).starts_with(&lexical_root) {
                     return Err(fail(format!(
-                        "is outside the output root {} (allow it with `allow-outside`)",
+                        "is outside the output root {} (a batch allows it with `allow-outside`)",
                         root.display()
                     )));
                 }
                 if !real.starts_with(&real_root) {
                     return Err(fail(format!(
                         "leads through a symbolic link to {}, outside the output root {} \
-                         (allow it with `allow-outside`)",
+                         (a batch allows it with `allow-outside`)",
                         real.display(),
                         root.display()
                     )));
@@ -241,6 +234,25 @@ mod tests {
             let through = [task("job 1", &[&a], &[&root.join("link/x.png")])];
             let err = check_plan(&through, root, false).unwrap_err().to_string();
             assert!(err.contains("symbolic link"), "{err}");
+            // `link/..` is the link target's parent for the kernel, not the root.
+            std::fs::create_dir(elsewhere.path().join("deep")).unwrap();
+            std::os::unix::fs::symlink(elsewhere.path().join("deep"), root.join("deep")).unwrap();
+            let dotdot = [task("job 1", &[&a], &[&root.join("deep/../x.png")])];
+            let err = check_plan(&dotdot, root, false).unwrap_err().to_string();
+            assert!(err.contains("symbolic link"), "{err}");
+            // An input reached through `link/..` is still that input.
+            let b = elsewhere.path().join("b.png");
+            std::fs::write(&b, b"x").unwrap();
+            let sneaky = [
+                task(
+                    "job 1",
+                    &[&root.join("deep/../b.png")],
+                    &[&root.join("o.png")],
+                ),
+                task("job 2", &[&a], &[&b]),
+            ];
+            let err = check_plan(&sneaky, root, true).unwrap_err().to_string();
+            assert!(err.contains("an input of job 1"), "{err}");
         }
     }
 }

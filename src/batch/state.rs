@@ -13,7 +13,7 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
@@ -310,10 +310,17 @@ impl State {
 
 fn read_records(path: &Path) -> std::result::Result<Vec<(String, Record)>, String> {
     let meta = fs::metadata(path).map_err(|e| e.to_string())?;
-    if meta.len() > MAX_STATE_BYTES {
+    // A FIFO or a device (a link to /dev/zero) has no length to check and would hang or grow.
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    let mut text = Vec::new();
+    fs::File::open(path)
+        .and_then(|f| f.take(MAX_STATE_BYTES + 1).read_to_end(&mut text))
+        .map_err(|e| e.to_string())?;
+    if text.len() as u64 > MAX_STATE_BYTES {
         return Err(format!("larger than {} MiB", MAX_STATE_BYTES >> 20));
     }
-    let text = fs::read(path).map_err(|e| e.to_string())?;
     let value: Value = serde_json::from_slice(&text).map_err(|e| e.to_string())?;
     if value.get("format").and_then(Value::as_u64) != Some(1) {
         return Err("not a format-1 bumpbake state file".into());

@@ -1750,3 +1750,156 @@ fn completions_and_man_pages_are_written() {
     assert!(d.join("man/bumpbake-height2normal.1").is_file());
     assert!(temporaries(d).is_empty());
 }
+
+/// Defects a hostile-input probe found in the batch paths, each replayed: every one was
+/// accepted (or hung) before its fix.
+#[cfg(unix)]
+#[test]
+fn hostile_plans_found_by_the_probe_are_refused() {
+    use std::os::unix::fs::symlink;
+    let dir = temp_dir();
+    let d = dir.path().join("root");
+    let elsewhere = dir.path().join("elsewhere");
+    fs::create_dir_all(elsewhere.join("deep")).unwrap();
+    write_height(&d.join("h.png"), 16, 16, 1);
+    write_height(&elsewhere.join("x.png"), 16, 16, 2);
+    symlink(elsewhere.join("deep"), d.join("link")).unwrap();
+
+    // `link/..` is the link target's parent for the kernel: an extra output through it leaves
+    // the root (it was written outside without --allow-outside).
+    fs::write(
+        d.join("m.toml"),
+        "[[job]]\ncommand = \"procedural\"\npattern = \"sine\"\nsize = \"16\"\noutput = \"q.png\"\nheight-out = \"link/../escaped.png\"\n",
+    )
+    .unwrap();
+    refused(
+        &d,
+        &["batch", "m.toml"],
+        &["symbolic link", "outside the output root"],
+    );
+    assert!(!elsewhere.join("escaped.png").exists());
+
+    // An input reached through `link/..` is the file the kernel opens: a job writing that file
+    // is refused (it overwrote the input).
+    fs::write(
+        d.join("m.toml"),
+        format!(
+            "{}{}",
+            one_job("height2normal", "\"link/../x.png\"", "a_n.png"),
+            one_job("height2normal", "\"h.png\"", "../elsewhere/x.png"),
+        ),
+    )
+    .unwrap();
+    refused(
+        &d,
+        &["batch", "m.toml", "--allow-outside"],
+        &["is an input of job 1"],
+    );
+
+    // --report may not replace the manifest, a state file, or be unwritable.
+    fs::write(
+        d.join("m.toml"),
+        one_job("height2normal", "\"h.png\"", "o.png"),
+    )
+    .unwrap();
+    refused(
+        &d,
+        &["batch", "m.toml", "--report", "m.toml"],
+        &["names the manifest"],
+    );
+    refused(
+        &d,
+        &["batch", "m.toml", "--report", ".bumpbake-state.json"],
+        &["state files"],
+    );
+    refused(
+        &d,
+        &["batch", "m.toml", "--report", "no/r.json"],
+        &["folder does not exist"],
+    );
+    refused(&d, &["batch", "m.toml", "--report", "."], &["is a folder"]);
+
+    // An output format bumpbake cannot write fails every file: refused up front instead.
+    fs::write(
+        d.join("m.toml"),
+        one_job("height2normal", "\"h.png\"", "o/{stem}.jpg"),
+    )
+    .unwrap();
+    refused(&d, &["batch", "m.toml"], &["unsupported output format"]);
+    // An unclosed placeholder is a mistake, not `{stem}`.
+    fs::write(
+        d.join("m.toml"),
+        one_job("height2normal", "\"h.png\"", "o/{stem"),
+    )
+    .unwrap();
+    refused(&d, &["batch", "m.toml"], &["unmatched {"]);
+    refused(
+        &d,
+        &["height2normal", "h.png", "--out-dir", "o", "--ext", "../x"],
+        &["--ext"],
+    );
+
+    // A thread count far above the cap is refused at once, not after starting the threads.
+    let started = Instant::now();
+    refused(
+        &d,
+        &[
+            "height2normal",
+            "h.png",
+            "--out-dir",
+            "o",
+            "--threads",
+            "5000",
+        ],
+        &["--threads", "256"],
+    );
+    refused(
+        &d,
+        &["check", "h.png", "h.png", "--jobs", "100000"],
+        &["--jobs", "256"],
+    );
+    assert!(started.elapsed() < Duration::from_secs(10));
+}
+
+#[cfg(unix)]
+#[test]
+fn odd_state_files_and_looping_links_cannot_hang_or_multiply_a_batch() {
+    use std::os::unix::fs::symlink;
+    let dir = temp_dir();
+    let d = dir.path();
+    write_height(&d.join("t/x_h.png"), 16, 16, 1);
+    // `**` follows links to folders; a link back up made one input into 41 tasks.
+    symlink(".", d.join("t/self")).unwrap();
+    fs::write(
+        d.join("m.toml"),
+        one_job(
+            "height2normal",
+            "\"t/**/*_h.png\"",
+            "baked/{dir}/{stem}_n.png",
+        ),
+    )
+    .unwrap();
+    // A FIFO (or a device) named like a state file hung the run reading it.
+    let fifo = d.join(".bumpbake-state.x.json");
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    symlink("/dev/zero", d.join(".bumpbake-state.z.json")).unwrap();
+    let mut child = Command::new(bin())
+        .current_dir(d)
+        .args(["batch", "m.toml", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = wait_with_timeout(&mut child, Duration::from_secs(30));
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not a regular file"), "{}", stderr(&o));
+    let report = json_of(&o);
+    assert_eq!(report["summary"]["done"], 1, "{report}");
+    let outputs: Vec<_> = files_below(&d.join("baked")).into_iter().collect();
+    assert_eq!(outputs, ["x_h_n.png"], "{outputs:?}");
+}

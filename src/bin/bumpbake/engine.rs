@@ -244,6 +244,42 @@ fn round3(x: f64) -> f64 {
     (x * 1e3).round() / 1e3
 }
 
+/// Refuses a `--report` path that would replace a file of the plan, the manifest or a state
+/// file, or that cannot be written at all (a folder, a missing folder), before any work.
+fn check_report_path(
+    report: &std::path::Path,
+    tasks: &[Task<Command>],
+    config: &EngineConfig,
+) -> Result<()> {
+    let refuse = |why: String| -> Result<()> {
+        Err(bumpbake::Error::Plan(format!("--report {}: {why}", report.display())).into())
+    };
+    let files = tasks.iter().flat_map(|t| t.inputs.iter().chain(&t.outputs));
+    if let Some(path) = files.clone().find(|p| bumpbake::io::same_file(p, report)) {
+        return refuse(format!("names {}, a file of the plan", path.display()));
+    }
+    if bumpbake::io::same_file(std::path::Path::new(&config.source), report) {
+        return refuse("names the manifest".into());
+    }
+    let is_state = report
+        .file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with(batch::STATE_FILE_PREFIX));
+    if is_state {
+        return refuse(format!(
+            "{}* names are kept for state files",
+            batch::STATE_FILE_PREFIX
+        ));
+    }
+    if report.is_dir() || report.file_name().is_none() {
+        return refuse("is a folder, not a file".into());
+    }
+    if !bumpbake::io::output_dir(report).is_dir() {
+        return refuse("its folder does not exist".into());
+    }
+    Ok(())
+}
+
 /// Runs `tasks` (with their resolved `options`, for the report) as `config` says.
 pub fn run(
     tasks: Vec<Task<Command>>,
@@ -269,17 +305,16 @@ pub fn run(
     }
     batch::check_plan(&tasks, &config.root, config.allow_outside)?;
     if let Some(report) = &config.engine.report {
-        let clash = tasks
-            .iter()
-            .flat_map(|t| t.inputs.iter().chain(&t.outputs))
-            .find(|p| bumpbake::io::same_file(p, report));
-        if let Some(path) = clash {
-            return Err(bumpbake::Error::Plan(format!(
-                "--report {}: names {}, a file of the plan",
-                report.display(),
-                path.display()
-            ))
-            .into());
+        check_report_path(report, &tasks, config)?;
+    }
+    // An output format bumpbake does not write fails every file: say so before any work.
+    for task in &tasks {
+        if matches!(task.work, Command::Preview(_) | Command::Check(_)) {
+            continue;
+        }
+        for output in &task.outputs {
+            bumpbake::io::OutputFormat::from_path(output)
+                .map_err(|e| bumpbake::Error::Plan(format!("{}: {e}", task.origin)))?;
         }
     }
     let names: Vec<String> = tasks
@@ -618,7 +653,13 @@ pub fn run(
     RUNNING.store(false, Ordering::SeqCst);
     progress.finish();
     let mut state = state_cell.into_inner();
-    let (_, failed, unfinished) = finalize(outcomes, &mut state, false)?;
+    // A signal after the last file finished, before the engine stopped listening, still ends
+    // the run as an interruption: the report and state are complete, the exit code says 130.
+    let interrupted = INTERRUPTED.load(Ordering::SeqCst);
+    let (_, failed, unfinished) = finalize(outcomes, &mut state, interrupted)?;
+    if interrupted {
+        bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130));
+    }
     if failed + unfinished > 0 {
         // Files not run (after a failure under --fail-fast) are counted apart from failures.
         bail!(

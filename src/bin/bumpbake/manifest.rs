@@ -23,7 +23,7 @@ use std::ffi::OsString;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use bumpbake::batch::{expand_inputs, normalize, InputMatch, OutputPattern, Task};
+use bumpbake::batch::{expand_inputs, join, normalize, InputMatch, OutputPattern, Task};
 use clap::FromArgMatches;
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
@@ -709,16 +709,21 @@ fn lower_job(
         argv.push(flag);
     }
     let first_output = match (&pattern, matched.first()) {
-        (Some((p, _)), Some(m)) => Some(base.join(p.expand(m))),
-        (Some((p, _)), None) => Some(base.join(p.expand(&InputMatch {
-            path: PathBuf::new(),
-            relative: PathBuf::new(),
-        }))),
+        (Some((p, _)), Some(m)) => Some(join(base, &p.expand(m))),
+        (Some((p, _)), None) => Some(join(
+            base,
+            &p.expand(&InputMatch {
+                path: PathBuf::new(),
+                relative: PathBuf::new(),
+            }),
+        )),
         (None, _) => None,
     };
     if let Some(out) = &first_output {
-        argv.push("-o".into());
-        argv.push(out.into());
+        // `--output=` keeps an output named like a flag (`-x.png`) a value.
+        let mut flag = OsString::from("--output=");
+        flag.push(out);
+        argv.push(flag);
     }
     if let Some(first) = matched.first() {
         argv.push("--".into());
@@ -776,7 +781,7 @@ fn lower_job(
         return Ok(());
     }
     for m in &matched {
-        let output = pattern.as_ref().map(|(p, _)| base.join(p.expand(m)));
+        let output = pattern.as_ref().map(|(p, _)| join(base, &p.expand(m)));
         loaded.tasks.push(Task {
             origin: format!("{origin}: {}", m.path.display()),
             inputs: vec![m.path.clone()],
@@ -799,5 +804,5 @@ fn output_path(base: &Path, rel: &str, allow_outside: bool) -> Result<PathBuf, S
             "`{rel}` is absolute; outputs are relative to the manifest (or pass --allow-outside)"
         ));
     }
-    Ok(base.join(rel))
+    Ok(join(base, Path::new(rel)))
 }

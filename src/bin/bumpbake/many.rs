@@ -125,6 +125,13 @@ fn pattern(naming: &NamingArgs, suffix: &str, ext: Option<&str>) -> Result<Outpu
         Some(name) => name.clone(),
         None => {
             let suffix = escape(naming.suffix.as_deref().unwrap_or(suffix));
+            if let Some(e) = &naming.ext {
+                if e.contains(['/', '\\']) || e.is_empty() {
+                    return Err(
+                        UsageError(format!("--ext '{e}': an extension, without a path")).into(),
+                    );
+                }
+            }
             let ext = match naming.ext.as_deref().or(ext) {
                 Some(e) => escape(e.trim_start_matches('.')),
                 None => "{ext}".to_owned(),
