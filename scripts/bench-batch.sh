@@ -101,7 +101,29 @@ run_loop() {
 }
 run_single() { "$bin" height2normal big.png -o big_n.png "${max_pixels[@]}"; }
 
-ways=(batch many loop single)
+# The per-file cost alone: the same three ways over FILES maps of 8 x 8, whose pixels cost
+# next to nothing, so the time per file is the overhead (plan, hashing, opening, writing,
+# renaming, scheduling; a process start for the loop).
+mkdir -p t gen
+seq 0 $((files - 1)) | xargs -P "$cores" -I{} "$bin" procedural noise --size 8 --seed {} \
+  -o gen/t{}.png --height-out t/m{}.png >/dev/null
+rm -rf gen
+cat >tiny.toml <<'EOF'
+[[job]]
+command = "height2normal"
+inputs = "t/*.png"
+output = "tout/{stem}_n.png"
+EOF
+run_tiny_batch() { "$bin" batch tiny.toml --force --quiet; }
+run_tiny_many() { "$bin" height2normal t/*.png --out-dir tout2 --quiet; }
+run_tiny_loop() {
+  local i
+  for ((i = 0; i < files; i++)); do
+    "$bin" height2normal "t/m$i.png" -o "tloop/m${i}_n.png"
+  done
+}
+
+ways=(batch many loop single tiny_batch tiny_many tiny_loop)
 declare -A times
 echo "bench-batch: $repeats round(s) of: ${ways[*]} ($cores cores)" >&2
 for ((r = 1; r <= repeats; r++)); do
@@ -111,6 +133,9 @@ for ((r = 1; r <= repeats; r++)); do
       many) rm -rf out2 ;;
       loop) rm -rf loop && mkdir loop ;;
       single) rm -f big_n.png ;;
+      tiny_batch) rm -rf tout .bumpbake-state*.json ;;
+      tiny_many) rm -rf tout2 ;;
+      tiny_loop) rm -rf tloop && mkdir tloop ;;
     esac
     sync
     start=$EPOCHREALTIME
@@ -144,13 +169,14 @@ if ((mismatch)); then
 fi
 
 python3 - "$files" "$size" "$big_side" "$repeats" "$cores" \
-  "${times[batch]}" "${times[many]}" "${times[loop]}" "${times[single]}" <<'EOF'
+  "${times[batch]}" "${times[many]}" "${times[loop]}" "${times[single]}" \
+  "${times[tiny_batch]}" "${times[tiny_many]}" "${times[tiny_loop]}" <<'EOF'
 import statistics, sys
 
 files, size, big, repeats, cores = map(int, sys.argv[1:6])
 names = ["batch", "many", "loop", "single"]
 runs = {}
-for name, text in zip(names, sys.argv[6:10]):
+for name, text in zip(names + ["tiny_batch", "tiny_many", "tiny_loop"], sys.argv[6:13]):
     runs[name] = [float(e) - float(s) for s, e in (p.split(":") for p in text.split())]
 med = {n: statistics.median(v) for n, v in runs.items()}
 mpx = files * size * size / 1e6
@@ -175,6 +201,17 @@ for n in names:
     print(f"| {label[n]} | {nfiles} | {mpx:.1f} | {t:.3f} | {nfiles / t:.1f} | {mpx / t:.1f} | "
           f"{mpx / t / rate1 * 100:.0f} % | {over} | {min(runs[n]):.3f}-{max(runs[n]):.3f} |")
 print()
+print(f"Per-file cost alone ({files} maps of 8 x 8, whose pixels cost next to nothing; median ms per file):")
+print()
+print("| way | ms per file |")
+print("| --- | ---: |")
+for n, text in [("tiny_batch", "`batch` (1 process)"), ("tiny_many", "`height2normal --out-dir` (1 process)"),
+                ("tiny_loop", f"shell loop ({files} processes)")]:
+    print(f"| {text} | {statistics.median(runs[n]) / files * 1e3:.2f} |")
+print()
+print("The overhead column above is (t - t_single) / files: negative where many files at once keep")
+print("more cores busy than the single image, whose PNG inflate and deflate are one stream each.")
+print()
 over = (med["batch"] - t1) / files * 1e3
 ratio = (mpx / med["batch"]) / rate1
 speedup = med["loop"] / med["batch"]
@@ -183,7 +220,8 @@ def verdict(ok):
     return "PASS" if ok else "MISS"
 print("| target | measured | |")
 print("| --- | ---: | --- |")
-print(f"| batch per-file overhead < 3 ms | {over:.2f} ms | {verdict(over < 3)} |")
+tiny = statistics.median(runs["tiny_batch"]) / files * 1e3
+print(f"| batch per-file overhead < 3 ms | {over:.2f} ms against the single image; {tiny:.2f} ms per 8 x 8 file | {verdict(over < 3 and tiny < 3)} |")
 print(f"| batch throughput >= 90 % of the single image's Mpx/s | {ratio * 100:.1f} % | {verdict(ratio >= 0.9)} |")
 print(f"| batch >= 3x faster than the shell loop | {speedup:.2f}x (many-input form: {speedup_many:.2f}x) | {verdict(speedup >= 3)} |")
 print()

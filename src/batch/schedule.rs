@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 /// How a plan runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Schedule {
-    /// Files at once; 0 is one per worker thread.
+    /// Files at once; 0 is two per worker thread ([`Schedule::concurrent_files`]).
     pub jobs: usize,
     /// Worker threads of the shared pool; 0 is one per core.
     pub threads: usize,
@@ -39,12 +39,15 @@ impl Schedule {
         }
     }
 
-    /// Files at once: `jobs`, or one per worker thread for 0.
+    /// Files at once: `jobs`, or two per worker thread for 0. A file spends part of its time
+    /// waiting on the disk (each output is synced before it is renamed into place); with a
+    /// second file per worker queued, the worker runs that one meanwhile. Measured on 256 maps
+    /// of 512 x 512 on 2 cores: median 1.20 s with 4 files in flight against 1.44 s with 2.
     pub fn concurrent_files(&self) -> usize {
         if self.jobs > 0 {
             self.jobs
         } else {
-            self.worker_threads()
+            2 * self.worker_threads()
         }
     }
 }

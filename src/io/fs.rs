@@ -5,6 +5,8 @@
 use std::fs;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 
 use super::cleanup::Pending;
 use crate::error::{Error, Result};
@@ -82,14 +84,75 @@ pub fn check_output_set(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<(
     Ok(())
 }
 
-/// Flushes `file` to the disk (`fsync`) before it is renamed into place, so a power cut never
-/// leaves a renamed but empty output.
+/// While set, outputs are renamed into place without a sync each; [`sync_deferred`] flushes
+/// them all at once. Set by [`defer_syncs`].
+static DEFER_SYNCS: AtomicBool = AtomicBool::new(false);
+/// The outputs written since [`defer_syncs`], not yet flushed.
+static UNSYNCED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// From now on, outputs are renamed into place without an `fsync` each, and
+/// [`sync_deferred`] flushes all of them at once. For a batch that keeps a state file: an
+/// output is recorded as up to date only after that flush, so a power cut in between leaves
+/// outputs the next run finds unrecorded or changed and writes again. A process that is
+/// killed or interrupted loses nothing either way (its written pages belong to the kernel).
+/// Syncing each file costs about 1 ms of disk latency per output, a fifth of a batch of
+/// 512 x 512 maps on two cores.
+pub fn defer_syncs() {
+    DEFER_SYNCS.store(true, Ordering::SeqCst);
+}
+
+/// Flushes every output written since [`defer_syncs`] to the disk: one `syncfs` per
+/// filesystem on Linux, an `fsync` per file elsewhere.
+pub fn sync_deferred() -> Result<()> {
+    let files = std::mem::take(&mut *UNSYNCED.lock().unwrap_or_else(|p| p.into_inner()));
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::MetadataExt;
+        use std::os::unix::io::AsRawFd;
+        let mut devices = std::collections::BTreeSet::new();
+        for path in &files {
+            let Ok(file) = fs::File::open(path) else {
+                continue; // replaced or removed since: nothing of ours to flush
+            };
+            let device = file.metadata().map(|m| m.dev()).unwrap_or(0);
+            if devices.insert(device) {
+                // SAFETY: syncfs only reads the descriptor, which `file` keeps open.
+                if unsafe { libc::syncfs(file.as_raw_fd()) } != 0 {
+                    return Err(Error::Io {
+                        path: path.clone(),
+                        source: std::io::Error::last_os_error(),
+                    });
+                }
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    for path in &files {
+        if let Ok(file) = fs::File::open(path) {
+            file.sync_all().map_err(|source| Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// Flushes `file`, to be renamed to `target`, to the disk (`fsync`) before the rename, so a
+/// power cut never leaves a renamed but empty output; after [`defer_syncs`], only records
+/// `target` for [`sync_deferred`].
 ///
 /// On a rayon worker (a batch runs every file on one pool sized to the cores) the sync runs on a
 /// short-lived helper thread while the worker keeps running other queued work, so the cores do
-/// not idle through the disk's latency (about 1 ms a file here, a third of a 512 x 512 map's
-/// whole time). The helper only waits on the disk; it computes nothing.
-fn sync_file(file: &fs::File) -> std::io::Result<()> {
+/// not idle through the disk's latency. The helper only waits on the disk; it computes nothing.
+fn sync_file(file: &fs::File, target: &Path) -> std::io::Result<()> {
+    if DEFER_SYNCS.load(Ordering::SeqCst) {
+        UNSYNCED
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(target.to_owned());
+        return Ok(());
+    }
     if rayon::current_thread_index().is_none() {
         return file.sync_all();
     }
@@ -186,7 +249,7 @@ pub fn write_all_or_none(files: Vec<(PathBuf, Vec<u8>)>) -> Result<()> {
         let pending = Pending::new(temp.path());
         temp.write_all(&bytes).map_err(io_err)?;
         set_output_mode(temp.as_file(), &path).map_err(io_err)?;
-        sync_file(temp.as_file()).map_err(io_err)?;
+        sync_file(temp.as_file(), &path).map_err(io_err)?;
         staged.push((path, temp.into_temp_path(), pending));
     }
     // Puts a moved-aside file back over `target`.
@@ -298,7 +361,7 @@ pub fn write_atomically(
     write(&mut writer)?;
     let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
     set_output_mode(&file, path).map_err(io_err)?;
-    sync_file(&file).map_err(io_err)?;
+    sync_file(&file, path).map_err(io_err)?;
     drop(file);
     temp_path.persist(path).map_err(|e| io_err(e.error))?;
     Ok(())

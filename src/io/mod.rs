@@ -21,8 +21,8 @@ use crate::image::{Format, OutputImage, RawImage, Samples};
 
 pub use cleanup::remove_pending_outputs_then;
 pub use fs::{
-    check_output_set, ensure_distinct, output_dir, remove_stale_temporaries, same_file,
-    write_all_or_none, write_atomically,
+    check_output_set, defer_syncs, ensure_distinct, output_dir, remove_stale_temporaries,
+    same_file, sync_deferred, write_all_or_none, write_atomically,
 };
 pub use height::{height_from_image, read_height, HeightChannel};
 pub use png::write_png_rgb8_bands;

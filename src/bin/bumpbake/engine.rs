@@ -297,7 +297,7 @@ pub fn run(
         return Err(bumpbake::Error::invalid_value(
             "jobs",
             format!(
-                "must be 0 (one per worker thread) to {MAX_JOBS}, got {}",
+                "must be 0 (two per worker thread) to {MAX_JOBS}, got {}",
                 config.schedule.jobs
             ),
         )
@@ -489,7 +489,11 @@ pub fn run(
             statuses.push(status);
         }
         if let Some(state) = state.as_ref() {
-            if let Err(e) = state.save() {
+            // Outputs reach the disk before the state that calls them up to date does.
+            let saved = bumpbake::io::sync_deferred()
+                .and_then(|()| state.save())
+                .and_then(|()| bumpbake::io::sync_deferred());
+            if let Err(e) = saved {
                 eprintln!("bumpbake: warning: state file not written: {e}");
             }
         }
@@ -568,6 +572,7 @@ pub fn run(
                     source,
                 })
             })?;
+            bumpbake::io::sync_deferred()?;
         }
         if config.json {
             println!("{document}");
@@ -596,6 +601,11 @@ pub fn run(
         Ok((document, failed, unfinished))
     };
 
+    if config.incremental {
+        // One flush for the whole batch instead of one per output (bumpbake::io::defer_syncs):
+        // what the state records is on the disk first, so a power cut costs a rerun, not data.
+        bumpbake::io::defer_syncs();
+    }
     let origins: Vec<&str> = runs.iter().map(|&i| tasks[i].origin.as_str()).collect();
     INTERRUPTED.store(false, Ordering::SeqCst);
     RUNNING.store(true, Ordering::SeqCst);

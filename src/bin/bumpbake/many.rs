@@ -31,7 +31,7 @@ pub enum ProgressMode {
 #[derive(Args, Debug, Clone, Default)]
 #[command(next_help_heading = "Many files")]
 pub struct EngineArgs {
-    /// Files at once (0 = one per worker thread; at most 256). Their threads share one pool of --threads
+    /// Files at once (0 = two per worker thread; at most 256). Their threads share one pool of --threads
     /// workers, so concurrent files never use more threads than that. Outputs are identical
     /// for every count.
     #[arg(long, default_value_t = 0)]
