@@ -69,6 +69,17 @@ pub fn join(base: &Path, rel: &Path) -> PathBuf {
     }
 }
 
+/// `path` relative to `root` when inside it (else absolute), with `/` separators: the name a
+/// state file records and a shard hashes, the same on every machine and in every checkout folder.
+pub fn portable_name(path: &Path, root: &Path) -> String {
+    let path = absolute(path);
+    let rel = path.strip_prefix(absolute(root)).unwrap_or(&path);
+    rel.components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
 /// `path` made absolute (against the current folder) and normalized ([`normalize`]), without
 /// following links: for comparing paths spelled differently (`./a` and `a`).
 pub fn absolute(path: &Path) -> PathBuf {

@@ -6,7 +6,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use super::paths::{absolute, normalize};
+use super::paths::{absolute, normalize, portable_name};
 use super::Task;
 use crate::error::{Error, Result};
 
@@ -131,12 +131,7 @@ impl Shard {
         let Some(path) = path else {
             return task.origin.clone();
         };
-        let path = absolute(path);
-        let rel = path.strip_prefix(absolute(root)).unwrap_or(&path);
-        rel.components()
-            .map(|c| c.as_os_str().to_string_lossy().into_owned())
-            .collect::<Vec<_>>()
-            .join("/")
+        portable_name(path, root)
     }
 
     /// True when the task named `name` ([`Shard::task_name`]) is in this shard.

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use super::paths::absolute;
+use super::paths::portable_name;
 use super::plan::Shard;
 use super::Task;
 use crate::error::{Error, Result};
@@ -41,23 +41,13 @@ pub fn hash_file(path: &Path) -> Result<String> {
     Ok(hasher.finalize().to_hex().to_string())
 }
 
-/// A path as recorded: relative to the root when inside it, with `/` separators.
-fn record_name(path: &Path, root: &Path) -> String {
-    let path = absolute(path);
-    let rel = path.strip_prefix(absolute(root)).unwrap_or(&path);
-    rel.components()
-        .map(|c| c.as_os_str().to_string_lossy().into_owned())
-        .collect::<Vec<_>>()
-        .join("/")
-}
-
 /// The content hashes of `task`'s outputs by recorded name (relative to `root`): what
 /// [`State::record`] keeps. Needs no state, so the worker that just wrote the files hashes them
 /// while they are in the page cache.
 pub fn hash_outputs<W>(task: &Task<W>, root: &Path) -> Result<BTreeMap<String, String>> {
     task.outputs
         .iter()
-        .map(|output| Ok((record_name(output, root), hash_file(output)?)))
+        .map(|output| Ok((portable_name(output, root), hash_file(output)?)))
         .collect()
 }
 
@@ -185,7 +175,7 @@ impl State {
     pub fn fingerprint<W>(&self, task: &Task<W>, version: &str) -> Result<Record> {
         let mut inputs = BTreeMap::new();
         for input in &task.inputs {
-            inputs.insert(record_name(input, &self.root), hash_file(input)?);
+            inputs.insert(portable_name(input, &self.root), hash_file(input)?);
         }
         Ok(Record {
             version: version.to_owned(),
@@ -237,7 +227,7 @@ impl State {
     /// Why the outputs on disk are not the recorded ones, if they are not.
     fn outputs_changed<W>(&self, task: &Task<W>, record: &Record) -> Option<String> {
         for output in &task.outputs {
-            let name = record_name(output, &self.root);
+            let name = portable_name(output, &self.root);
             let Some(expected) = record.outputs.get(&name) else {
                 return Some(format!("output {name} is new"));
             };

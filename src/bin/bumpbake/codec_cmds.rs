@@ -60,23 +60,39 @@ fn replaced_warning(input: &Path, report: &TranscodeReport) -> Vec<String> {
     )]
 }
 
-/// Runs a command that maps each input to one output: the single-file form, or many through
-/// the engine.
-#[allow(clippy::too_many_arguments)]
+/// The single-file form of a transcoding command's arguments for one input and output.
+macro_rules! for_file {
+    ($args:ty) => {
+        impl $args {
+            /// These arguments for one input and output (the many-input form makes one per file).
+            pub fn for_file(&self, input: &Path, output: Option<&Path>) -> $args {
+                Self {
+                    inputs: vec![input.to_owned()],
+                    output: output.map(Path::to_owned),
+                    naming: NamingArgs::default(),
+                    ..self.clone()
+                }
+            }
+        }
+    };
+}
+for_file!(EncodeArgs);
+for_file!(DecodeArgs);
+for_file!(ConvertArgs);
+
+/// Runs a command that maps each input to one output: the single-file form (`execute`), or
+/// many through the engine, each file's command made by `for_file`.
 fn run_transcode<A: Clone>(
     name: &'static str,
     args: &A,
     paths: (&[PathBuf], Option<&Path>),
-    naming: &NamingArgs,
-    engine: &EngineArgs,
-    run: &RunArgs,
-    matches: &clap::ArgMatches,
+    (naming, engine, run, matches): (&NamingArgs, &EngineArgs, &RunArgs, &clap::ArgMatches),
     ext: Option<&'static str>,
-    single: impl Fn(&A) -> anyhow::Result<FileReport>,
+    execute: impl Fn(&A, bool) -> anyhow::Result<FileReport>,
     for_file: impl Fn(&A, &Path, Option<&Path>) -> Command,
 ) -> anyhow::Result<()> {
     match many::mode(paths.0, paths.1, naming)? {
-        Mode::Single => crate::common::run_single(run.json, || single(args)),
+        Mode::Single => crate::common::run_single(run.json, || execute(args, false)),
         Mode::Many => many::run(
             ManyRun {
                 command: name,
@@ -148,24 +164,16 @@ impl EncodeArgs {
 }
 
 pub fn encode(args: EncodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    let paths = (&args.inputs[..], args.output.as_deref());
+    let many = (&args.naming, &args.engine, &args.run, matches);
     run_transcode(
         "encode",
         &args,
-        (&args.inputs, args.output.as_deref()),
-        &args.naming,
-        &args.engine,
-        &args.run,
-        matches,
+        paths,
+        many,
         Some("png"),
-        |a| execute_encode(a, false),
-        |a, input, output| {
-            Command::Encode(EncodeArgs {
-                inputs: vec![input.to_owned()],
-                output: output.map(Path::to_owned),
-                naming: NamingArgs::default(),
-                ..a.clone()
-            })
-        },
+        execute_encode,
+        |a, input, output| Command::Encode(a.for_file(input, output)),
     )
 }
 
@@ -235,24 +243,16 @@ impl DecodeArgs {
 }
 
 pub fn decode(args: DecodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    let paths = (&args.inputs[..], args.output.as_deref());
+    let many = (&args.naming, &args.engine, &args.run, matches);
     run_transcode(
         "decode",
         &args,
-        (&args.inputs, args.output.as_deref()),
-        &args.naming,
-        &args.engine,
-        &args.run,
-        matches,
+        paths,
+        many,
         Some("exr"),
-        |a| execute_decode(a, false),
-        |a, input, output| {
-            Command::Decode(DecodeArgs {
-                inputs: vec![input.to_owned()],
-                output: output.map(Path::to_owned),
-                naming: NamingArgs::default(),
-                ..a.clone()
-            })
-        },
+        execute_decode,
+        |a, input, output| Command::Decode(a.for_file(input, output)),
     )
 }
 
@@ -340,24 +340,16 @@ impl ConvertArgs {
 }
 
 pub fn convert(args: ConvertArgs, matches: &clap::ArgMatches) -> anyhow::Result<()> {
+    let paths = (&args.inputs[..], args.output.as_deref());
+    let many = (&args.naming, &args.engine, &args.run, matches);
     run_transcode(
         "convert",
         &args,
-        (&args.inputs, args.output.as_deref()),
-        &args.naming,
-        &args.engine,
-        &args.run,
-        matches,
+        paths,
+        many,
         None,
-        |a| execute_convert(a, false),
-        |a, input, output| {
-            Command::Convert(ConvertArgs {
-                inputs: vec![input.to_owned()],
-                output: output.map(Path::to_owned),
-                naming: NamingArgs::default(),
-                ..a.clone()
-            })
-        },
+        execute_convert,
+        |a, input, output| Command::Convert(a.for_file(input, output)),
     )
 }
 

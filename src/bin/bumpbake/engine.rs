@@ -37,10 +37,9 @@ pub static RUNNING: AtomicBool = AtomicBool::new(false);
 /// Set by the signal handler while [`RUNNING`].
 pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
-/// Flags that are not options of the computation: paths, and how the run goes. They are left
-/// out of a task's resolved options (and so of its key).
-const NOT_OPTIONS: &[&str] = &[
-    "output",
+/// Flags about how a run goes, not what it computes: the batch's own (a manifest may not set
+/// them per job) and the many-input form's.
+pub const RUN_FLAGS: &[&str] = &[
     "json",
     "threads",
     "out-dir",
@@ -52,14 +51,20 @@ const NOT_OPTIONS: &[&str] = &[
     "quiet",
     "report",
     "fail-fast",
-    "height",
-    "normal",
-    "color",
-    "height-out",
-    "sheet",
-    "error-out",
     "help",
 ];
+/// Options that name input files (preview's; a manifest gives them as named `inputs`).
+pub const INPUT_PATH_OPTIONS: &[&str] = &["height", "normal", "color"];
+/// Options that name output files (resolved against a manifest's folder, checked as outputs).
+pub const OUTPUT_PATH_OPTIONS: &[&str] = &["output", "height-out", "sheet", "error-out"];
+
+/// True for a flag that is an option of the computation: not a run flag, not a path. Only
+/// those are a task's resolved options (and so its key).
+pub fn is_computation_option(long: &str) -> bool {
+    !RUN_FLAGS.contains(&long)
+        && !INPUT_PATH_OPTIONS.contains(&long)
+        && !OUTPUT_PATH_OPTIONS.contains(&long)
+}
 
 /// Every option of one parsed command, defaults included, as `long-flag = value` (lists
 /// comma-separated): what the report shows and the state's key hashes. Options with no value
@@ -78,7 +83,7 @@ pub fn resolved_options(command: &str, matches: &ArgMatches) -> BTreeMap<String,
         let Some(long) = arg.get_long() else {
             continue;
         };
-        if NOT_OPTIONS.contains(&long) {
+        if !is_computation_option(long) {
             continue;
         }
         if let Ok(Some(values)) = matches.try_get_raw(arg.get_id().as_str()) {

@@ -73,6 +73,24 @@ impl Command {
     }
 }
 
+impl Command {
+    /// This command for one input and output (the many-input form and a manifest's globs make
+    /// one per file); commands without a single input (procedural, preview) are kept as they are.
+    pub fn for_file(&self, input: &Path, output: Option<&Path>) -> Command {
+        match self {
+            Command::Height2normal(a) => Command::Height2normal(a.for_file(input, output)),
+            Command::Encode(a) => Command::Encode(a.for_file(input, output)),
+            Command::Decode(a) => Command::Decode(a.for_file(input, output)),
+            Command::Convert(a) => Command::Convert(a.for_file(input, output)),
+            Command::Check(a) => Command::Check(codec_cmds::CheckArgs {
+                inputs: vec![input.to_owned()],
+                ..a.clone()
+            }),
+            other => other.clone(),
+        }
+    }
+}
+
 /// The command-line definition, for the manifest reader and the shell scripts.
 pub fn cli_command() -> clap::Command {
     Cli::command()

@@ -29,7 +29,6 @@ use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
 use crate::engine;
-use crate::many::NamingArgs;
 use crate::{Cli, Command};
 
 /// The commands a job may run.
@@ -44,26 +43,16 @@ const JOB_COMMANDS: &[&str] = &[
 ];
 
 /// Flags that are the batch's, not a job's.
-const BATCH_FLAGS: &[&str] = &[
-    "json",
-    "threads",
-    "out-dir",
-    "suffix",
-    "ext",
-    "name",
-    "jobs",
-    "progress",
-    "quiet",
-    "report",
-    "fail-fast",
-    "help",
-];
-
-/// Option keys that name files a job writes (resolved against the manifest's folder).
-const OUTPUT_KEYS: &[&str] = &["height-out", "sheet", "error-out"];
+const BATCH_FLAGS: &[&str] = engine::RUN_FLAGS;
 
 /// Preview's named inputs.
-const NAMED_INPUTS: &[&str] = &["height", "normal", "color"];
+const NAMED_INPUTS: &[&str] = engine::INPUT_PATH_OPTIONS;
+
+/// True for option keys that name files a job writes besides `output` (resolved against the
+/// manifest's folder).
+fn is_output_key(key: &str) -> bool {
+    key != "output" && engine::OUTPUT_PATH_OPTIONS.contains(&key)
+}
 
 /// The largest manifest read (a manifest is a few kilobytes; this bounds a wrong file).
 const MAX_MANIFEST_BYTES: u64 = 16 << 20;
@@ -189,40 +178,6 @@ fn clap_message(err: &clap::Error) -> String {
         .map(str::trim)
         .collect();
     lines.join(" ").trim_start_matches("error: ").to_owned()
-}
-
-/// The single-file command of `command` for one input and output.
-fn for_file(command: &Command, input: Option<&Path>, output: Option<&Path>) -> Command {
-    let inputs = |old: &[PathBuf]| input.map_or_else(|| old.to_vec(), |i| vec![i.to_owned()]);
-    let output = |old: &Option<PathBuf>| output.map(Path::to_owned).or_else(|| old.clone());
-    match command {
-        Command::Height2normal(a) => Command::Height2normal(crate::height2normal::Args {
-            inputs: inputs(&a.inputs),
-            output: output(&a.output),
-            naming: NamingArgs::default(),
-            ..a.clone()
-        }),
-        Command::Encode(a) => Command::Encode(crate::codec_cmds::EncodeArgs {
-            inputs: inputs(&a.inputs),
-            output: output(&a.output),
-            ..a.clone()
-        }),
-        Command::Decode(a) => Command::Decode(crate::codec_cmds::DecodeArgs {
-            inputs: inputs(&a.inputs),
-            output: output(&a.output),
-            ..a.clone()
-        }),
-        Command::Convert(a) => Command::Convert(crate::codec_cmds::ConvertArgs {
-            inputs: inputs(&a.inputs),
-            output: output(&a.output),
-            ..a.clone()
-        }),
-        Command::Check(a) => Command::Check(crate::codec_cmds::CheckArgs {
-            inputs: inputs(&a.inputs),
-            ..a.clone()
-        }),
-        other => other.clone(),
-    }
 }
 
 /// The library's checks of a parsed command (the same the command runs first).
@@ -561,7 +516,7 @@ fn lower_job(
             err(&span, message)
         };
         let arg = &options[entry.key];
-        let lowered = if OUTPUT_KEYS.contains(&entry.key) {
+        let lowered = if is_output_key(entry.key) {
             let rel = string_of(reader, entry.value, &format!("{origin}: {}", where_(entry)))?;
             let path = output_path(base, rel, allow_outside)
                 .map_err(|m| at(format!("{}: {m}", where_(entry))))?;
@@ -787,7 +742,7 @@ fn lower_job(
             inputs: vec![m.path.clone()],
             outputs: output.iter().cloned().collect(),
             key: key.clone(),
-            work: for_file(&parsed, Some(&m.path), output.as_deref()),
+            work: parsed.for_file(&m.path, output.as_deref()),
         });
         loaded.options.push(resolved.clone());
     }
