@@ -55,7 +55,7 @@ pub use error::{format_coords, Error, Result};
 pub use glam::Vec3;
 pub use heights::{
     height_to_normals, height_to_normals_rgb8, normal_from_slopes, EdgeMode, Filter,
-    HeightToNormals, NormalOptions, Pair, Stencil,
+    HeightToNormals, NormalOptions, Pair, RowWindow, Stencil,
 };
 pub use image::{check_finite_heights, Grid, HeightMap, OutputImage, RawImage, Samples};
 pub use parallax::{exact, trace, HeightField, Method, ParallaxOptions};

@@ -3,12 +3,14 @@
 use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::Mutex;
 
 use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::Result;
 use crate::heights::{
-    height_to_normals_rgb8, normal_rows_rgb8, EdgeMode, Filter, HeightToNormals, NormalOptions,
+    height_to_normals_rgb8, normal_rows_rgb8, window_normal_rows_rgb8, EdgeMode, Filter,
+    HeightToNormals, NormalOptions, RowWindow,
 };
 use crate::image::SourceInfo;
 use crate::image::{check_finite_heights, HeightMap, OutputImage, Samples};
@@ -171,17 +173,54 @@ pub fn height2normal(
     options: &Height2NormalOptions,
     run: &RunOptions,
 ) -> Result<Height2NormalReport> {
+    height2normal_banded(input, output, options, run, None)
+}
+
+/// [`height2normal`] with the streamed path's bands of `band_rows` output rows instead of
+/// [`png_band_rows`]: a knob for tests, which need maps taller than several bands without
+/// megabytes of pixels. The bytes written do not depend on it.
+#[doc(hidden)]
+pub fn height2normal_banded(
+    input: &Path,
+    output: &Path,
+    options: &Height2NormalOptions,
+    run: &RunOptions,
+    band_rows: Option<usize>,
+) -> Result<Height2NormalReport> {
     run.validate()?;
     options.validate()?;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
     io::check_output_set(&[("output", output)], &[input])?;
+    let png = OutputFormat::from_path(output)? == OutputFormat::Png;
+    let rgb8 = matches!(
+        (storage, channels),
+        (Storage::Unorm(Bits::Eight), Channels::Rgb)
+    );
+    if png && rgb8 && options.density == 1.0 {
+        if let Some(rows) = io::PngHeightRows::open(input, options.channel, &run.limits)? {
+            let (width, height) = (rows.width(), rows.height());
+            let source = rows.info().clone();
+            let kernel = options
+                .kernel(source.bits, width)
+                .map_err(|e| e.with_path(input))?;
+            let band_rows = band_rows.unwrap_or_else(|| png_band_rows(width, height));
+            run.install(|| stream_png_rgb8(rows, &kernel, output, &run.write, band_rows))?;
+            return Ok(Height2NormalReport {
+                width,
+                height,
+                source,
+                kernel,
+                bits: 8,
+                channels: 3,
+            });
+        }
+    }
     let (heights, source) = io::read_height(input, options.channel, &run.limits)?;
     let kernel = options
         .kernel(source.bits, heights.width())
         .map_err(|e| e.with_path(input))?;
     let (width, height) = (heights.width(), heights.height());
-    let png = OutputFormat::from_path(output)? == OutputFormat::Png;
     let (bits, stored_channels) = match (storage, channels) {
         (Storage::Unorm(Bits::Eight), Channels::Rgb) if png => {
             // The common case: the kernel overlaps PNG compression, band by band.
@@ -236,11 +275,68 @@ pub fn write_normal_png_rgb8(
         };
         return crate::io::write_image_with(&image, path, write);
     }
-    // Bands of about 1 MiB of output keep both stages busy without holding the whole map.
-    let band_rows = ((1 << 20) / (3 * width)).clamp(1, height);
+    let band_rows = png_band_rows(width, height);
     let compression = write.png_compression;
     crate::io::write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
         let (texels, _) = out.as_chunks_mut::<3>();
         normal_rows_rgb8(heights, options, rows.start, texels);
     })
+}
+
+/// Rows per band of the banded PNG writers: about 1 MiB of output keeps both stages busy without
+/// holding the whole map.
+fn png_band_rows(width: usize, height: usize) -> usize {
+    ((1 << 20) / (3 * width.max(1))).clamp(1, height.max(1))
+}
+
+/// The streamed form of [`write_normal_png_rgb8`] (density 1): height rows are decoded from `rows`
+/// only as the next band of output needs them, into a [`RowWindow`] that drops them once no later
+/// band reads them, so memory is O(width x band) whatever the map's height. Decoding and the
+/// kernel for band k + 1 run while band k is compressed. The codes are those of the whole-image
+/// path (the same kernel on the same f32 heights), and so are the bytes.
+///
+/// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
+/// 3) before a top-to-bottom stream reaches them, and PNG rows must be written top first: those
+/// rows come from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
+/// A decode error at any point stops the run with no output file.
+fn stream_png_rgb8(
+    rows: io::PngHeightRows,
+    kernel: &NormalOptions,
+    output: &Path,
+    write: &WriteOptions,
+    band_rows: usize,
+) -> Result<()> {
+    let (width, height) = (rows.width(), rows.height());
+    let mut window = RowWindow::new(width, height, kernel);
+    let tail = window.tail_rows();
+    if !tail.is_empty() {
+        window.set_tail(rows.rows_ahead(tail)?);
+    }
+    let state = Mutex::new((Some(rows), window));
+    io::try_write_png_rgb8_bands(
+        output,
+        width,
+        height,
+        band_rows,
+        write.png_compression,
+        |band, out| {
+            let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+            let (reader, window) = &mut *guard;
+            let reader_ref = reader
+                .as_mut()
+                .expect("bands are produced once each, in order");
+            window.release(band.clone());
+            while window.pushed() < window.rows_needed(band.clone()) {
+                window.push_row(|v| reader_ref.read_row(v))?;
+            }
+            // After the last band: the rows no band read (the bottom rows `wrap` took from the
+            // second decode) and the checksums to the end of the file, before the output is kept.
+            if band.end == height {
+                reader.take().expect("one last band").finish()?;
+            }
+            let (texels, _) = out.as_chunks_mut::<3>();
+            window_normal_rows_rgb8(window, kernel, band.start, texels);
+            Ok(())
+        },
+    )
 }

@@ -10,14 +10,16 @@ use rayon::prelude::*;
 
 mod rows;
 mod stencil;
+mod window;
 
 use crate::codec::{Convention, NormalSource};
 use crate::error::{Error, Result};
 use crate::image::{check_finite_heights, Grid, HeightMap};
 
 use rows::{bilinear_taps, lerp, PerTexel, PlanarRgb8, RowBuffers, RowEncoder};
-use stencil::{gradient_row, RowScratch};
+use stencil::{gradient_row, HeightRows, RowScratch};
 pub use stencil::{EdgeMode, Filter, Pair, Stencil};
+pub use window::RowWindow;
 
 /// The largest density accepted: 1e30, like the largest height.
 pub const MAX_DENSITY: f64 = 1e30;
@@ -262,13 +264,14 @@ where
 
 /// The density-1 kernel for the rows starting at `first_row` that fill `out` (whole rows).
 /// Options must be validated and heights checked by the caller.
-fn unit_density_rows<T, R>(
-    heights: &HeightMap,
+fn unit_density_rows<H, T, R>(
+    heights: &H,
     options: &NormalOptions,
     encoder: &R,
     first_row: usize,
     out: &mut [T],
 ) where
+    H: HeightRows + ?Sized,
     T: Copy + Default + Send,
     R: RowEncoder<T>,
 {
@@ -314,6 +317,24 @@ pub fn normal_rows_rgb8(
 ) {
     debug_assert_eq!(options.density, 1.0, "bands need density 1");
     unit_density_rows(heights, options, &PlanarRgb8, first_row, out);
+}
+
+/// [`normal_rows_rgb8`] on a [`RowWindow`] of a streamed map: the same kernel on the same
+/// heights, so the same codes, as long as the window holds the rows
+/// [`RowWindow::rows_needed`] names for `first_row..first_row + out.len() / width`. Density must be
+/// 1 and `options` the ones the window was made for (checked: a mismatch panics), validated by
+/// the caller ([`NormalOptions::validate`]).
+pub fn window_normal_rows_rgb8(
+    window: &RowWindow,
+    options: &NormalOptions,
+    first_row: usize,
+    out: &mut [[u8; 3]],
+) {
+    assert!(
+        options.density == 1.0 && window.fits(&options.filter.stencil(), options.edge),
+        "the window was made for other options"
+    );
+    unit_density_rows(window, options, &PlanarRgb8, first_row, out);
 }
 
 /// A height map with its kernel options, as a [`NormalSource`] for

@@ -170,6 +170,16 @@ impl Stencil {
     pub fn smooth_radius(&self) -> usize {
         self.smooth.len() / 2
     }
+
+    /// How far from its own row the stencil reads, in rows: the larger of the smoothing radius and
+    /// every pair's offsets. Output row y needs height rows `y - r ..= y + r` (through the edge
+    /// mode): 1 for the 3-tap filters, 2 for central4 and farid5, 3 for central6.
+    pub fn row_radius(&self) -> usize {
+        self.pairs
+            .iter()
+            .map(|p| p.plus.max(p.minus))
+            .fold(self.smooth_radius(), usize::max)
+    }
 }
 
 /// What lies beyond the border of a height map.
@@ -238,12 +248,40 @@ pub(crate) struct RowScratch {
     dy: Vec<f32>,
 }
 
+/// Rows of a height map by index: the whole map, or a window of rows while a file streams in
+/// (`super::window::RowWindow`). The kernel reads heights only through this, so both give the
+/// same arithmetic on the same values, hence the same bits.
+pub(crate) trait HeightRows: Sync {
+    /// Texels per row.
+    fn width(&self) -> usize;
+    /// Rows in the whole map (the edge mode resolves indices against it).
+    fn height(&self) -> usize;
+    /// Row `y` (`y < height()`), which the source must hold.
+    fn row(&self, y: usize) -> &[f32];
+}
+
+impl HeightRows for crate::image::HeightMap {
+    #[inline]
+    fn width(&self) -> usize {
+        crate::image::Grid::width(self)
+    }
+    #[inline]
+    fn height(&self) -> usize {
+        crate::image::Grid::height(self)
+    }
+    #[inline]
+    fn row(&self, y: usize) -> &[f32] {
+        crate::image::Grid::row(self, y)
+    }
+}
+
 /// Computes one row of the gradient of `heights`: `gx` is dh/dx toward
 /// increasing column, `gy_up` is dh/dy toward *decreasing* row (up the picture), both in height units
-/// per texel. The derivative taps are applied in pairs, the smoothing afterwards.
+/// per texel. The derivative taps are applied in pairs, the smoothing afterwards. Row `y` reads the
+/// rows `y - r ..= y + r` (r = [`Stencil::row_radius`]) through `edge`.
 #[allow(clippy::too_many_arguments)] // a hot row kernel: plain slices, no struct to build per row
-pub(crate) fn gradient_row(
-    heights: &crate::image::HeightMap,
+pub(crate) fn gradient_row<H: HeightRows + ?Sized>(
+    heights: &H,
     y: usize,
     stencil: &Stencil,
     edge: EdgeMode,

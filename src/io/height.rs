@@ -2,7 +2,9 @@
 //! the whole-image path and the streaming PNG path, so both give the same f32 values bit for bit.
 
 use std::fs;
-use std::path::Path;
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::image::{Format, HeightMap, RawImage, Samples, SourceInfo};
@@ -153,83 +155,265 @@ pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<Hei
     Ok(map)
 }
 
+/// A reader with its own position over a shared open file, so that a second decoder can read
+/// the same file (the same inode, whatever happens to the path meanwhile) while the first one is
+/// paused: positioned reads (`pread`) on Unix, a seek before every read elsewhere.
+struct SharedFile {
+    file: Arc<fs::File>,
+    pos: u64,
+}
+
+impl Read for SharedFile {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        #[cfg(unix)]
+        let n = std::os::unix::fs::FileExt::read_at(&*self.file, buf, self.pos)?;
+        #[cfg(not(unix))]
+        let n = {
+            let mut file = &*self.file;
+            file.seek(SeekFrom::Start(self.pos))?;
+            file.read(buf)?
+        };
+        self.pos += n as u64;
+        Ok(n)
+    }
+}
+
+impl Seek for SharedFile {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let target = match to {
+            SeekFrom::Start(p) => Some(p),
+            SeekFrom::Current(d) => self.pos.checked_add_signed(d),
+            SeekFrom::End(d) => self.file.metadata()?.len().checked_add_signed(d),
+        };
+        self.pos = target.ok_or_else(|| {
+            std::io::Error::new(std::io::ErrorKind::InvalidInput, "seek before the start")
+        })?;
+        Ok(self.pos)
+    }
+}
+
+/// A non-interlaced PNG height map decoded row by row: each row is inflated, unfiltered and
+/// turned into f32 heights by the same extraction as [`height_from_image`], so the values are
+/// bit for bit those of the whole-image path. Holds one row of samples, never the map.
+pub struct PngHeightRows {
+    reader: png::Reader<BufReader<SharedFile>>,
+    file: Arc<fs::File>,
+    path: PathBuf,
+    channel: HeightChannel,
+    limits: Limits,
+    extraction: Extraction,
+    sixteen: bool,
+    /// 16-bit rows arrive big-endian; each is widened into this buffer first (a loop that
+    /// vectorises), then goes through the same extraction as a decoded image.
+    wide: Vec<u16>,
+    width: usize,
+    height: usize,
+    next: usize,
+    info: SourceInfo,
+}
+
+impl PngHeightRows {
+    /// Opens `path` for streaming; `None` when it is not a non-interlaced PNG in a regular file
+    /// (pipes and devices go to [`crate::io::read_image`], which reads them through its bound:
+    /// nothing may be read from them here). The size and file length are checked against
+    /// `limits` as [`crate::io::read_image`] checks them, so both paths refuse the same files.
+    pub fn open(path: &Path, channel: HeightChannel, limits: &Limits) -> Result<Option<Self>> {
+        let io_err = |source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let file = fs::File::open(path).map_err(io_err)?;
+        let Some(length) = file
+            .metadata()
+            .ok()
+            .filter(|m| m.is_file())
+            .map(|m| m.len())
+        else {
+            return Ok(None);
+        };
+        Self::from_shared(Arc::new(file), length, path, channel, limits)
+    }
+
+    fn from_shared(
+        file: Arc<fs::File>,
+        length: u64,
+        path: &Path,
+        channel: HeightChannel,
+        limits: &Limits,
+    ) -> Result<Option<Self>> {
+        let io_err = |source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let shared = SharedFile {
+            file: Arc::clone(&file),
+            pos: 0,
+        };
+        let mut buffered = BufReader::with_capacity(1 << 16, shared);
+        let head = buffered.fill_buf().map_err(io_err)?;
+        if !head.starts_with(b"\x89PNG\r\n\x1a\n") {
+            return Ok(None);
+        }
+        // The bound `read_image` puts on the file's length, so both paths refuse the same files.
+        file_bound(head, Some(Format::Png), path, limits)?.check(length, path)?;
+        let (reader, tags) = png_reader(buffered, path, limits)?;
+        let info = reader.info();
+        if info.interlaced {
+            return Ok(None);
+        }
+        let (width, height) = (info.width as usize, info.height as usize);
+        let (color, depth) = reader.output_color_type();
+        let c = color.samples();
+        let extraction = Extraction::new(channel, c).map_err(|e| e.with_path(path))?;
+        let sixteen = match depth {
+            png::BitDepth::Sixteen => true,
+            png::BitDepth::Eight => false,
+            other => {
+                return Err(unsupported(
+                    path,
+                    format!("unexpected PNG bit depth {other:?}"),
+                ))
+            }
+        };
+        Ok(Some(PngHeightRows {
+            reader,
+            file,
+            path: path.to_owned(),
+            channel,
+            limits: *limits,
+            extraction,
+            sixteen,
+            wide: vec![0u16; if sixteen { width * c } else { 0 }],
+            width,
+            height,
+            next: 0,
+            info: SourceInfo {
+                format: Format::Png,
+                bits: if sixteen { 16 } else { 8 },
+                channels: c,
+                tags,
+            },
+        }))
+    }
+
+    /// Texels per row.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Rows in the map.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// What the file is (format, bits, channels, colour tags).
+    pub fn info(&self) -> &SourceInfo {
+        &self.info
+    }
+
+    /// Rows read (or skipped) so far.
+    pub fn rows_read(&self) -> usize {
+        self.next
+    }
+
+    /// Appends the `width` heights of the next row to `out`.
+    pub fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        let row = next_samples(&mut self.reader, &mut self.next, self.height, &self.path)?;
+        if self.sixteen {
+            for (d, b) in self.wide.iter_mut().zip(row.chunks_exact(2)) {
+                *d = u16::from_be_bytes([b[0], b[1]]);
+            }
+            self.extraction
+                .extend_samples(SampleSlice::U16(&self.wide), out);
+        } else {
+            self.extraction.extend_samples(SampleSlice::U8(row), out);
+        }
+        Ok(())
+    }
+
+    /// Decodes the next row without extracting heights (unfiltering needs every row before it).
+    pub fn skip_row(&mut self) -> Result<()> {
+        next_samples(&mut self.reader, &mut self.next, self.height, &self.path).map(|_| ())
+    }
+
+    /// The heights of rows `rows` (in the file's order), from a second decoder over the same open
+    /// file, leaving this one where it is: what `wrap` needs at the top of the map from its bottom
+    /// before a top-to-bottom stream gets there. PNG rows can only be reached by inflating and
+    /// unfiltering everything before them, so this costs one more decode of the file up to
+    /// `rows.end` (the heights of the other rows are not extracted).
+    pub fn rows_ahead(&self, rows: std::ops::Range<usize>) -> Result<Vec<f32>> {
+        let length = self
+            .file
+            .metadata()
+            .map_err(|source| Error::Io {
+                path: self.path.clone(),
+                source,
+            })?
+            .len();
+        let mut again = Self::from_shared(
+            Arc::clone(&self.file),
+            length,
+            &self.path,
+            self.channel,
+            &self.limits,
+        )?
+        .filter(|a| a.width == self.width && a.height == self.height)
+        .ok_or_else(|| unsupported(&self.path, "PNG changed while it was read"))?;
+        for _ in 0..rows.start {
+            again.skip_row()?;
+        }
+        let mut out = Vec::with_capacity(rows.len() * self.width);
+        for _ in rows {
+            again.read_row(&mut out)?;
+        }
+        Ok(out)
+    }
+
+    /// Reads the rest of the file to IEND: the rows not read yet, the last IDAT's CRC, the zlib
+    /// Adler-32 and the chunks after the image are verified, as the whole-image decoder does.
+    pub fn finish(mut self) -> Result<()> {
+        while self.next < self.height {
+            self.skip_row()?;
+        }
+        self.reader.finish().map_err(|e| png_error(&self.path, e))
+    }
+}
+
+/// The samples of the next row of `reader`, row `*next` of `height`.
+fn next_samples<'a>(
+    reader: &'a mut png::Reader<BufReader<SharedFile>>,
+    next: &mut usize,
+    height: usize,
+    path: &Path,
+) -> Result<&'a [u8]> {
+    if *next >= height {
+        return Err(unsupported(path, "PNG read past its last row"));
+    }
+    let row = reader
+        .next_row()
+        .map_err(|e| png_error(path, e))?
+        .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
+    *next += 1;
+    Ok(row.data())
+}
+
 /// The streaming PNG path of [`read_height`]; `None` when the file is not a non-interlaced PNG.
 fn read_png_height_streaming(
     path: &Path,
     channel: HeightChannel,
     limits: &Limits,
 ) -> Result<Option<(HeightMap, SourceInfo)>> {
-    use std::io::BufRead;
-    let io_err = |source| Error::Io {
-        path: path.to_owned(),
-        source,
-    };
-    let file = fs::File::open(path).map_err(io_err)?;
-    // Pipes and devices go to `read_image`, which reads them through its bound; nothing may be
-    // read from them here.
-    let Some(length) = file
-        .metadata()
-        .ok()
-        .filter(|m| m.is_file())
-        .map(|m| m.len())
-    else {
+    let Some(mut rows) = PngHeightRows::open(path, channel, limits)? else {
         return Ok(None);
     };
-    let mut buffered = std::io::BufReader::with_capacity(1 << 16, file);
-    let head = buffered.fill_buf().map_err(io_err)?;
-    if !head.starts_with(b"\x89PNG\r\n\x1a\n") {
-        return Ok(None);
-    }
-    // The bound `read_image` puts on the file's length, so both paths refuse the same files.
-    file_bound(head, Some(Format::Png), path, limits)?.check(length, path)?;
-    let (mut reader, tags) = png_reader(buffered, path, limits)?;
-    let info = reader.info();
-    if info.interlaced {
-        return Ok(None);
-    }
-    let (width, height) = (info.width as usize, info.height as usize);
-    let (color, depth) = reader.output_color_type();
-    let c = color.samples();
-    let extraction = Extraction::new(channel, c).map_err(|e| e.with_path(path))?;
-    let sixteen = match depth {
-        png::BitDepth::Sixteen => true,
-        png::BitDepth::Eight => false,
-        other => {
-            return Err(unsupported(
-                path,
-                format!("unexpected PNG bit depth {other:?}"),
-            ))
-        }
-    };
+    let (width, height) = (rows.width(), rows.height());
     let mut data = Vec::with_capacity(width * height);
-    // 16-bit rows arrive big-endian; each is widened into this buffer first (a loop that
-    // vectorises), then goes through the same extraction as a decoded image.
-    let mut wide = vec![0u16; if sixteen { width * c } else { 0 }];
     for _ in 0..height {
-        let row = reader
-            .next_row()
-            .map_err(|e| png_error(path, e))?
-            .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
-        let row = row.data();
-        if sixteen {
-            for (d, b) in wide.iter_mut().zip(row.chunks_exact(2)) {
-                *d = u16::from_be_bytes([b[0], b[1]]);
-            }
-            extraction.extend_samples(SampleSlice::U16(&wide), &mut data);
-        } else {
-            extraction.extend_samples(SampleSlice::U8(row), &mut data);
-        }
+        rows.read_row(&mut data)?;
     }
-    // The rest of the file to IEND: the last IDAT's CRC, the zlib Adler-32 and the chunks after
-    // the image are verified, as the whole-image decoder does.
-    reader.finish().map_err(|e| png_error(path, e))?;
+    let info = rows.info().clone();
+    rows.finish()?;
     let heights = HeightMap::from_vec(width, height, data)?;
-    let info = SourceInfo {
-        format: Format::Png,
-        bits: if sixteen { 16 } else { 8 },
-        channels: c,
-        tags,
-    };
     Ok(Some((heights, info)))
 }
 

@@ -24,8 +24,8 @@ pub use fs::{
     check_output_set, defer_syncs, ensure_distinct, output_dir, remove_stale_temporaries,
     same_file, sync_deferred, write_all_or_none, write_atomically,
 };
-pub use height::{height_from_image, read_height, HeightChannel};
-pub use png::write_png_rgb8_bands;
+pub use height::{height_from_image, read_height, HeightChannel, PngHeightRows};
+pub use png::{try_write_png_rgb8_bands, write_png_rgb8_bands};
 
 /// Decode limits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

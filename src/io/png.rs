@@ -219,6 +219,23 @@ pub fn write_png_rgb8_bands(
     compression: PngCompression,
     produce: impl Fn(std::ops::Range<usize>, &mut [u8]) + Sync,
 ) -> Result<()> {
+    try_write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
+        produce(rows, out);
+        Ok(())
+    })
+}
+
+/// [`write_png_rgb8_bands`] with a producer that can fail (a streamed input that turns out to be
+/// corrupt half way): the first error stops the run and no file is left, not even a temporary
+/// one. Bands are produced in order, one at a time.
+pub fn try_write_png_rgb8_bands(
+    path: &Path,
+    width: usize,
+    height: usize,
+    band_rows: usize,
+    compression: PngCompression,
+    produce: impl Fn(std::ops::Range<usize>, &mut [u8]) -> Result<()> + Sync,
+) -> Result<()> {
     if OutputFormat::from_path(path)? != OutputFormat::Png {
         return Err(Error::UnsupportedOutput {
             path: path.to_owned(),
@@ -244,19 +261,22 @@ pub fn write_png_rgb8_bands(
         let mut current = vec![0u8; band_rows * width * 3];
         let mut next = vec![0u8; band_rows * width * 3];
         let first = band(0);
-        produce(first.clone(), &mut current[..first.len() * width * 3]);
+        produce(first.clone(), &mut current[..first.len() * width * 3])?;
         for k in 0..bands {
             let rows = band(k);
             let bytes = &current[..rows.len() * width * 3];
-            let (written, ()) = rayon::join(
+            let (written, produced) = rayon::join(
                 || stream.write_all(bytes),
                 || {
                     if k + 1 < bands {
                         let following = band(k + 1);
-                        produce(following.clone(), &mut next[..following.len() * width * 3]);
+                        produce(following.clone(), &mut next[..following.len() * width * 3])
+                    } else {
+                        Ok(())
                     }
                 },
             );
+            produced?;
             written.map_err(|source| Error::Io {
                 path: path.to_owned(),
                 source,

@@ -18,3 +18,4 @@ mod parallax;
 mod preview;
 mod procedural;
 mod robustness;
+mod streaming;

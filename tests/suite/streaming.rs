@@ -1,0 +1,204 @@
+//! The streamed `height2normal` path (PNG heights in, 8-bit RGB PNG out, density 1) against the
+//! whole-image path: the same bytes for every filter, edge mode, input depth and channel count,
+//! map size, band size and thread count; and a corrupt input leaves nothing behind.
+
+use std::path::Path;
+
+use bumpbake::commands::{
+    height2normal, height2normal_banded, FilterChoice, Height2NormalOptions, RunOptions,
+};
+use bumpbake::io::{self, HeightChannel, Limits, WriteOptions};
+use bumpbake::{write_normal_png_rgb8, EdgeMode, Filter, OutputImage, Samples};
+
+use crate::util::{files_in, run, s, temp_dir};
+
+/// A detailed, deterministic height field: a hash of the texel, so every stencil tap matters.
+fn sample(x: usize, y: usize, c: usize, seed: u32) -> u32 {
+    let mut h = (x as u32).wrapping_mul(0x9e37_79b1)
+        ^ (y as u32).wrapping_mul(0x85eb_ca77)
+        ^ (c as u32).wrapping_mul(0xc2b2_ae3d)
+        ^ seed;
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x2c1b_3c6d);
+    h ^= h >> 12;
+    h
+}
+
+/// Writes a `width` x `height` PNG height map of `channels` (1 or 3) samples of `bits` (8 or 16).
+fn write_heights(path: &Path, width: usize, height: usize, channels: usize, bits: u32) {
+    let n = width * height * channels;
+    let at = |i: usize| {
+        sample(
+            i / channels % width,
+            i / channels / width,
+            i % channels,
+            bits,
+        )
+    };
+    let samples = if bits == 8 {
+        Samples::U8((0..n).map(|i| at(i) as u8).collect())
+    } else {
+        Samples::U16((0..n).map(|i| at(i) as u16).collect())
+    };
+    let image = OutputImage {
+        width,
+        height,
+        channels,
+        samples,
+    };
+    io::write_image(&image, path).expect("write the height map");
+}
+
+/// The whole-image path, through the library's functions: decode, extract, kernel, banded writer.
+fn whole_image(input: &Path, output: &Path, options: &Height2NormalOptions) {
+    let image = io::read_image(input, &Limits::default()).expect("read");
+    let heights = io::height_from_image(&image, HeightChannel::default()).expect("heights");
+    let kernel = options
+        .kernel(image.info().bits, heights.width())
+        .expect("kernel options");
+    write_normal_png_rgb8(&heights, &kernel, output, &WriteOptions::default()).expect("write");
+}
+
+fn threads(n: usize) -> RunOptions {
+    RunOptions {
+        threads: n,
+        ..RunOptions::default()
+    }
+}
+
+fn options(filter: Filter, edge: EdgeMode) -> Height2NormalOptions {
+    Height2NormalOptions {
+        filter: FilterChoice::Named(filter),
+        edge,
+        ..Height2NormalOptions::default()
+    }
+}
+
+/// Streams `input` with each band size and thread count and checks every output against the
+/// whole-image one.
+fn check_identical(
+    dir: &Path,
+    input: &Path,
+    options: &Height2NormalOptions,
+    bands: &[Option<usize>],
+) {
+    let reference = dir.join("reference.png");
+    whole_image(input, &reference, options);
+    let expected = std::fs::read(&reference).expect("reference bytes");
+    let streamed = dir.join("streamed.png");
+    for &band in bands {
+        for n in [1, 3] {
+            let report = height2normal_banded(input, &streamed, options, &threads(n), band)
+                .unwrap_or_else(|e| panic!("{options:?} band {band:?}: {e}"));
+            assert_eq!((report.bits, report.channels), (8, 3));
+            let got = std::fs::read(&streamed).expect("streamed bytes");
+            assert!(
+                got == expected,
+                "{}: {options:?}, band {band:?}, {n} threads: bytes differ",
+                input.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn every_filter_and_edge_mode_streams_the_whole_image_bytes() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    // Taller than several bands of 3 rows, not a multiple of them.
+    write_heights(&input, 11, 20, 1, 16);
+    for filter in Filter::ALL {
+        for edge in EdgeMode::ALL {
+            check_identical(
+                dir.path(),
+                &input,
+                &options(filter, edge),
+                &[Some(1), Some(3), None],
+            );
+        }
+    }
+}
+
+#[test]
+fn every_depth_channel_count_and_size_streams_the_whole_image_bytes() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    let sizes = [(1, 1), (6, 1), (5, 2), (3, 7), (4, 3), (7, 5), (9, 26)];
+    for (width, height) in sizes {
+        for channels in [1, 3] {
+            for bits in [8, 16] {
+                write_heights(&input, width, height, channels, bits);
+                // The widest stencil (central6, r = 3), the widest smoothing (farid5) and the
+                // commonest (sobel), which reach past short maps' borders many times over.
+                for filter in [
+                    Filter::Central6,
+                    Filter::Farid5,
+                    Filter::Sobel,
+                    Filter::Forward,
+                ] {
+                    for edge in EdgeMode::ALL {
+                        check_identical(
+                            dir.path(),
+                            &input,
+                            &options(filter, edge),
+                            &[Some(1), Some(2), None],
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn auto_filter_and_channel_choice_stream_the_whole_image_bytes() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    write_heights(&input, 8, 13, 3, 8);
+    let auto = Height2NormalOptions::default();
+    check_identical(dir.path(), &input, &auto, &[Some(4), None]);
+    // The commands' own entry point too, with its default bands.
+    let out = dir.path().join("cmd.png");
+    let report = height2normal(&input, &out, &auto, &threads(0)).expect("height2normal");
+    assert_eq!(report.kernel.filter, Filter::Sobel, "auto on 8-bit input");
+    assert_eq!(report.source.bits, 8);
+}
+
+/// A PNG cut at half its length: the run fails and leaves no output and no temporary file,
+/// whether the error comes before the first band is written or after several.
+#[test]
+fn a_truncated_png_fails_leaving_nothing() {
+    let dir = temp_dir();
+    let full = dir.path().join("full.png");
+    write_heights(&full, 64, 64, 1, 16);
+    let bytes = std::fs::read(&full).expect("read");
+    let input = dir.path().join("cut.png");
+    std::fs::write(&input, &bytes[..bytes.len() / 2]).expect("write");
+    std::fs::remove_file(&full).expect("remove");
+    for edge in EdgeMode::ALL {
+        for band in [Some(2), None] {
+            let out = dir.path().join("out.png");
+            let err = height2normal_banded(
+                &input,
+                &out,
+                &options(Filter::Sobel, edge),
+                &threads(2),
+                band,
+            );
+            assert!(
+                err.is_err(),
+                "{edge:?} {band:?}: a truncated file must fail"
+            );
+            assert_eq!(files_in(dir.path()), ["cut.png"], "{edge:?} {band:?}");
+        }
+    }
+    let out = dir.path().join("out.png");
+    let result = run(&["height2normal", s(&input), "-o", s(&out), "--edge", "clamp"]);
+    assert_eq!(
+        result.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    assert_eq!(files_in(dir.path()), ["cut.png"]);
+}
