@@ -173,19 +173,47 @@ pub fn height2normal(
     options: &Height2NormalOptions,
     run: &RunOptions,
 ) -> Result<Height2NormalReport> {
-    height2normal_banded(input, output, options, run, None)
+    height2normal_tuned(input, output, options, run, &StreamTuning::default())
 }
 
-/// [`height2normal`] with the streamed path's bands of `band_rows` output rows instead of
-/// [`png_band_rows`]: a knob for tests, which need maps taller than several bands without
-/// megabytes of pixels. The bytes written do not depend on it.
+/// Up to this many bytes of f32 heights (4096 x 4096), a `wrap` run takes the whole-image path.
+///
+/// Streaming `wrap` from the top needs the last rows of the map first, and PNG rows can only be
+/// reached by decoding everything before them: one extra decode of the file. Measured at 4096 x
+/// 4096, 16-bit, central4, two cores: 0.33 s streamed against 0.25 s whole (the decode is the
+/// longest stage), for 10 MiB of memory against 73 MiB. Up to this size the memory is affordable
+/// and the time is not given away; above it the whole map's heights (1 GiB at 16384 x 16384)
+/// cost more than the decode.
+pub const WRAP_STREAM_MIN_BYTES: u64 = 64 << 20;
+
+/// Knobs of the streamed path, for tests. `Default` is what [`height2normal`] uses.
 #[doc(hidden)]
-pub fn height2normal_banded(
+#[derive(Clone, Copy, Debug)]
+pub struct StreamTuning {
+    /// Output rows per band; `None`: about 1 MiB of output ([`png_band_rows`]). The bytes written
+    /// do not depend on it, so tests use a few rows to run maps through many bands.
+    pub band_rows: Option<usize>,
+    /// [`WRAP_STREAM_MIN_BYTES`]; 0 streams every `wrap` run.
+    pub wrap_stream_min_bytes: u64,
+}
+
+impl Default for StreamTuning {
+    fn default() -> Self {
+        StreamTuning {
+            band_rows: None,
+            wrap_stream_min_bytes: WRAP_STREAM_MIN_BYTES,
+        }
+    }
+}
+
+/// [`height2normal`] with the streamed path's knobs.
+#[doc(hidden)]
+pub fn height2normal_tuned(
     input: &Path,
     output: &Path,
     options: &Height2NormalOptions,
     run: &RunOptions,
-    band_rows: Option<usize>,
+    tuning: &StreamTuning,
 ) -> Result<Height2NormalReport> {
     run.validate()?;
     options.validate()?;
@@ -204,16 +232,23 @@ pub fn height2normal_banded(
             let kernel = options
                 .kernel(source.bits, width)
                 .map_err(|e| e.with_path(input))?;
-            let band_rows = band_rows.unwrap_or_else(|| png_band_rows(width, height));
-            run.install(|| stream_png_rgb8(rows, &kernel, output, &run.write, band_rows))?;
-            return Ok(Height2NormalReport {
-                width,
-                height,
-                source,
-                kernel,
-                bits: 8,
-                channels: 3,
-            });
+            let heights_bytes = (width as u64) * (height as u64) * 4;
+            let wrap_whole =
+                kernel.edge == EdgeMode::Wrap && heights_bytes <= tuning.wrap_stream_min_bytes;
+            if !wrap_whole {
+                let band_rows = tuning
+                    .band_rows
+                    .unwrap_or_else(|| png_band_rows(width, height));
+                run.install(|| stream_png_rgb8(rows, &kernel, output, &run.write, band_rows))?;
+                return Ok(Height2NormalReport {
+                    width,
+                    height,
+                    source,
+                    kernel,
+                    bits: 8,
+                    channels: 3,
+                });
+            }
         }
     }
     let (heights, source) = io::read_height(input, options.channel, &run.limits)?;
@@ -297,7 +332,8 @@ fn png_band_rows(width: usize, height: usize) -> usize {
 ///
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
 /// 3) before a top-to-bottom stream reaches them, and PNG rows must be written top first: those
-/// rows come from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
+/// rows come from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]);
+/// [`WRAP_STREAM_MIN_BYTES`] says when that is worth it.
 /// A decode error at any point stops the run with no output file.
 fn stream_png_rgb8(
     rows: io::PngHeightRows,

@@ -36,8 +36,8 @@ use crate::io::{Limits, OutputFormat, WriteOptions};
 
 pub use check::{check, CheckList};
 pub use height2normal::{
-    height2normal, height2normal_banded, write_normal_png_rgb8, FilterChoice, Height2NormalOptions,
-    Height2NormalReport, Strength,
+    height2normal, height2normal_tuned, write_normal_png_rgb8, FilterChoice, Height2NormalOptions,
+    Height2NormalReport, StreamTuning, Strength, WRAP_STREAM_MIN_BYTES,
 };
 pub use preview::{preview, PreviewFiles, PreviewOptions, PreviewReport};
 pub use procedural::{height_output, procedural, ProceduralOptions, ProceduralReport};

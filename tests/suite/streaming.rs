@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use bumpbake::commands::{
-    height2normal, height2normal_banded, FilterChoice, Height2NormalOptions, RunOptions,
+    height2normal, height2normal_tuned, FilterChoice, Height2NormalOptions, RunOptions,
+    StreamTuning,
 };
 use bumpbake::io::{self, HeightChannel, Limits, WriteOptions};
 use bumpbake::{write_normal_png_rgb8, EdgeMode, Filter, OutputImage, Samples};
@@ -66,6 +67,14 @@ fn threads(n: usize) -> RunOptions {
     }
 }
 
+/// Every run streamed (`wrap` included, whatever the size), in bands of `band_rows`.
+fn streaming(band_rows: Option<usize>) -> StreamTuning {
+    StreamTuning {
+        band_rows,
+        wrap_stream_min_bytes: 0,
+    }
+}
+
 fn options(filter: Filter, edge: EdgeMode) -> Height2NormalOptions {
     Height2NormalOptions {
         filter: FilterChoice::Named(filter),
@@ -88,8 +97,9 @@ fn check_identical(
     let streamed = dir.join("streamed.png");
     for &band in bands {
         for n in [1, 3] {
-            let report = height2normal_banded(input, &streamed, options, &threads(n), band)
-                .unwrap_or_else(|e| panic!("{options:?} band {band:?}: {e}"));
+            let report =
+                height2normal_tuned(input, &streamed, options, &threads(n), &streaming(band))
+                    .unwrap_or_else(|e| panic!("{options:?} band {band:?}: {e}"));
             assert_eq!((report.bits, report.channels), (8, 3));
             let got = std::fs::read(&streamed).expect("streamed bytes");
             assert!(
@@ -178,12 +188,12 @@ fn a_truncated_png_fails_leaving_nothing() {
     for edge in EdgeMode::ALL {
         for band in [Some(2), None] {
             let out = dir.path().join("out.png");
-            let err = height2normal_banded(
+            let err = height2normal_tuned(
                 &input,
                 &out,
                 &options(Filter::Sobel, edge),
                 &threads(2),
-                band,
+                &streaming(band),
             );
             assert!(
                 err.is_err(),
