@@ -176,15 +176,17 @@ pub fn height2normal(
     height2normal_tuned(input, output, options, run, &StreamTuning::default())
 }
 
-/// Up to this many bytes of f32 heights (4096 x 4096), a `wrap` run takes the whole-image path.
+/// Up to this many bytes of f32 heights (8192 x 8192, the default `max-pixels`), a `wrap` run
+/// takes the whole-image path.
 ///
 /// Streaming `wrap` from the top needs the last rows of the map first, and PNG rows can only be
-/// reached by decoding everything before them: one extra decode of the file. Measured at 4096 x
-/// 4096, 16-bit, central4, two cores: 0.33 s streamed against 0.25 s whole (the decode is the
-/// longest stage), for 10 MiB of memory against 73 MiB. Up to this size the memory is affordable
-/// and the time is not given away; above it the whole map's heights (1 GiB at 16384 x 16384)
-/// cost more than the decode.
-pub const WRAP_STREAM_MIN_BYTES: u64 = 64 << 20;
+/// reached by decoding everything before them: one extra decode of the file. Measured, 16-bit
+/// noise, central4, two cores, interleaved runs: at 4096 x 4096, 0.33 s streamed against 0.25 s
+/// whole (10 MiB against 73 MiB); at 8192 x 8192, 1.15 s against 0.91 s (10 MiB against
+/// 264 MiB). Within the default pixel limit the memory is affordable and the time is not given
+/// away; above it (a raised `max-pixels`) the whole map's heights, 1 GiB at 16384 x 16384, cost
+/// more than the decode. `clamp` and `mirror` stream at every size, and are faster for it.
+pub const WRAP_STREAM_MIN_BYTES: u64 = 256 << 20;
 
 /// Knobs of the streamed path, for tests. `Default` is what [`height2normal`] uses.
 #[doc(hidden)]
