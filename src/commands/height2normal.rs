@@ -164,6 +164,8 @@ pub struct Height2NormalReport {
     pub bits: u32,
     /// Channels stored in the output file's samples (2 for rg, 3 for rgb).
     pub channels: usize,
+    /// `None` when the run streamed (memory O(width x band)); else why it held the whole map.
+    pub not_streamed: Option<&'static str>,
 }
 
 /// Reads the height map `input`, computes its normal map and writes it to `output` atomically.
@@ -227,6 +229,15 @@ pub fn height2normal_tuned(
         (storage, channels),
         (Storage::Unorm(Bits::Eight), Channels::Rgb)
     );
+    let mut not_streamed = if !png {
+        Some("only PNG outputs stream so far")
+    } else if !rgb8 {
+        Some("only 8-bit rgb outputs stream so far")
+    } else if options.density != 1.0 {
+        Some("density other than 1 needs the whole map (its gradient planes span it)")
+    } else {
+        Some("only non-interlaced PNG inputs in regular files stream so far")
+    };
     if png && rgb8 && options.density == 1.0 {
         if let Some(rows) = io::PngHeightRows::open(input, options.channel, &run.limits)? {
             let (width, height) = (rows.width(), rows.height());
@@ -237,6 +248,9 @@ pub fn height2normal_tuned(
             let heights_bytes = (width as u64) * (height as u64) * 4;
             let wrap_whole =
                 kernel.edge == EdgeMode::Wrap && heights_bytes <= tuning.wrap_stream_min_bytes;
+            not_streamed = Some(
+                "wrap keeps the whole map up to 8192 x 8192 (streaming it costs a second decode)",
+            );
             if !wrap_whole {
                 let band_rows = tuning
                     .band_rows
@@ -249,6 +263,7 @@ pub fn height2normal_tuned(
                     kernel,
                     bits: 8,
                     channels: 3,
+                    not_streamed: None,
                 });
             }
         }
@@ -284,6 +299,7 @@ pub fn height2normal_tuned(
         kernel,
         bits,
         channels: stored_channels,
+        not_streamed,
     })
 }
 

@@ -212,3 +212,41 @@ fn a_truncated_png_fails_leaving_nothing() {
     );
     assert_eq!(files_in(dir.path()), ["cut.png"]);
 }
+
+/// The report says whether the run streamed and, when it did not, why: clamp streams, wrap
+/// within the default pixel limit and non-PNG outputs do not.
+#[test]
+fn the_report_says_whether_the_run_streamed() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    write_heights(&input, 16, 9, 1, 16);
+    let run_opts = RunOptions::default();
+    let report = |edge: EdgeMode, out: &str| {
+        let options = Height2NormalOptions {
+            edge,
+            ..Height2NormalOptions::default()
+        };
+        height2normal(&input, &dir.path().join(out), &options, &run_opts).unwrap()
+    };
+    assert_eq!(report(EdgeMode::Clamp, "c.png").not_streamed, None);
+    assert_eq!(report(EdgeMode::Mirror, "m.png").not_streamed, None);
+    let wrap = report(EdgeMode::Wrap, "w.png")
+        .not_streamed
+        .expect("wrap keeps the map");
+    assert!(wrap.contains("wrap"), "{wrap}");
+    let exr = report(EdgeMode::Clamp, "c.exr")
+        .not_streamed
+        .expect("EXR is not streamed");
+    assert!(exr.contains("PNG outputs"), "{exr}");
+    let out = crate::util::run_ok(&[
+        "height2normal",
+        s(&input),
+        "-o",
+        s(&dir.path().join("j.png")),
+        "--edge",
+        "clamp",
+        "--json",
+    ]);
+    let json: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(json["streamed"], true, "{json}");
+}

@@ -136,6 +136,10 @@ pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
     fields.insert("height".into(), json!(report.height));
     fields.insert("input_format".into(), json!(report.source.format.name()));
     fields.insert("input_bits".into(), json!(report.source.bits));
+    fields.insert("streamed".into(), json!(report.not_streamed.is_none()));
+    if let Some(why) = report.not_streamed {
+        fields.insert("why".into(), json!(why));
+    }
     fields.insert(
         "options".into(),
         json!({
