@@ -40,7 +40,9 @@ pub use height2normal::{
     Height2NormalReport, StreamTuning, Strength, WRAP_STREAM_MIN_BYTES,
 };
 pub use preview::{preview, PreviewFiles, PreviewOptions, PreviewReport};
-pub use procedural::{height_output, procedural, ProceduralOptions, ProceduralReport};
+pub use procedural::{
+    check_procedural, height_output, procedural, ProceduralOptions, ProceduralReport,
+};
 pub use transcode::{
     convert, decode, encode, ConvertOptions, DecodeOptions, EncodeOptions, RepairOptions,
     TranscodeReport,

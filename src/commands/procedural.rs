@@ -73,6 +73,22 @@ pub fn height_output(heights: HeightMap, format: OutputFormat) -> OutputImage {
     }
 }
 
+/// Every check [`procedural`] makes before it computes anything: the options, the output's size
+/// against the pixel limit and the sample budget. A batch makes them when it plans the job.
+pub fn check_procedural(
+    pattern: &Pattern,
+    output: &Path,
+    options: &ProceduralOptions,
+    run: &RunOptions,
+) -> Result<()> {
+    run.validate()?;
+    pattern.validate()?;
+    options.validate()?;
+    let Size { width, height } = options.size;
+    run.check_output_size(output, width, height)?;
+    crate::procedural::check_budget(pattern, width, height, &options.pattern)
+}
+
 /// Writes `pattern`'s normal map to `output` and, with `height_out`, its height map h in [0, 1];
 /// both or neither (a failure leaves the targets as they were).
 pub fn procedural(
@@ -82,12 +98,8 @@ pub fn procedural(
     options: &ProceduralOptions,
     run: &RunOptions,
 ) -> Result<ProceduralReport> {
-    run.validate()?;
+    check_procedural(pattern, output, options, run)?;
     let Size { width, height } = options.size;
-    pattern.validate()?;
-    options.validate()?;
-    run.check_output_size(output, width, height)?;
-    crate::procedural::check_budget(pattern, width, height, &options.pattern)?;
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
     let mut outputs = vec![("output", output)];

@@ -1903,3 +1903,31 @@ fn odd_state_files_and_looping_links_cannot_hang_or_multiply_a_batch() {
     let outputs: Vec<_> = files_below(&d.join("baked")).into_iter().collect();
     assert_eq!(outputs, ["x_h_n.png"], "{outputs:?}");
 }
+
+/// A procedural job too large for the pixel limit, or for the sample budget, is refused when the
+/// batch is planned (exit 2, nothing written), as the single command refuses it before work.
+#[test]
+fn procedural_jobs_over_their_limits_are_refused_when_planned() {
+    let dir = temp_dir();
+    let d = dir.path();
+    fs::write(
+        d.join("m.toml"),
+        "[[job]]\ncommand = \"procedural\"\npattern = \"bumps\"\nsize = \"100000\"\noutput = \"big.png\"\n",
+    )
+    .unwrap();
+    refused(
+        d,
+        &["batch", "m.toml"],
+        &["m.toml:1:1", "above the limit", "max-pixels"],
+    );
+    fs::write(
+        d.join("m.toml"),
+        "[[job]]\ncommand = \"procedural\"\npattern = \"bumps\"\nsize = \"8192\"\nsupersample = 16\noutput = \"big.png\"\n",
+    )
+    .unwrap();
+    refused(
+        d,
+        &["batch", "m.toml"],
+        &["m.toml:1:1", "job 1 (procedural)"],
+    );
+}

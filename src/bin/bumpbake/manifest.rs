@@ -205,9 +205,8 @@ fn validate(command: &Command) -> bumpbake::Result<()> {
         }
         Command::Procedural(a) => {
             let (pattern, common) = a.pattern.clone().split();
-            common.run.options().validate()?;
-            pattern.validate()?;
-            common.options().validate()
+            let (options, run) = (common.options(), common.run.options());
+            bumpbake::commands::check_procedural(&pattern, &common.output, &options, &run)
         }
         Command::Preview(a) => {
             a.run.options().validate()?;
