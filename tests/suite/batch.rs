@@ -1928,6 +1928,7 @@ fn procedural_jobs_over_their_limits_are_refused_when_planned() {
     refused(
         d,
         &["batch", "m.toml"],
-        &["m.toml:1:1", "job 1 (procedural)"],
+        // The budget names `supersample`, so the message points at that key.
+        &["m.toml:5:15", "job 1 (procedural)", "above the budget"],
     );
 }
