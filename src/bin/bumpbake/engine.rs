@@ -285,6 +285,186 @@ fn check_report_path(
     Ok(())
 }
 
+/// A checked plan and what the engine decided for each task of the shard: everything the ending
+/// of a run (normal or interrupted) reports.
+#[derive(Clone, Copy)]
+struct Planned<'a> {
+    tasks: &'a [Task<Command>],
+    options: &'a [BTreeMap<String, String>],
+    names: &'a [String],
+    selected: &'a [usize],
+    decisions: &'a [Decision],
+    config: &'a EngineConfig,
+    wall: Instant,
+}
+
+/// The ending of a run: each task's status from its decision and outcome, the state updated and
+/// saved (after the outputs are on the disk), the report written and printed, the summary line.
+/// Returns the report and the counts of failed and unfinished files.
+fn finish(
+    planned: &Planned,
+    outcomes: Vec<Outcome<Ran, Failure>>,
+    state: &mut Option<State>,
+    interrupted: bool,
+) -> Result<(Value, usize, usize)> {
+    let Planned {
+        tasks,
+        options,
+        names,
+        selected,
+        decisions,
+        config,
+        wall,
+    } = *planned;
+    let mut outcomes = outcomes.into_iter();
+    let mut statuses = Vec::with_capacity(selected.len());
+    let mut hashes_of: std::collections::HashMap<usize, BTreeMap<String, String>> =
+        std::collections::HashMap::new();
+    for (&i, decision) in selected.iter().zip(decisions) {
+        let status = match decision {
+            Decision::Skip(_, why) => Status::Skipped(why.clone()),
+            Decision::Broken(why) => Status::Failed(why.clone(), None, 0.0),
+            Decision::Run(..) => match outcomes.next().unwrap_or(Outcome::NotRun) {
+                Outcome::Done { result, ms } => {
+                    match (&result.report.failure, result.output_hashes) {
+                        (Some(f), _) => Status::Failed(f.clone(), Some(result.report), ms),
+                        (None, Some(Err(e))) => Status::Failed(e, Some(result.report), ms),
+                        (None, hashes) => {
+                            hashes_of.insert(i, hashes.and_then(|h| h.ok()).unwrap_or_default());
+                            Status::Done(result.report, ms)
+                        }
+                    }
+                }
+                Outcome::Failed { error, ms } => Status::Failed(error.message, error.report, ms),
+                Outcome::Interrupted => Status::Interrupted,
+                Outcome::NotRun => Status::NotRun,
+            },
+        };
+        if let Some(state) = state.as_mut() {
+            match (&status, decision) {
+                (Status::Done(..), Decision::Run(Some(fp), _)) => {
+                    let hashes = hashes_of.remove(&i).unwrap_or_default();
+                    state.record(&names[i], fp.clone(), hashes);
+                }
+                (Status::Skipped(_), Decision::Skip(fp, _)) => state.keep(&names[i], fp),
+                (Status::Failed(..), _) => state.forget(&names[i]),
+                _ => {}
+            }
+        }
+        statuses.push(status);
+    }
+    if let Some(state) = state.as_ref() {
+        // Outputs reach the disk before the state that calls them up to date does.
+        let saved = bumpbake::io::sync_deferred()
+            .and_then(|()| state.save())
+            .and_then(|()| bumpbake::io::sync_deferred());
+        if let Err(e) = saved {
+            eprintln!("bumpbake: warning: state file not written: {e}");
+        }
+    }
+    let count = |name: &str| statuses.iter().filter(|s| s.name() == name).count();
+    let (done, skipped, failed) = (count("done"), count("skipped"), count("failed"));
+    let unfinished = count("interrupted") + count("not-run");
+    let seconds = wall.elapsed().as_secs_f64();
+    let files: Vec<Value> = selected
+        .iter()
+        .zip(&statuses)
+        .zip(decisions)
+        .map(|((&i, status), decision)| {
+            let task = &tasks[i];
+            let mut f = Map::new();
+            f.insert("origin".into(), json!(task.origin));
+            f.insert("command".into(), json!(task.work.name()));
+            f.insert("inputs".into(), paths_json(&task.inputs));
+            f.insert("outputs".into(), paths_json(&task.outputs));
+            f.insert("options".into(), json!(options[i]));
+            f.insert("status".into(), json!(status.name()));
+            if let (Decision::Run(_, why), false) = (decision, matches!(status, Status::Skipped(_)))
+            {
+                if !why.is_empty() {
+                    f.insert("reason".into(), json!(why));
+                }
+            }
+            let (report, ms) = match status {
+                Status::Done(r, ms) => (Some(r), Some(*ms)),
+                Status::Failed(error, r, ms) => {
+                    f.insert("error".into(), json!(error));
+                    (r.as_ref(), Some(*ms))
+                }
+                Status::Skipped(why) => {
+                    f.insert("reason".into(), json!(why));
+                    (None, None)
+                }
+                _ => (None, None),
+            };
+            if let Some(ms) = ms {
+                f.insert("time_ms".into(), json!(round3(ms)));
+            }
+            if let Some(report) = report {
+                f.insert("report".into(), Value::Object(report.fields.clone()));
+                if !report.warnings.is_empty() {
+                    f.insert("warnings".into(), json!(report.warnings));
+                }
+            }
+            Value::Object(f)
+        })
+        .collect();
+    let document = json!({
+        "source": config.source.to_string_lossy(),
+        "shard": config.shard.to_string(),
+        "files": files,
+        "summary": {
+            "tasks_in_plan": tasks.len(),
+            "total": selected.len(),
+            "done": done,
+            "skipped": skipped,
+            "failed": failed,
+            "interrupted": count("interrupted"),
+            "not_run": count("not-run"),
+            "wall_ms": round3(seconds * 1e3),
+            "files_per_second": if seconds > 0.0 { round3((done as f64) / seconds) } else { 0.0 },
+            "jobs": config.schedule.concurrent_files(),
+            "threads": config.schedule.worker_threads(),
+            "state_file": state.as_ref().map(|s| path_json(s.path())),
+        },
+    });
+    if let Some(path) = &config.engine.report {
+        let text = serde_json::to_vec_pretty(&document)?;
+        bumpbake::io::write_atomically(path, |w| {
+            w.write_all(&text).map_err(|source| bumpbake::Error::Io {
+                path: path.clone(),
+                source,
+            })
+        })?;
+        bumpbake::io::sync_deferred()?;
+    }
+    if config.json {
+        println!("{document}");
+    } else {
+        // A check's report per file, in plan order.
+        for status in &statuses {
+            if let Status::Done(r, _) | Status::Failed(_, Some(r), _) = status {
+                if let Some(text) = &r.text {
+                    print!("{text}");
+                }
+            }
+        }
+    }
+    if !config.engine.quiet {
+        eprintln!(
+            "bumpbake: {} file(s){}: {done} done, {skipped} skipped, {failed} failed{} in {seconds:.2} s ({:.1} files/s)",
+            selected.len(),
+            if config.shard == Shard::ALL { String::new() } else { format!(" in shard {}", config.shard) },
+            if unfinished > 0 { format!(", {unfinished} not finished") } else { String::new() },
+            done as f64 / seconds.max(1e-9),
+        );
+        if interrupted {
+            eprintln!("bumpbake: interrupted; a rerun finishes the rest");
+        }
+    }
+    Ok((document, failed, unfinished))
+}
+
 /// Runs `tasks` (with their resolved `options`, for the report) as `config` says.
 pub fn run(
     tasks: Vec<Task<Command>>,
@@ -448,162 +628,14 @@ pub fn run(
         })
         .collect();
 
-    let mut progress = Progress::new(&config.engine, to_run.len() as u64);
-    let finalize = |outcomes: Vec<Outcome<Ran, Failure>>,
-                    state: &mut Option<State>,
-                    interrupted: bool|
-     -> Result<(Value, usize, usize)> {
-        let mut outcomes = outcomes.into_iter();
-        let mut statuses = Vec::with_capacity(selected.len());
-        let mut hashes_of: std::collections::HashMap<usize, BTreeMap<String, String>> =
-            std::collections::HashMap::new();
-        for (&i, decision) in selected.iter().zip(&decisions) {
-            let status = match decision {
-                Decision::Skip(_, why) => Status::Skipped(why.clone()),
-                Decision::Broken(why) => Status::Failed(why.clone(), None, 0.0),
-                Decision::Run(..) => match outcomes.next().unwrap_or(Outcome::NotRun) {
-                    Outcome::Done { result, ms } => {
-                        match (&result.report.failure, result.output_hashes) {
-                            (Some(f), _) => Status::Failed(f.clone(), Some(result.report), ms),
-                            (None, Some(Err(e))) => Status::Failed(e, Some(result.report), ms),
-                            (None, hashes) => {
-                                hashes_of
-                                    .insert(i, hashes.and_then(|h| h.ok()).unwrap_or_default());
-                                Status::Done(result.report, ms)
-                            }
-                        }
-                    }
-                    Outcome::Failed { error, ms } => {
-                        Status::Failed(error.message, error.report, ms)
-                    }
-                    Outcome::Interrupted => Status::Interrupted,
-                    Outcome::NotRun => Status::NotRun,
-                },
-            };
-            if let Some(state) = state.as_mut() {
-                match (&status, decision) {
-                    (Status::Done(..), Decision::Run(Some(fp), _)) => {
-                        let hashes = hashes_of.remove(&i).unwrap_or_default();
-                        state.record(&names[i], fp.clone(), hashes);
-                    }
-                    (Status::Skipped(_), Decision::Skip(fp, _)) => state.keep(&names[i], fp),
-                    (Status::Failed(..), _) => state.forget(&names[i]),
-                    _ => {}
-                }
-            }
-            statuses.push(status);
-        }
-        if let Some(state) = state.as_ref() {
-            // Outputs reach the disk before the state that calls them up to date does.
-            let saved = bumpbake::io::sync_deferred()
-                .and_then(|()| state.save())
-                .and_then(|()| bumpbake::io::sync_deferred());
-            if let Err(e) = saved {
-                eprintln!("bumpbake: warning: state file not written: {e}");
-            }
-        }
-        let count = |name: &str| statuses.iter().filter(|s| s.name() == name).count();
-        let (done, skipped, failed) = (count("done"), count("skipped"), count("failed"));
-        let unfinished = count("interrupted") + count("not-run");
-        let seconds = wall.elapsed().as_secs_f64();
-        let files: Vec<Value> = selected
-            .iter()
-            .zip(&statuses)
-            .zip(&decisions)
-            .map(|((&i, status), decision)| {
-                let task = &tasks[i];
-                let mut f = Map::new();
-                f.insert("origin".into(), json!(task.origin));
-                f.insert("command".into(), json!(task.work.name()));
-                f.insert("inputs".into(), paths_json(&task.inputs));
-                f.insert("outputs".into(), paths_json(&task.outputs));
-                f.insert("options".into(), json!(options[i]));
-                f.insert("status".into(), json!(status.name()));
-                if let (Decision::Run(_, why), false) =
-                    (decision, matches!(status, Status::Skipped(_)))
-                {
-                    if !why.is_empty() {
-                        f.insert("reason".into(), json!(why));
-                    }
-                }
-                let (report, ms) = match status {
-                    Status::Done(r, ms) => (Some(r), Some(*ms)),
-                    Status::Failed(error, r, ms) => {
-                        f.insert("error".into(), json!(error));
-                        (r.as_ref(), Some(*ms))
-                    }
-                    Status::Skipped(why) => {
-                        f.insert("reason".into(), json!(why));
-                        (None, None)
-                    }
-                    _ => (None, None),
-                };
-                if let Some(ms) = ms {
-                    f.insert("time_ms".into(), json!(round3(ms)));
-                }
-                if let Some(report) = report {
-                    f.insert("report".into(), Value::Object(report.fields.clone()));
-                    if !report.warnings.is_empty() {
-                        f.insert("warnings".into(), json!(report.warnings));
-                    }
-                }
-                Value::Object(f)
-            })
-            .collect();
-        let document = json!({
-            "source": config.source.to_string_lossy(),
-            "shard": config.shard.to_string(),
-            "files": files,
-            "summary": {
-                "tasks_in_plan": tasks.len(),
-                "total": selected.len(),
-                "done": done,
-                "skipped": skipped,
-                "failed": failed,
-                "interrupted": count("interrupted"),
-                "not_run": count("not-run"),
-                "wall_ms": round3(seconds * 1e3),
-                "files_per_second": if seconds > 0.0 { round3((done as f64) / seconds) } else { 0.0 },
-                "jobs": config.schedule.concurrent_files(),
-                "threads": config.schedule.worker_threads(),
-                "state_file": state.as_ref().map(|s| path_json(s.path())),
-            },
-        });
-        if let Some(path) = &config.engine.report {
-            let text = serde_json::to_vec_pretty(&document)?;
-            bumpbake::io::write_atomically(path, |w| {
-                w.write_all(&text).map_err(|source| bumpbake::Error::Io {
-                    path: path.clone(),
-                    source,
-                })
-            })?;
-            bumpbake::io::sync_deferred()?;
-        }
-        if config.json {
-            println!("{document}");
-        } else {
-            // A check's report per file, in plan order.
-            for status in &statuses {
-                if let Status::Done(r, _) | Status::Failed(_, Some(r), _) = status {
-                    if let Some(text) = &r.text {
-                        print!("{text}");
-                    }
-                }
-            }
-        }
-        if !config.engine.quiet {
-            eprintln!(
-                "bumpbake: {} file(s){}: {done} done, {skipped} skipped, {failed} failed{} in {seconds:.2} s ({:.1} files/s)",
-                selected.len(),
-                if config.shard == Shard::ALL { String::new() } else { format!(" in shard {}", config.shard) },
-                if unfinished > 0 { format!(", {unfinished} not finished") } else { String::new() },
-                done as f64 / seconds.max(1e-9),
-            );
-            if interrupted {
-                eprintln!("bumpbake: interrupted; a rerun finishes the rest");
-            }
-        }
-        Ok((document, failed, unfinished))
+    let planned = Planned {
+        tasks: &tasks,
+        options: &options,
+        names: &names,
+        selected: &selected,
+        decisions: &decisions,
+        config,
+        wall,
     };
 
     if config.incremental {
@@ -612,6 +644,7 @@ pub fn run(
         bumpbake::io::defer_syncs();
     }
     let origins: Vec<&str> = runs.iter().map(|&i| tasks[i].origin.as_str()).collect();
+    let mut progress = Progress::new(&config.engine, to_run.len() as u64);
     INTERRUPTED.store(false, Ordering::SeqCst);
     RUNNING.store(true, Ordering::SeqCst);
     // The state is used by whichever ending runs: the interrupt (which exits) or the normal one.
@@ -646,7 +679,7 @@ pub fn run(
         },
         |partial| -> Infallible {
             let mut state = state_cell.borrow_mut();
-            if let Err(e) = finalize(partial, &mut state, true) {
+            if let Err(e) = finish(&planned, partial, &mut state, true) {
                 eprintln!("bumpbake: error: {}", error_chain(&e));
             }
             bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130))
@@ -671,7 +704,7 @@ pub fn run(
     // A signal after the last file finished, before the engine stopped listening, still ends
     // the run as an interruption: the report and state are complete, the exit code says 130.
     let interrupted = INTERRUPTED.load(Ordering::SeqCst);
-    let (_, failed, unfinished) = finalize(outcomes, &mut state, interrupted)?;
+    let (_, failed, unfinished) = finish(&planned, outcomes, &mut state, interrupted)?;
     if interrupted {
         bumpbake::io::remove_pending_outputs_then(|_| std::process::exit(130));
     }
