@@ -252,11 +252,6 @@ impl State {
         self.own.insert(name.to_owned(), fingerprint);
     }
 
-    /// The output root.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
     /// Keeps a skipped task's matching record in this run's own file.
     pub fn keep(&mut self, name: &str, fingerprint: &Record) {
         if let Some(record) = self.known.get(name).and_then(|records| {

@@ -181,8 +181,7 @@ pub fn encode(args: EncodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()
 pub fn execute_encode(args: &EncodeArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
     let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let out = commands::encode(input, output, &options, &run)?;
     let mut f = base_fields("encode", input, Some(output));
     f.insert("width".into(), json!(out.width));
@@ -260,8 +259,7 @@ pub fn decode(args: DecodeArgs, matches: &clap::ArgMatches) -> anyhow::Result<()
 pub fn execute_decode(args: &DecodeArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
     let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let out = commands::decode(input, output, &options, &run)?;
     let mut f = base_fields("decode", input, Some(output));
     f.insert("width".into(), json!(out.width));
@@ -357,8 +355,7 @@ pub fn convert(args: ConvertArgs, matches: &clap::ArgMatches) -> anyhow::Result<
 pub fn execute_convert(args: &ConvertArgs, shared_pool: bool) -> anyhow::Result<FileReport> {
     let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let out = commands::convert(input, output, &options, &run)?;
     let mut f = base_fields("convert", input, Some(output));
     f.insert("width".into(), json!(out.width));
@@ -453,8 +450,7 @@ pub fn execute_check(args: &CheckArgs, shared_pool: bool) -> anyhow::Result<File
         );
     };
     let options = args.options();
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let report = commands::check(input, &options, &run)?;
     let selected = args.strict.clone().map(|s| s.0).unwrap_or_default();
     let failed = report.failures(&selected);

@@ -42,6 +42,15 @@ impl RunArgs {
             in_caller_pool: false,
         }
     }
+
+    /// The library's run options for one file's run; `shared_pool` runs it on the caller's
+    /// rayon pool (the batch engine's) instead of starting one.
+    pub fn options_on(&self, shared_pool: bool) -> RunOptions {
+        RunOptions {
+            in_caller_pool: shared_pool,
+            ..self.options()
+        }
+    }
 }
 
 /// Layout of a normal-map output file.

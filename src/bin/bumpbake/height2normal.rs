@@ -124,8 +124,7 @@ impl Args {
 pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
     let (input, output) = crate::single_paths(&args.inputs, args.output.as_deref())?;
     let options = args.options();
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let report = commands::height2normal(input, output, &options, &run)?;
     let kernel = &report.kernel;
     let mut fields = serde_json::Map::new();

@@ -182,38 +182,23 @@ fn clap_message(err: &clap::Error) -> String {
 
 /// The library's checks of a parsed command (the same the command runs first).
 fn validate(command: &Command) -> bumpbake::Result<()> {
-    match command {
-        Command::Height2normal(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
-        Command::Encode(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
-        Command::Decode(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
-        Command::Convert(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
-        Command::Check(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
+    // The run options first, then the command's own, as each command checks them.
+    let (run, options) = match command {
+        Command::Height2normal(a) => (a.run.options(), a.options().validate()),
+        Command::Encode(a) => (a.run.options(), a.options().validate()),
+        Command::Decode(a) => (a.run.options(), a.options().validate()),
+        Command::Convert(a) => (a.run.options(), a.options().validate()),
+        Command::Check(a) => (a.run.options(), a.options().validate()),
+        Command::Preview(a) => (a.run.options(), a.options().validate()),
         Command::Procedural(a) => {
             let (pattern, common) = a.pattern.clone().split();
             let (options, run) = (common.options(), common.run.options());
-            bumpbake::commands::check_procedural(&pattern, &common.output, &options, &run)
+            return bumpbake::commands::check_procedural(&pattern, &common.output, &options, &run);
         }
-        Command::Preview(a) => {
-            a.run.options().validate()?;
-            a.options().validate()
-        }
-        _ => Ok(()),
-    }
+        Command::Batch(_) | Command::Completions(_) | Command::Man(_) => return Ok(()),
+    };
+    run.validate()?;
+    options
 }
 
 /// The option arguments of a command definition, by long name.

@@ -221,8 +221,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Runs the command; `shared_pool` runs it on the caller's pool.
 pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
-    let mut run = args.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = args.run.options_on(shared_pool);
     let mut warnings = Vec::new();
     let files = PreviewFiles {
         height: args.height.clone(),

@@ -225,8 +225,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 pub fn execute(args: &Args, shared_pool: bool) -> anyhow::Result<FileReport> {
     let (pattern, common) = args.pattern.clone().split();
     let options = common.options();
-    let mut run = common.run.options();
-    run.in_caller_pool = shared_pool;
+    let run = common.run.options_on(shared_pool);
     let report = commands::procedural(
         &pattern,
         &common.output,
