@@ -230,36 +230,13 @@ pub fn height2normal(
     height2normal_tuned(input, output, options, run, &StreamTuning::default())
 }
 
-/// Up to this many bytes of f32 heights (8192 x 8192, the default `max-pixels`), a `wrap` run
-/// takes the whole-image path.
-///
-/// Streaming `wrap` from the top needs the last rows of the map first, and PNG rows can only be
-/// reached by decoding everything before them: one extra decode of the file. Measured, 16-bit
-/// noise, central4, two cores, interleaved runs: at 4096 x 4096, 0.33 s streamed against 0.25 s
-/// whole (10 MiB against 73 MiB); at 8192 x 8192, 1.15 s against 0.91 s (10 MiB against
-/// 264 MiB). Within the default pixel limit the memory is affordable and the time is not given
-/// away; above it (a raised `max-pixels`) the whole map's heights, 1 GiB at 16384 x 16384, cost
-/// more than the decode. `clamp` and `mirror` stream at every size, and are faster for it.
-pub const WRAP_STREAM_MIN_BYTES: u64 = 256 << 20;
-
 /// Knobs of the streamed path, for tests. `Default` is what [`height2normal`] uses.
 #[doc(hidden)]
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct StreamTuning {
     /// Output rows per band; `None`: about 1 MiB of output ([`png_band_rows`]). The bytes written
     /// do not depend on it, so tests use a few rows to run maps through many bands.
     pub band_rows: Option<usize>,
-    /// [`WRAP_STREAM_MIN_BYTES`]; 0 streams every `wrap` run.
-    pub wrap_stream_min_bytes: u64,
-}
-
-impl Default for StreamTuning {
-    fn default() -> Self {
-        StreamTuning {
-            band_rows: None,
-            wrap_stream_min_bytes: WRAP_STREAM_MIN_BYTES,
-        }
-    }
 }
 
 /// [`height2normal`] with the streamed path's knobs.
@@ -312,20 +289,9 @@ pub fn height2normal_tuned(
             let kernel = options
                 .kernel(source.bits, width)
                 .map_err(|e| e.with_path(input))?;
-            let heights_bytes = (width as u64) * (height as u64) * 4;
-            let wrap_whole =
-                kernel.edge == EdgeMode::Wrap && heights_bytes <= tuning.wrap_stream_min_bytes;
-            not_streamed = Some(if may_dequantize {
-                "dequantize needs the whole map (its coarse-to-fine pyramid spans it)"
-            } else {
-                "wrap keeps the whole map up to 8192 x 8192 (streaming it costs a second decode)"
-            });
-            // A wrap map whose whole heights would not fit in `max-memory` streams instead.
-            let whole_fits = run
-                .limits
-                .check_whole(input, (width as u64, height as u64), 4, 0, "PNG height map")
-                .is_ok();
-            if (!wrap_whole || !whole_fits) && !may_dequantize {
+            not_streamed =
+                Some("dequantize needs the whole map (its coarse-to-fine pyramid spans it)");
+            if !may_dequantize {
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| png_band_rows(width, height, bits));
@@ -609,20 +575,18 @@ pub fn write_normal_png(
         let image = encode_normal_image(&source, Storage::Unorm(bits), channels)?;
         return crate::io::write_image_with(&image, path, write);
     }
-    let band_rows = png_band_rows(width, height, bits);
-    let compression = write.png_compression;
-    crate::io::try_write_png_rgb_bands(
-        path,
+    let layout = io::PngBands {
         width,
         height,
-        sample_bits(bits),
-        band_rows,
-        compression,
-        |rows, out| {
-            normal_rows_png(heights, options, bits, channels, rows.start, out);
-            Ok(())
-        },
-    )
+        bits: sample_bits(bits),
+        band_rows: png_band_rows(width, height, bits),
+        // As the streamed path writes them, so the bytes are the same.
+        top_rows_last: RowWindow::rows_computed_last(height, options),
+    };
+    io::write_png_rgb_bands(path, layout, write.png_compression, |rows, out| {
+        normal_rows_png(heights, options, bits, channels, rows.start, out);
+        Ok(())
+    })
 }
 
 /// The most bytes the streamed path holds for a `width`-texel map in bands of `band_rows`: the
@@ -662,9 +626,9 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// path (the same kernel on the same f32 heights), and so are the bytes.
 ///
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
-/// 3) before a top-to-bottom stream reaches them, and PNG rows must be written top first: those
-/// rows come from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]);
-/// [`WRAP_STREAM_MIN_BYTES`] says when that is worth it.
+/// 3), which the stream gives last: the writer takes those output rows after all the others
+/// ([`RowWindow::rows_computed_last`], [`io::PngBands::top_rows_last`]), so no row is decoded
+/// twice and the whole map is never held.
 /// A decode error at any point stops the run with no output file.
 ///
 /// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes
@@ -680,14 +644,8 @@ fn stream_png(
     watch_levels: bool,
 ) -> Result<bool> {
     let (width, height) = (rows.width(), rows.height());
-    let mut window = RowWindow::new(width, height, kernel);
-    let tail = window.tail_rows();
-    let mut on_levels = watch_levels;
-    if !tail.is_empty() {
-        let tail_heights = rows.rows_ahead(tail)?;
-        on_levels = on_levels && on_8bit_levels(&tail_heights);
-        window.set_tail(tail_heights);
-    }
+    let window = RowWindow::new(width, height, kernel);
+    let on_levels = watch_levels;
     std::thread::scope(|scope| {
         // The decode stage: a thread of its own, ahead of the kernel by at most
         // `DECODE_QUEUE_BANDS` bands of rows (a bounded queue), so inflating overlaps both the
@@ -716,44 +674,43 @@ fn stream_png(
                 ))
             })
         };
-        let result = io::try_write_png_rgb_bands(
-            output,
+        let layout = io::PngBands {
             width,
             height,
-            sample_bits(bits),
+            bits: sample_bits(bits),
             band_rows,
-            write.png_compression,
-            |band, out| {
-                let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
-                let (receive, window, on_levels) = &mut *guard;
-                window.release(band.clone());
-                while window.pushed() < window.rows_needed(band.clone()) {
-                    let row = next(receive)?;
-                    *on_levels = *on_levels && on_8bit_levels(&row);
-                    window.push_row(|v| {
-                        v.extend_from_slice(&row);
-                        Ok::<(), crate::Error>(())
-                    })?;
-                }
-                // After the last band: the rows no band read (the bottom rows `wrap` took from
-                // the second decode, already checked for levels) and the checksums to the end
-                // of the file, before the output is kept.
-                if band.end == height {
-                    for _ in window.pushed()..height {
-                        next(receive)?;
-                    }
+            top_rows_last: RowWindow::rows_computed_last(height, kernel),
+        };
+        let result = io::write_png_rgb_bands(output, layout, write.png_compression, |band, out| {
+            let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+            let (receive, window, on_levels) = &mut *guard;
+            window.release(band.clone());
+            while window.pushed() < window.rows_needed(band.clone()) {
+                let row = next(receive)?;
+                *on_levels = *on_levels && on_8bit_levels(&row);
+                window.push_row(|v| {
+                    v.extend_from_slice(&row);
+                    Ok::<(), crate::Error>(())
+                })?;
+            }
+            // After the band that ends the map: the rows no band read (none, unless the
+            // stencil reads no row below) and the checksums to the end of the file, before
+            // the output is kept. Only the rows computed last follow.
+            if band.end == height {
+                for _ in window.pushed()..height {
                     next(receive)?;
-                    if *on_levels {
-                        // Every code is on the 8-bit levels: not the output `auto` wants.
-                        return Err(crate::error::Error::InvalidOption(
-                            "the 16-bit codes are all multiples of 257".into(),
-                        ));
-                    }
                 }
-                window_normal_rows_png(window, kernel, bits, channels, band.start, out);
-                Ok(())
-            },
-        );
+                next(receive)?;
+                if *on_levels {
+                    // Every code is on the 8-bit levels: not the output `auto` wants.
+                    return Err(crate::error::Error::InvalidOption(
+                        "the 16-bit codes are all multiples of 257".into(),
+                    ));
+                }
+            }
+            window_normal_rows_png(window, kernel, bits, channels, band.start, out);
+            Ok(())
+        });
         let (_, _, on_levels) = state.into_inner().unwrap_or_else(|e| e.into_inner());
         match result {
             Err(_) if on_levels => Ok(false),

@@ -44,7 +44,7 @@ pub use gpu::{
 };
 pub use height2normal::{
     height2normal, height2normal_tuned, write_normal_png, write_normal_png_rgb8, FilterChoice,
-    Height2NormalOptions, Height2NormalReport, StreamTuning, Strength, WRAP_STREAM_MIN_BYTES,
+    Height2NormalOptions, Height2NormalReport, StreamTuning, Strength,
 };
 pub use normal2height::{
     heights_of, normal2height, normalise, read_slopes, Normal2HeightOptions, Normal2HeightReport,

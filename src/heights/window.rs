@@ -1,20 +1,23 @@
 //! A window of height rows for streaming: the kernel computes output rows `a..b` from height rows
 //! `a - r .. b + r` (r = [`Stencil::row_radius`]) mapped through the edge mode, so a top-to-bottom
 //! stream needs only a band of rows plus the few rows the edge mode brings in from far away: the
-//! first r rows (`wrap` at the bottom, `mirror` and `clamp` on maps shorter than the stencil) and,
-//! for `wrap`, the last r rows (at the top, before the stream gets there).
+//! first rows (`wrap` at the bottom, `mirror` and `clamp` on maps shorter than the stencil). Under
+//! `wrap` the top output rows also read the map's last rows, which a stream gives last: those
+//! output rows are computed last ([`RowWindow::rows_computed_last`]), from the kept first rows and
+//! the last rows still in the window.
 
 use std::ops::Range;
 
 use super::stencil::HeightRows;
 use super::{EdgeMode, NormalOptions, Stencil};
 
-/// Rows `lo..lo + rows/width` of a `width` x `height` map, the first rows, and (for `wrap`) the
-/// last rows: O(width x (band + 4 r)) floats, whatever the map's height.
+/// Rows `lo..lo + rows/width` of a `width` x `height` map and its first rows: O(width x (band +
+/// 4 r + 1)) floats, whatever the map's height.
 ///
 /// Fill it in raster order with [`RowWindow::push_row`]; before computing output rows `band`,
 /// [`RowWindow::release`] the rows no later band needs and push rows until
-/// [`RowWindow::rows_needed`] are in.
+/// [`RowWindow::rows_needed`] are in. Output bands go top to bottom, except the first
+/// [`RowWindow::rows_computed_last`] rows, which come after the last band.
 #[derive(Debug)]
 pub struct RowWindow {
     width: usize,
@@ -24,9 +27,6 @@ pub struct RowWindow {
     /// Rows `0..head_rows`, kept for the whole run.
     head: Vec<f32>,
     head_rows: usize,
-    /// `wrap` only: rows `tail_start..height`, supplied up front by [`RowWindow::set_tail`].
-    tail: Vec<f32>,
-    tail_start: usize,
     /// Rows `lo..pushed`, contiguous.
     rows: Vec<f32>,
     lo: usize,
@@ -38,12 +38,13 @@ impl RowWindow {
     /// edge mode).
     pub fn new(width: usize, height: usize, options: &NormalOptions) -> RowWindow {
         let radius = options.filter.stencil().row_radius();
-        let head_rows = radius.min(height);
-        let tail_start = match options.edge {
-            // Rows the top of the map reads from its bottom, beyond the head.
-            EdgeMode::Wrap => height.saturating_sub(radius).max(head_rows),
-            EdgeMode::Clamp | EdgeMode::Mirror => height,
-        };
+        let head_rows = match options.edge {
+            // The bottom rows read rows 0..r through wrap; the top output rows, computed last,
+            // read rows 0..=2r.
+            EdgeMode::Wrap => 2 * radius + 1,
+            EdgeMode::Clamp | EdgeMode::Mirror => radius,
+        }
+        .min(height);
         RowWindow {
             width,
             height,
@@ -51,28 +52,23 @@ impl RowWindow {
             edge: options.edge,
             head: Vec::with_capacity(head_rows * width),
             head_rows,
-            tail: Vec::new(),
-            tail_start,
             rows: Vec::new(),
             lo: 0,
             pushed: 0,
         }
     }
 
-    /// The rows that must be supplied with [`RowWindow::set_tail`] before the first band, because
-    /// the top rows read them through `wrap` (empty for the other modes and short maps).
-    pub fn tail_rows(&self) -> Range<usize> {
-        self.tail_start..self.height
-    }
-
-    /// Supplies the heights of [`RowWindow::tail_rows`], in raster order.
-    pub fn set_tail(&mut self, heights: Vec<f32>) {
-        assert_eq!(
-            heights.len(),
-            self.tail_rows().len() * self.width,
-            "tail rows"
-        );
-        self.tail = heights;
+    /// How many of the first output rows of a `height`-row map under `options` a stream computes
+    /// after all the others: under `wrap`, rows `0..r` read the map's last rows, and row `r` is
+    /// kept with them (a PNG filters each row against the one above, and row r - 1 comes last),
+    /// so `r + 1`; 0 for the other edge modes, for a point stencil, and for maps of at most
+    /// `2 r + 1` rows (whose every row a band of them holds anyway).
+    pub fn rows_computed_last(height: usize, options: &NormalOptions) -> usize {
+        let r = options.filter.stencil().row_radius();
+        match options.edge {
+            EdgeMode::Wrap if r > 0 && height > 2 * r + 1 => r + 1,
+            _ => 0,
+        }
     }
 
     /// Rows pushed so far.
@@ -100,13 +96,13 @@ impl RowWindow {
     }
 
     /// The smallest and largest row that output rows `band` read from the window (not from the
-    /// kept first or last rows), if any.
+    /// kept first rows), if any.
     fn window_span(&self, band: &Range<usize>) -> Option<(usize, usize)> {
         let r = self.radius as isize;
         let (first, last) = (band.start as isize - r, band.end as isize + r);
         (first..last)
             .map(|i| self.edge.resolve(i, self.height))
-            .filter(|&j| j >= self.head_rows && j < self.tail_start)
+            .filter(|&j| j >= self.head_rows)
             .fold(None, |span, j| match span {
                 None => Some((j, j)),
                 Some((lo, hi)) => Some((lo.min(j), hi.max(j))),
@@ -122,7 +118,8 @@ impl RowWindow {
     }
 
     /// Drops the rows that output rows `band` and every later band do not read: the window
-    /// rows below the band's lowest (in-range bands move down, so that bound only grows).
+    /// rows below the band's lowest (bands move down, so that bound only grows; the rows computed
+    /// last read only the first rows, kept, and the last ones, which no band before drops).
     pub fn release(&mut self, band: Range<usize>) {
         let Some((lo, _)) = self.window_span(&band) else {
             return;
@@ -157,9 +154,6 @@ impl HeightRows for RowWindow {
             &self.rows[i..i + w]
         } else if y < self.head_rows {
             &self.head[y * w..(y + 1) * w]
-        } else if y >= self.tail_start && !self.tail.is_empty() {
-            let i = (y - self.tail_start) * w;
-            &self.tail[i..i + w]
         } else {
             panic!(
                 "height row {y} is not in the window (rows {}..{} held)",

@@ -8,10 +8,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::image::{ColorTags, Format, OutputImage, RawImage, Samples};
 
-use super::fs::write_atomically;
-use super::{
-    check_size, integer_samples, unsupported, IntegerSamples, Limits, OutputFormat, PngCompression,
-};
+use super::{check_size, integer_samples, unsupported, IntegerSamples, Limits, PngCompression};
 
 /// Room the PNG decoder gets for metadata chunks it keeps (eXIf, which it cannot skip; PLTE,
 /// tRNS and the like are small) beside its row buffers.
@@ -242,10 +239,10 @@ pub(super) fn encode_png<W: Write>(
     Ok(())
 }
 
-/// Writes an 8-bit RGB PNG whose rows are produced in bands by `produce(rows, bytes)` (3 bytes a
-/// texel), atomically. Producing band k + 1 runs in parallel with compressing band k (rayon's
-/// `join`), so the caller's work hides behind the sequential encoder. The pixels are those
-/// [`super::write_image`] writes (the bytes differ: the stream is cut into smaller IDAT chunks).
+/// Writes an 8-bit RGB PNG whose rows `produce(rows, bytes)` fills in bands (3 bytes a texel),
+/// top to bottom, atomically: [`super::write_png_rgb_bands`] with a producer that cannot fail.
+/// The pixels are those [`super::write_image`] writes (the bytes differ: bumpbake's banded
+/// writer filters and cuts the stream itself).
 pub fn write_png_rgb8_bands(
     path: &Path,
     width: usize,
@@ -254,99 +251,15 @@ pub fn write_png_rgb8_bands(
     compression: PngCompression,
     produce: impl Fn(std::ops::Range<usize>, &mut [u8]) + Sync,
 ) -> Result<()> {
-    try_write_png_rgb8_bands(path, width, height, band_rows, compression, |rows, out| {
+    let layout = super::PngBands {
+        width,
+        height,
+        bits: 8,
+        band_rows,
+        top_rows_last: 0,
+    };
+    super::write_png_rgb_bands(path, layout, compression, |rows, out| {
         produce(rows, out);
-        Ok(())
-    })
-}
-
-/// [`write_png_rgb8_bands`] with a producer that can fail (a streamed input that turns out to be
-/// corrupt half way): the first error stops the run and no file is left, not even a temporary
-/// one. Bands are produced in order, one at a time.
-pub fn try_write_png_rgb8_bands(
-    path: &Path,
-    width: usize,
-    height: usize,
-    band_rows: usize,
-    compression: PngCompression,
-    produce: impl Fn(std::ops::Range<usize>, &mut [u8]) -> Result<()> + Sync,
-) -> Result<()> {
-    try_write_png_rgb_bands(path, width, height, 8, band_rows, compression, produce)
-}
-
-/// [`try_write_png_rgb8_bands`] for RGB samples of `bits` bits (8 or 16; 16-bit samples are
-/// produced big-endian, 6 bytes a texel, as PNG stores them). Every normal-map layout PNG holds
-/// is RGB in the file (a two-channel map is widened with blue 0, as [`super::write_image`]
-/// does), so this writes all of them.
-pub fn try_write_png_rgb_bands(
-    path: &Path,
-    width: usize,
-    height: usize,
-    bits: u32,
-    band_rows: usize,
-    compression: PngCompression,
-    produce: impl Fn(std::ops::Range<usize>, &mut [u8]) -> Result<()> + Sync,
-) -> Result<()> {
-    if OutputFormat::from_path(path)? != OutputFormat::Png {
-        return Err(Error::UnsupportedOutput {
-            path: path.to_owned(),
-        });
-    }
-    let (depth, texel_bytes) = match bits {
-        8 => (png::BitDepth::Eight, 3),
-        16 => (png::BitDepth::Sixteen, 6),
-        _ => {
-            return Err(Error::InvalidOption(format!(
-                "internal: PNG bands of {bits}-bit samples"
-            )))
-        }
-    };
-    let encode_err = |e: png::EncodingError| Error::Encode {
-        path: path.to_owned(),
-        source: image::ImageError::Encoding(image::error::EncodingError::new(
-            image::error::ImageFormatHint::Exact(image::ImageFormat::Png),
-            e,
-        )),
-    };
-    let band_rows = band_rows.clamp(1, height.max(1));
-    let band = |k: usize| k * band_rows..((k + 1) * band_rows).min(height);
-    let bands = height.div_ceil(band_rows);
-    let row_bytes = width * texel_bytes;
-    write_atomically(path, |file| {
-        let mut encoder = png::Encoder::new(file, width as u32, height as u32);
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(depth);
-        encoder.set_compression(compression.to_png());
-        let mut writer = encoder.write_header().map_err(encode_err)?;
-        let mut stream = writer.stream_writer().map_err(encode_err)?;
-        let mut current = vec![0u8; band_rows * row_bytes];
-        let mut next = vec![0u8; band_rows * row_bytes];
-        let first = band(0);
-        produce(first.clone(), &mut current[..first.len() * row_bytes])?;
-        for k in 0..bands {
-            let rows = band(k);
-            let bytes = &current[..rows.len() * row_bytes];
-            let (written, produced) = rayon::join(
-                || stream.write_all(bytes),
-                || {
-                    if k + 1 < bands {
-                        let following = band(k + 1);
-                        produce(following.clone(), &mut next[..following.len() * row_bytes])
-                    } else {
-                        Ok(())
-                    }
-                },
-            );
-            produced?;
-            written.map_err(|source| Error::Io {
-                path: path.to_owned(),
-                source,
-            })?;
-            std::mem::swap(&mut current, &mut next);
-        }
-        stream.finish().map_err(encode_err)?;
-        // Writes the end chunk and reports its errors (a dropped writer would swallow them).
-        writer.finish().map_err(encode_err)?;
         Ok(())
     })
 }

@@ -10,13 +10,13 @@ use bumpbake::commands::{
     RunOptions, StreamTuning,
 };
 use bumpbake::heights::dequantize::Dequantize;
-use bumpbake::io::{self, HeightChannel, Limits, WriteOptions};
+use bumpbake::io::{self, HeightChannel, Limits, PngCompression, WriteOptions};
 use bumpbake::{
     encode_normal_image, write_normal_png, Bits, Channels, EdgeMode, Filter, HeightToNormals,
     OutputImage, Samples, Storage,
 };
 
-use crate::util::{files_in, png_chunk, run, s, temp_dir};
+use crate::util::{crc32, files_in, png_chunk, run, s, temp_dir};
 
 /// A detailed, deterministic height field: a hash of the texel, so every stencil tap matters.
 fn sample(x: usize, y: usize, c: usize, seed: u32) -> u32 {
@@ -115,12 +115,9 @@ fn threads(n: usize) -> RunOptions {
     }
 }
 
-/// Every run streamed (`wrap` included, whatever the size), in bands of `band_rows`.
+/// A streamed run in bands of `band_rows`.
 fn streaming(band_rows: Option<usize>) -> StreamTuning {
-    StreamTuning {
-        band_rows,
-        wrap_stream_min_bytes: 0,
-    }
+    StreamTuning { band_rows }
 }
 
 /// Dequantisation off: these tests compare the streamed kernel with the whole-image one; the
@@ -276,8 +273,8 @@ fn a_truncated_png_fails_leaving_nothing() {
     assert_eq!(files_in(dir.path()), ["cut.png"]);
 }
 
-/// The report says whether the run streamed and, when it did not, why: clamp streams, wrap
-/// within the default pixel limit and non-PNG outputs do not.
+/// The report says whether the run streamed and, when it did not, why: every edge mode streams
+/// (wrap too, its first rows written last), non-PNG outputs do not.
 #[test]
 fn the_report_says_whether_the_run_streamed() {
     let dir = temp_dir();
@@ -293,10 +290,7 @@ fn the_report_says_whether_the_run_streamed() {
     };
     assert_eq!(report(EdgeMode::Clamp, "c.png").not_streamed, None);
     assert_eq!(report(EdgeMode::Mirror, "m.png").not_streamed, None);
-    let wrap = report(EdgeMode::Wrap, "w.png")
-        .not_streamed
-        .expect("wrap keeps the map");
-    assert!(wrap.contains("wrap"), "{wrap}");
+    assert_eq!(report(EdgeMode::Wrap, "w.png").not_streamed, None);
     let exr = report(EdgeMode::Clamp, "c.exr")
         .not_streamed
         .expect("EXR is not streamed");
@@ -562,6 +556,134 @@ fn float_outputs_are_the_whole_image_bytes_band_by_band() {
                         std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(),
                         "{w} x {h}, {channels:?}, {edge:?}, {n} threads"
                     );
+                }
+            }
+        }
+    }
+}
+
+/// The pixels of the PNG `bytes` as a strict reader takes them, written here from the PNG
+/// specification and independent of bumpbake's reader and writer: the signature, every chunk's
+/// CRC-32, IHDR first, the IDAT chunks consecutive, the zlib stream inflated with its Adler-32
+/// checked (miniz_oxide), nothing after IEND, and the five filter types undone (9.2-9.4).
+/// Returns (width, height, bit depth, samples as bytes).
+fn strict_png_pixels(bytes: &[u8]) -> (usize, usize, u8, Vec<u8>) {
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "signature");
+    let mut at = 8;
+    let mut chunks: Vec<([u8; 4], &[u8])> = Vec::new();
+    while at < bytes.len() {
+        let len = u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+        let kind: [u8; 4] = bytes[at + 4..at + 8].try_into().unwrap();
+        let data = &bytes[at + 8..at + 8 + len];
+        let crc = u32::from_be_bytes(bytes[at + 8 + len..at + 12 + len].try_into().unwrap());
+        assert_eq!(crc, crc32(&bytes[at + 4..at + 8 + len]), "CRC of {kind:?}");
+        chunks.push((kind, data));
+        at += 12 + len;
+    }
+    assert_eq!(at, bytes.len(), "no bytes after the last chunk");
+    assert_eq!(&chunks[0].0, b"IHDR");
+    assert_eq!(&chunks.last().unwrap().0, b"IEND");
+    let ihdr = chunks[0].1;
+    let width = u32::from_be_bytes(ihdr[0..4].try_into().unwrap()) as usize;
+    let height = u32::from_be_bytes(ihdr[4..8].try_into().unwrap()) as usize;
+    let depth = ihdr[8];
+    assert_eq!(
+        &ihdr[9..13],
+        &[2, 0, 0, 0],
+        "RGB, deflate, adaptive filters, no interlace"
+    );
+    let idat: Vec<usize> = (0..chunks.len())
+        .filter(|&i| &chunks[i].0 == b"IDAT")
+        .collect();
+    assert!(
+        idat.windows(2).all(|w| w[1] == w[0] + 1),
+        "IDAT chunks consecutive"
+    );
+    let stream: Vec<u8> = idat.iter().flat_map(|&i| chunks[i].1.to_vec()).collect();
+    let raw = miniz_oxide::inflate::decompress_to_vec_zlib(&stream)
+        .unwrap_or_else(|e| panic!("zlib stream: {e:?}"));
+    let bpp = 3 * usize::from(depth) / 8;
+    let row = width * bpp;
+    assert_eq!(raw.len(), height * (row + 1), "filtered rows");
+    let mut out = vec![0u8; height * row];
+    for y in 0..height {
+        let kind = raw[y * (row + 1)];
+        let line = &raw[y * (row + 1) + 1..(y + 1) * (row + 1)];
+        for i in 0..row {
+            let a = if i >= bpp { out[y * row + i - bpp] } else { 0 };
+            let b = if y > 0 { out[(y - 1) * row + i] } else { 0 };
+            let c = if y > 0 && i >= bpp {
+                out[(y - 1) * row + i - bpp]
+            } else {
+                0
+            };
+            let predicted = match kind {
+                0 => 0,
+                1 => a,
+                2 => b,
+                3 => ((u16::from(a) + u16::from(b)) / 2) as u8,
+                4 => {
+                    let p = i16::from(a) + i16::from(b) - i16::from(c);
+                    let (pa, pb, pc) = (
+                        (p - i16::from(a)).abs(),
+                        (p - i16::from(b)).abs(),
+                        (p - i16::from(c)).abs(),
+                    );
+                    if pa <= pb && pa <= pc {
+                        a
+                    } else if pb <= pc {
+                        b
+                    } else {
+                        c
+                    }
+                }
+                k => panic!("filter type {k}"),
+            };
+            out[y * row + i] = line[i].wrapping_add(predicted);
+        }
+    }
+    (width, height, depth, out)
+}
+
+/// The banded writer's files pass the strict reader above and hold the codec's pixels, with the
+/// first rows written last (`wrap`) and without (`clamp`), in both depths, through stored blocks
+/// longer than one (a row of 66 003 bytes), maps too short for any row to be written last, and
+/// every compression level.
+#[test]
+fn banded_png_files_pass_a_strict_reader() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    for (w, h) in [(1, 1), (3, 2), (9, 3), (9, 4), (22_001, 5), (17, 40)] {
+        write_heights(&input, w, h, 1, 16);
+        let image = io::read_image(&input, &Limits::default()).expect("read");
+        let heights = io::height_from_image(&image, HeightChannel::default()).expect("heights");
+        for (bits, depth) in [(Bits::Eight, 8u8), (Bits::Sixteen, 16)] {
+            for edge in [EdgeMode::Wrap, EdgeMode::Clamp] {
+                for filter in [Filter::Sobel, Filter::Central4] {
+                    let kernel = options(filter, edge).kernel(16, w).expect("kernel");
+                    let source = HeightToNormals {
+                        heights: &heights,
+                        options: &kernel,
+                    };
+                    let codec =
+                        encode_normal_image(&source, Storage::Unorm(bits), Channels::Rgb).unwrap();
+                    let expected: Vec<u8> = match codec.samples {
+                        Samples::U8(v) => v,
+                        Samples::U16(v) => v.iter().flat_map(|s| s.to_be_bytes()).collect(),
+                        _ => unreachable!("unorm storage"),
+                    };
+                    for compression in [PngCompression::Fast, PngCompression::Balanced] {
+                        let out = dir.path().join("n.png");
+                        let write = WriteOptions {
+                            png_compression: compression,
+                        };
+                        write_normal_png(&heights, &kernel, bits, Channels::Rgb, &out, &write)
+                            .expect("write");
+                        let got = strict_png_pixels(&std::fs::read(&out).unwrap());
+                        let what = format!("{w}x{h} {bits:?} {edge:?} {filter:?} {compression:?}");
+                        assert_eq!((got.0, got.1, got.2), (w, h, depth), "{what}");
+                        assert!(got.3 == expected, "{what}: pixels differ");
+                    }
                 }
             }
         }
