@@ -10,8 +10,8 @@ use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
 use crate::heights::dequantize::{dequantize, on_8bit_levels, Decision, Dequantize};
 use crate::heights::{
-    normal_rows_png, png_bytes_per_texel, window_normal_rows_png, EdgeMode, Filter,
-    HeightToNormals, NormalOptions, RowWindow,
+    normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
+    Filter, HeightToNormals, NormalOptions, RowWindow,
 };
 use crate::image::SourceInfo;
 use crate::image::{check_finite_heights, HeightMap};
@@ -256,14 +256,21 @@ pub fn height2normal_tuned(
     let storage = options.layout.storage(output)?;
     let channels = options.layout.channels;
     io::check_output_set(&[("output", output)], &[input])?;
-    let png = OutputFormat::from_path(output)? == OutputFormat::Png;
-    // Every layout a PNG holds (8/16-bit, rgb and rg) streams; PNG stores no floats.
+    let format = OutputFormat::from_path(output)?;
+    let png = format == OutputFormat::Png;
+    // Every layout a PNG holds (8/16-bit, rgb and rg) streams, and float OpenEXR; PNG stores
+    // no floats.
     let png_bits = match storage {
         Storage::Unorm(bits) if png => Some(bits),
         _ => None,
     };
-    let mut not_streamed = if png_bits.is_none() {
-        Some("only PNG outputs stream so far (TIFF and OpenEXR outputs hold the whole map)")
+    let target = match (storage, format) {
+        (Storage::Unorm(bits), OutputFormat::Png) => Some(StreamTarget::Png(bits, channels)),
+        (Storage::Float, OutputFormat::Exr) => Some(StreamTarget::Exr(channels)),
+        _ => None,
+    };
+    let mut not_streamed = if target.is_none() {
+        Some("only PNG and OpenEXR outputs stream so far (TIFF outputs hold the whole map)")
     } else if options.density != 1.0 {
         Some("density other than 1 needs the whole map (its gradient planes span it)")
     } else if let Some(why) = options.needs_whole_map() {
@@ -271,7 +278,7 @@ pub fn height2normal_tuned(
     } else {
         Some("only non-interlaced PNG inputs in regular files stream so far")
     };
-    if let (Some(bits), true, None) = (png_bits, options.density == 1.0, options.needs_whole_map())
+    if let (Some(target), true, None) = (target, options.density == 1.0, options.needs_whole_map())
     {
         if let Some(rows) = io::PngHeightRows::open(input, options.channel, &run.limits)? {
             let (width, height) = (rows.width(), rows.height());
@@ -294,16 +301,15 @@ pub fn height2normal_tuned(
             if !may_dequantize {
                 let band_rows = tuning
                     .band_rows
-                    .unwrap_or_else(|| png_band_rows(width, height, bits));
-                let needed = stream_bytes(width, band_rows, &kernel, bits);
+                    .unwrap_or_else(|| target.band_rows(width, height));
+                let needed = stream_bytes(width, band_rows, &kernel, target);
                 let what = format!("streaming this {width} x {height} PNG height map");
                 run.limits.check_memory(input, needed.into(), what)?;
                 let streamed = run.install(|| {
-                    let layout = (bits, channels);
-                    stream_png(
+                    stream(
                         rows,
                         &kernel,
-                        layout,
+                        target,
                         output,
                         &run.write,
                         band_rows,
@@ -317,7 +323,7 @@ pub fn height2normal_tuned(
                         height,
                         source,
                         kernel,
-                        bits: sample_bits(bits),
+                        bits: target.sample_bits(),
                         channels: channel_count(channels),
                         not_streamed: None,
                         dequantized,
@@ -590,25 +596,67 @@ pub fn write_normal_png(
 }
 
 /// The most bytes the streamed path holds for a `width`-texel map in bands of `band_rows`: the
-/// [`RowWindow`] (a band and the stencil's reach above and below it, plus the first and, for
-/// wrap, the last rows: at most `band_rows + 4 r` rows of f32, r <= 3), the two output bands
-/// of the overlapped writer (3 or 6 bytes a texel each, [`png_bytes_per_texel`]), two PNG decoders' row buffers (16 bytes a
-/// texel each, [`io::PngHeightRows::rows_ahead`] runs the second) and 4 MiB for the
-/// compressor's and the readers' fixed buffers.
-fn stream_bytes(width: usize, band_rows: usize, kernel: &NormalOptions, bits: Bits) -> u64 {
+/// [`RowWindow`] (a band and the stencil's reach above and below it, the kept first rows, at
+/// most `2 r + 1`, and the rows the decode stage queues: at most `band_rows (1 + queue) + 4 r + 1`
+/// rows of f32, r <= 3), the writer's two raw and two filtered bands (3 or 6 bytes a texel,
+/// [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
+/// filtered), the PNG decoder's two rows (16 bytes a texel at most) and 4 MiB for the
+/// compressor's and the reader's fixed buffers.
+fn stream_bytes(
+    width: usize,
+    band_rows: usize,
+    kernel: &NormalOptions,
+    target: StreamTarget,
+) -> u64 {
     let r = kernel.filter.stencil().row_radius() as u64;
     let (w, band) = (width as u64, band_rows as u64);
     // The window, and the rows queued by the decode stage.
     let queued = DECODE_QUEUE_BANDS as u64 * band;
-    let window = (band + 4 * r + queued).saturating_mul(w).saturating_mul(4);
-    let output = band
+    let window = (band + 4 * r + 1 + queued)
         .saturating_mul(w)
-        .saturating_mul(2 * png_bytes_per_texel(bits) as u64);
-    let decoders = w.saturating_mul(32);
+        .saturating_mul(4);
+    let output = match target {
+        StreamTarget::Png(bits, _) => {
+            let row_bytes = w.saturating_mul(png_bytes_per_texel(bits) as u64) + 1;
+            (4 * band + 2 * (r + 1)).saturating_mul(row_bytes)
+        }
+        // The band's samples and their compressed blocks (at most as large: a block that does
+        // not shrink is stored raw).
+        StreamTarget::Exr(channels) => (2 * band)
+            .saturating_mul(w)
+            .saturating_mul(4 * channel_count(channels) as u64),
+    };
+    let decoder = w.saturating_mul(16);
     window
         .saturating_add(output)
-        .saturating_add(decoders)
+        .saturating_add(decoder)
         .saturating_add(4 << 20)
+}
+
+/// What a streamed run writes: a PNG in one of the layouts it holds, or float OpenEXR.
+#[derive(Clone, Copy, Debug)]
+enum StreamTarget {
+    Png(Bits, Channels),
+    Exr(Channels),
+}
+
+impl StreamTarget {
+    /// Output rows a band: about 1 MiB of PNG output ([`png_band_rows`]); OpenEXR's writer
+    /// takes [`io::EXR_BAND_LINES`] lines at a time (its ZIP blocks, several compressed at once).
+    fn band_rows(self, width: usize, height: usize) -> usize {
+        match self {
+            StreamTarget::Png(bits, _) => png_band_rows(width, height, bits),
+            StreamTarget::Exr(_) => io::EXR_BAND_LINES.min(height.max(1)),
+        }
+    }
+
+    /// Bits of a stored sample, as [`Height2NormalReport::bits`] gives them.
+    fn sample_bits(self) -> u32 {
+        match self {
+            StreamTarget::Png(bits, _) => sample_bits(bits),
+            StreamTarget::Exr(_) => 32,
+        }
+    }
 }
 
 /// Rows per band of the banded PNG writers: about 1 MiB of output keeps both stages busy without
@@ -617,35 +665,45 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
     ((1 << 20) / (png_bytes_per_texel(bits) * width.max(1))).clamp(1, height.max(1))
 }
 
-/// The streamed form of [`write_normal_png`] (density 1, any layout PNG holds): height rows are decoded from `rows`
-/// at most [`DECODE_QUEUE_BANDS`] bands ahead of the band of output that needs them, into a
-/// [`RowWindow`] that drops them once no later band reads them, so memory is O(width x band)
-/// whatever the map's height. Three stages overlap: decoding (a thread of its own, feeding a
-/// bounded queue), the kernel for band k + 1 and the compression of band k (the worker
-/// threads, `threads`). The codes are those of the whole-image
-/// path (the same kernel on the same f32 heights), and so are the bytes.
+/// The streamed form of [`write_normal_png`] and of the banded OpenEXR output (density 1, a
+/// row-local filter): height rows are decoded from `rows` at most [`DECODE_QUEUE_BANDS`] bands
+/// ahead of the band of output that needs them, into a [`RowWindow`] that drops them once no
+/// later band reads them, so memory is O(width x band) whatever the map's height. Three stages
+/// overlap: decoding (a thread of its own, feeding a bounded queue), the kernel and the
+/// compression (the worker threads, `threads`: for PNG the kernel of band k + 1 runs while band
+/// k is compressed; OpenEXR compresses a band's blocks on every worker). The values are those
+/// of the whole-image path (the same kernel on the same f32 heights), and so are the bytes.
 ///
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
-/// 3), which the stream gives last: the writer takes those output rows after all the others
+/// 3), which the stream gives last. A PNG takes those output rows after all the others
 /// ([`RowWindow::rows_computed_last`], [`io::PngBands::top_rows_last`]), so no row is decoded
-/// twice and the whole map is never held.
+/// twice; OpenEXR blocks are written in line order, so for it those r rows come first from a
+/// second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
 /// A decode error at any point stops the run with no output file.
 ///
 /// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes
 /// off the 8-bit levels; if the map has none, the output is dropped before it is kept and the
 /// result is `Ok(false)`: the caller dequantises the whole map instead.
-fn stream_png(
+fn stream(
     rows: io::PngHeightRows,
     kernel: &NormalOptions,
-    (bits, channels): (Bits, Channels),
+    target: StreamTarget,
     output: &Path,
     write: &WriteOptions,
     band_rows: usize,
     watch_levels: bool,
 ) -> Result<bool> {
     let (width, height) = (rows.width(), rows.height());
-    let window = RowWindow::new(width, height, kernel);
-    let on_levels = watch_levels;
+    let mut window = RowWindow::new(width, height, kernel);
+    let mut on_levels = watch_levels;
+    if let StreamTarget::Exr(_) = target {
+        let last = window.last_rows();
+        if !last.is_empty() {
+            let heights = rows.rows_ahead(last)?;
+            on_levels = on_levels && on_8bit_levels(&heights);
+            window.set_last_rows(heights);
+        }
+    }
     std::thread::scope(|scope| {
         // The decode stage: a thread of its own, ahead of the kernel by at most
         // `DECODE_QUEUE_BANDS` bands of rows (a bounded queue), so inflating overlaps both the
@@ -674,14 +732,8 @@ fn stream_png(
                 ))
             })
         };
-        let layout = io::PngBands {
-            width,
-            height,
-            bits: sample_bits(bits),
-            band_rows,
-            top_rows_last: RowWindow::rows_computed_last(height, kernel),
-        };
-        let result = io::write_png_rgb_bands(output, layout, write.png_compression, |band, out| {
+        // Brings the window to the rows output rows `band` read, then runs `compute` on it.
+        let with_rows = |band: std::ops::Range<usize>, compute: &mut dyn FnMut(&RowWindow)| {
             let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
             let (receive, window, on_levels) = &mut *guard;
             window.release(band.clone());
@@ -695,7 +747,7 @@ fn stream_png(
             }
             // After the band that ends the map: the rows no band read (none, unless the
             // stencil reads no row below) and the checksums to the end of the file, before
-            // the output is kept. Only the rows computed last follow.
+            // the output is kept. Only a PNG's rows computed last follow.
             if band.end == height {
                 for _ in window.pushed()..height {
                     next(receive)?;
@@ -708,9 +760,35 @@ fn stream_png(
                     ));
                 }
             }
-            window_normal_rows_png(window, kernel, bits, channels, band.start, out);
+            compute(window);
             Ok(())
-        });
+        };
+        let result = match target {
+            StreamTarget::Png(bits, channels) => {
+                let layout = io::PngBands {
+                    width,
+                    height,
+                    bits: sample_bits(bits),
+                    band_rows,
+                    top_rows_last: RowWindow::rows_computed_last(height, kernel),
+                };
+                io::write_png_rgb_bands(output, layout, write.png_compression, |band, out| {
+                    let start = band.start;
+                    with_rows(band, &mut |window| {
+                        window_normal_rows_png(window, kernel, bits, channels, start, out)
+                    })
+                })
+            }
+            StreamTarget::Exr(channels) => {
+                let stored = channel_count(channels);
+                io::write_exr_bands(output, (width, height, stored), |lines, out| {
+                    let start = lines.start;
+                    with_rows(lines, &mut |window| {
+                        window_normal_rows_f32(window, kernel, channels, start, out)
+                    })
+                })
+            }
+        };
         let (_, _, on_levels) = state.into_inner().unwrap_or_else(|e| e.into_inner());
         match result {
             Err(_) if on_levels => Ok(false),

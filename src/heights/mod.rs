@@ -417,6 +417,32 @@ pub fn normal_rows_f32(
     out: &mut [f32],
 ) {
     debug_assert_eq!(options.density, 1.0, "bands need density 1");
+    f32_rows(heights, options, channels, first_row, out);
+}
+
+/// [`normal_rows_f32`] on a [`RowWindow`] of a streamed map: the same kernel on the same
+/// heights, so the same values, under the conditions of [`window_normal_rows_rgb8`].
+pub fn window_normal_rows_f32(
+    window: &RowWindow,
+    options: &NormalOptions,
+    channels: Channels,
+    first_row: usize,
+    out: &mut [f32],
+) {
+    assert!(
+        options.density == 1.0 && window.fits(&options.filter.stencil(), options.edge),
+        "the window was made for other options"
+    );
+    f32_rows(window, options, channels, first_row, out);
+}
+
+fn f32_rows<H: HeightRows + ?Sized>(
+    heights: &H,
+    options: &NormalOptions,
+    channels: Channels,
+    first_row: usize,
+    out: &mut [f32],
+) {
     match channels {
         Channels::Rgb => {
             let (texels, _) = out.as_chunks_mut::<3>();

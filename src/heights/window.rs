@@ -27,6 +27,10 @@ pub struct RowWindow {
     /// Rows `0..head_rows`, kept for the whole run.
     head: Vec<f32>,
     head_rows: usize,
+    /// Rows `tail_start..height`, supplied up front by [`RowWindow::set_last_rows`] (`wrap`
+    /// outputs that must be written top first); `tail_start == height` without them.
+    tail: Vec<f32>,
+    tail_start: usize,
     /// Rows `lo..pushed`, contiguous.
     rows: Vec<f32>,
     lo: usize,
@@ -52,6 +56,8 @@ impl RowWindow {
             edge: options.edge,
             head: Vec::with_capacity(head_rows * width),
             head_rows,
+            tail: Vec::new(),
+            tail_start: height,
             rows: Vec::new(),
             lo: 0,
             pushed: 0,
@@ -69,6 +75,27 @@ impl RowWindow {
             EdgeMode::Wrap if r > 0 && height > 2 * r + 1 => r + 1,
             _ => 0,
         }
+    }
+
+    /// The last rows the top output rows read through `wrap`, beyond the kept first rows
+    /// (empty for the other modes and short maps): what [`RowWindow::set_last_rows`] takes, for
+    /// an output written strictly top first (then no row is computed last).
+    pub fn last_rows(&self) -> Range<usize> {
+        match self.edge {
+            EdgeMode::Wrap => {
+                self.height.saturating_sub(self.radius).max(self.head_rows)..self.height
+            }
+            EdgeMode::Clamp | EdgeMode::Mirror => self.height..self.height,
+        }
+    }
+
+    /// Supplies the heights of [`RowWindow::last_rows`] (raster order) before the first band,
+    /// so bands can go strictly top to bottom.
+    pub fn set_last_rows(&mut self, heights: Vec<f32>) {
+        let rows = self.last_rows();
+        assert_eq!(heights.len(), rows.len() * self.width, "last rows");
+        self.tail_start = rows.start;
+        self.tail = heights;
     }
 
     /// Rows pushed so far.
@@ -96,13 +123,13 @@ impl RowWindow {
     }
 
     /// The smallest and largest row that output rows `band` read from the window (not from the
-    /// kept first rows), if any.
+    /// kept first rows nor the last rows supplied up front), if any.
     fn window_span(&self, band: &Range<usize>) -> Option<(usize, usize)> {
         let r = self.radius as isize;
         let (first, last) = (band.start as isize - r, band.end as isize + r);
         (first..last)
             .map(|i| self.edge.resolve(i, self.height))
-            .filter(|&j| j >= self.head_rows)
+            .filter(|&j| j >= self.head_rows && j < self.tail_start)
             .fold(None, |span, j| match span {
                 None => Some((j, j)),
                 Some((lo, hi)) => Some((lo.min(j), hi.max(j))),
@@ -154,6 +181,9 @@ impl HeightRows for RowWindow {
             &self.rows[i..i + w]
         } else if y < self.head_rows {
             &self.head[y * w..(y + 1) * w]
+        } else if y >= self.tail_start {
+            let i = (y - self.tail_start) * w;
+            &self.tail[i..i + w]
         } else {
             panic!(
                 "height row {y} is not in the window (rows {}..{} held)",

@@ -225,6 +225,9 @@ const ZIP_LEVEL: u8 = 1;
 /// whatever the image's height, and give two cores several blocks each.
 const BLOCKS_PER_GROUP: usize = 8;
 
+/// Lines the banded OpenEXR writer asks its producer for at a time: [`BLOCKS_PER_GROUP`] blocks.
+pub const EXR_BAND_LINES: usize = ZIP_LINES * BLOCKS_PER_GROUP;
+
 /// One OpenEXR ZIP block of f32 samples, as the OpenEXR file format specifies it ("ZIP
 /// compression"): the block's lines, each line's channels in the header's (alphabetical) order,
 /// each channel's samples little-endian; the bytes split into two halves (even-indexed bytes,
@@ -308,7 +311,7 @@ pub(super) fn write_exr_lines<W: Write + std::io::Seek>(
     };
     let mut failure: Option<crate::error::Error> = None;
     let line_len = width * channels;
-    let group_lines = ZIP_LINES * BLOCKS_PER_GROUP;
+    let group_lines = EXR_BAND_LINES;
     let mut samples = vec![0.0f32; group_lines.min(height.max(1)) * line_len];
     let headers: exr::meta::Headers = std::iter::once(header).collect();
     exr::block::write(out, headers, true, |_meta, writer| {

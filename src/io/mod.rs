@@ -28,6 +28,7 @@ use crate::error::{Error, Result};
 use crate::image::{Format, OutputImage, RawImage, Samples};
 
 pub use cleanup::remove_pending_outputs_then;
+pub use exr::EXR_BAND_LINES;
 pub use fs::{
     check_output_set, defer_syncs, ensure_distinct, output_dir, remove_stale_temporaries,
     same_file, sync_deferred, write_all_or_none, write_atomically,

@@ -274,7 +274,7 @@ fn a_truncated_png_fails_leaving_nothing() {
 }
 
 /// The report says whether the run streamed and, when it did not, why: every edge mode streams
-/// (wrap too, its first rows written last), non-PNG outputs do not.
+/// (wrap too, its first rows written last), to PNG and OpenEXR; TIFF outputs do not.
 #[test]
 fn the_report_says_whether_the_run_streamed() {
     let dir = temp_dir();
@@ -291,10 +291,11 @@ fn the_report_says_whether_the_run_streamed() {
     assert_eq!(report(EdgeMode::Clamp, "c.png").not_streamed, None);
     assert_eq!(report(EdgeMode::Mirror, "m.png").not_streamed, None);
     assert_eq!(report(EdgeMode::Wrap, "w.png").not_streamed, None);
-    let exr = report(EdgeMode::Clamp, "c.exr")
+    assert_eq!(report(EdgeMode::Wrap, "w.exr").not_streamed, None);
+    let tiff = report(EdgeMode::Clamp, "c.tif")
         .not_streamed
-        .expect("EXR is not streamed");
-    assert!(exr.contains("PNG outputs"), "{exr}");
+        .expect("TIFF is not streamed");
+    assert!(tiff.contains("TIFF outputs"), "{tiff}");
     let out = crate::util::run_ok(&[
         "height2normal",
         s(&input),
@@ -552,6 +553,8 @@ fn float_outputs_are_the_whole_image_bytes_band_by_band() {
                     let out = d.join("banded.exr");
                     let report = height2normal(&input, &out, &options, &threads(n)).unwrap();
                     assert_eq!(report.bits, 32);
+                    // Streamed from the PNG's rows (wrap: the last rows decoded first).
+                    assert_eq!(report.not_streamed, None);
                     assert!(
                         std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(),
                         "{w} x {h}, {channels:?}, {edge:?}, {n} threads"
