@@ -225,7 +225,7 @@ const ZIP_LEVEL: u8 = 1;
 /// whatever the image's height, and give two cores several blocks each.
 const BLOCKS_PER_GROUP: usize = 8;
 
-/// Lines the banded OpenEXR writer asks its producer for at a time: [`BLOCKS_PER_GROUP`] blocks.
+/// Lines the banded OpenEXR writer asks its producer for at a time: eight blocks of 16 lines.
 pub const EXR_BAND_LINES: usize = ZIP_LINES * BLOCKS_PER_GROUP;
 
 /// One OpenEXR ZIP block of f32 samples, as the OpenEXR file format specifies it ("ZIP
