@@ -354,120 +354,128 @@ fn filter_band(above: &[u8], raw: &[u8], rows: usize, bpp: usize, out: &mut [u8]
     out[..rows * (1 + row_bytes)]
         .par_chunks_mut(1 + row_bytes)
         .enumerate()
-        .for_each(|(i, out)| {
+        .for_each_init(Candidates::default, |scratch, (i, out)| {
             let cur = &raw[i * row_bytes..(i + 1) * row_bytes];
             let prev = match i {
                 0 => above,
                 _ => &raw[(i - 1) * row_bytes..i * row_bytes],
             };
-            filter_row(prev, cur, bpp, out);
+            filter_row(prev, cur, bpp, out, scratch);
         });
 }
 
-/// The PNG filter types (PNG specification, 9.2): the byte before each filtered row.
-const NONE: u8 = 0;
-const SUB: u8 = 1;
-const UP: u8 = 2;
-const AVERAGE: u8 = 3;
-const PAETH: u8 = 4;
+/// A row filtered by Sub, Up, Average and Paeth (PNG specification, 9.2: filter types 1 to 4).
+#[derive(Default)]
+struct Candidates([Vec<u8>; 4]);
+
+/// Bytes the filter loops take at a time: fixed-size arrays the compiler turns into vector code.
+const LANES: usize = 32;
 
 /// Filters the raw row `cur` (whose raw predecessor is `prev`; `bpp` bytes a pixel) into `out`
 /// (the type byte, then the row) with the filter type whose output has the least sum of
 /// absolute values read as signed bytes: the heuristic the PNG specification recommends for
 /// adaptive filtering (12.8). Ties go to the lower type.
-fn filter_row(prev: &[u8], cur: &[u8], bpp: usize, out: &mut [u8]) {
+fn filter_row(prev: &[u8], cur: &[u8], bpp: usize, out: &mut [u8], scratch: &mut Candidates) {
     let n = cur.len();
-    let (kind, body) = out
-        .split_first_mut()
-        .expect("a filtered row has its type byte");
-    let magnitude = |v: u8| u32::from((v as i8).unsigned_abs());
-    let wide = |v: u8| u64::from(magnitude(v));
-    // Sums of every filter's output, in one pass (the first pixel has no left neighbour: a and
-    // c are 0 there).
-    let mut sums = [0u64; 5];
-    for i in 0..bpp.min(n) {
-        let (x, b) = (cur[i], prev[i]);
-        sums[0] += wide(x);
-        sums[1] += wide(x);
-        sums[2] += wide(x.wrapping_sub(b));
-        sums[3] += wide(x.wrapping_sub(b >> 1));
-        sums[4] += wide(x.wrapping_sub(b));
+    let k = bpp.min(n);
+    for c in scratch.0.iter_mut() {
+        c.resize(n, 0);
     }
-    if n > bpp {
-        let (x, a) = (&cur[bpp..], &cur[..n - bpp]);
-        let (b, c) = (&prev[bpp..], &prev[..n - bpp]);
-        // u32 sums over pieces of 2^16 bytes (at most 128 each: no overflow), u64 across them.
-        for start in (0..n - bpp).step_by(1 << 16) {
-            let end = (start + (1 << 16)).min(n - bpp);
-            let mut s = [0u32; 5];
-            for i in start..end {
-                s[0] += magnitude(x[i]);
-                s[1] += magnitude(x[i].wrapping_sub(a[i]));
-                s[2] += magnitude(x[i].wrapping_sub(b[i]));
-                s[3] += magnitude(x[i].wrapping_sub(average(a[i], b[i])));
-                s[4] += magnitude(x[i].wrapping_sub(paeth(a[i], b[i], c[i])));
-            }
-            for (t, v) in sums.iter_mut().zip(s) {
-                *t += u64::from(v);
-            }
+    let [sub, up, average, paeth] = &mut scratch.0;
+    // The first pixel has no left neighbour: a = c = 0 there (9.2).
+    for i in 0..k {
+        sub[i] = cur[i];
+        up[i] = cur[i].wrapping_sub(prev[i]);
+        average[i] = cur[i].wrapping_sub(prev[i] >> 1);
+        paeth[i] = cur[i].wrapping_sub(prev[i]);
+    }
+    // x the byte, a the one a pixel to the left, b the one above, c above and to the left.
+    let (x, a, b, c) = (&cur[k..], &cur[..n - k], &prev[k..], &prev[..n - k]);
+    lanes(x, a, b, c, &mut sub[k..], |x, a, _, _| x.wrapping_sub(a));
+    lanes(x, a, b, c, &mut up[k..], |x, _, b, _| x.wrapping_sub(b));
+    lanes(x, a, b, c, &mut average[k..], |x, a, b, _| {
+        x.wrapping_sub(floor_average(a, b))
+    });
+    lanes(x, a, b, c, &mut paeth[k..], |x, a, b, c| {
+        x.wrapping_sub(paeth_predictor(a, b, c))
+    });
+    let sums = [
+        sum_abs(cur),
+        sum_abs(sub),
+        sum_abs(up),
+        sum_abs(average),
+        sum_abs(paeth),
+    ];
+    let best = (0..5).min_by_key(|&t| (sums[t], t)).unwrap_or(0);
+    out[0] = best as u8;
+    out[1..].copy_from_slice(match best {
+        0 => cur,
+        t => &scratch.0[t - 1],
+    });
+}
+
+/// `out[i] = f(x[i], a[i], b[i], c[i])`, [`LANES`] bytes at a time.
+#[inline(always)]
+fn lanes(x: &[u8], a: &[u8], b: &[u8], c: &[u8], out: &mut [u8], f: impl Fn(u8, u8, u8, u8) -> u8) {
+    let n = out.len();
+    let (x, a, b, c) = (&x[..n], &a[..n], &b[..n], &c[..n]);
+    let whole = n - n % LANES;
+    for j in (0..whole).step_by(LANES) {
+        let piece = j..j + LANES;
+        let xs: &[u8; LANES] = x[piece.clone()].try_into().expect("a piece");
+        let as_: &[u8; LANES] = a[piece.clone()].try_into().expect("a piece");
+        let bs: &[u8; LANES] = b[piece.clone()].try_into().expect("a piece");
+        let cs: &[u8; LANES] = c[piece.clone()].try_into().expect("a piece");
+        let os: &mut [u8; LANES] = (&mut out[piece]).try_into().expect("a piece");
+        for i in 0..LANES {
+            os[i] = f(xs[i], as_[i], bs[i], cs[i]);
         }
     }
-    // The first of the least.
-    let best = (0..5).min_by_key(|&t| (sums[t], t)).unwrap_or(0) as u8;
-    *kind = best;
-    match best {
-        NONE => body.copy_from_slice(cur),
-        SUB => {
-            body[..bpp.min(n)].copy_from_slice(&cur[..bpp.min(n)]);
-            for i in bpp..n {
-                body[i] = cur[i].wrapping_sub(cur[i - bpp]);
-            }
-        }
-        UP => {
-            for i in 0..n {
-                body[i] = cur[i].wrapping_sub(prev[i]);
-            }
-        }
-        AVERAGE => {
-            for i in 0..bpp.min(n) {
-                body[i] = cur[i].wrapping_sub(prev[i] >> 1);
-            }
-            for i in bpp..n {
-                body[i] = cur[i].wrapping_sub(average(cur[i - bpp], prev[i]));
-            }
-        }
-        _ => {
-            debug_assert_eq!(best, PAETH);
-            for i in 0..bpp.min(n) {
-                body[i] = cur[i].wrapping_sub(prev[i]);
-            }
-            for i in bpp..n {
-                body[i] = cur[i].wrapping_sub(paeth(cur[i - bpp], prev[i], prev[i - bpp]));
-            }
-        }
+    for i in whole..n {
+        out[i] = f(x[i], a[i], b[i], c[i]);
     }
 }
 
-/// The Average predictor: floor((a + b) / 2) without overflow.
+/// The sum of the bytes of `buf` read as signed, in magnitude: [`LANES`] at a time into a u32
+/// (at most 128 x 32), those into a u64.
+fn sum_abs(buf: &[u8]) -> u64 {
+    let mut pieces = buf.chunks_exact(LANES);
+    let mut sum = 0u64;
+    for piece in &mut pieces {
+        let mut acc = 0u32;
+        for &v in piece {
+            acc += u32::from((v as i8).unsigned_abs());
+        }
+        sum += u64::from(acc);
+    }
+    let rest: u32 = pieces
+        .remainder()
+        .iter()
+        .map(|&v| u32::from((v as i8).unsigned_abs()))
+        .sum();
+    sum + u64::from(rest)
+}
+
+/// The Average predictor floor((a + b) / 2), in bytes: a + b = 2 (a & b) + (a ^ b).
 #[inline(always)]
-fn average(a: u8, b: u8) -> u8 {
-    ((u16::from(a) + u16::from(b)) >> 1) as u8
+fn floor_average(a: u8, b: u8) -> u8 {
+    (a & b) + ((a ^ b) >> 1)
 }
 
 /// The Paeth predictor (PNG specification, 9.4): of a (left), b (above) and c (above left), the
-/// one nearest to a + b - c, ties in the order a, b, c.
+/// one nearest to p = a + b - c, ties in the order a, b, c. |p - a| = |b - c|, |p - b| =
+/// |a - c|, |p - c| = |a + b - 2c|; written without branches so the loop vectorises.
 #[inline(always)]
-fn paeth(a: u8, b: u8, c: u8) -> u8 {
+fn paeth_predictor(a: u8, b: u8, c: u8) -> u8 {
     let (a16, b16, c16) = (i16::from(a), i16::from(b), i16::from(c));
     let pa = (b16 - c16).abs();
     let pb = (a16 - c16).abs();
     let pc = (a16 + b16 - 2 * c16).abs();
-    if pa <= pb && pa <= pc {
+    let b_or_c = if pb <= pc { b } else { c };
+    if (pa <= pb) & (pa <= pc) {
         a
-    } else if pb <= pc {
-        b
     } else {
-        c
+        b_or_c
     }
 }
 
@@ -521,15 +529,27 @@ mod tests {
     }
 
     #[test]
+    fn average_is_the_floor_of_the_mean_for_every_pair() {
+        for a in 0..=255u8 {
+            for b in 0..=255u8 {
+                assert_eq!(
+                    u16::from(floor_average(a, b)),
+                    (u16::from(a) + u16::from(b)) / 2
+                );
+            }
+        }
+    }
+
+    #[test]
     fn paeth_picks_the_nearest_in_the_specified_order() {
         // p = a + b - c: a = 10, b = 20, c = 10 -> p = 20 = b.
-        assert_eq!(paeth(10, 20, 10), 20);
+        assert_eq!(paeth_predictor(10, 20, 10), 20);
         // a = 20, b = 10, c = 10 -> p = 20 = a.
-        assert_eq!(paeth(20, 10, 10), 20);
+        assert_eq!(paeth_predictor(20, 10, 10), 20);
         // a = b = c: a first.
-        assert_eq!(paeth(7, 7, 7), 7);
+        assert_eq!(paeth_predictor(7, 7, 7), 7);
         // a = 0, b = 0, c = 255 -> p = -255: nearest is c? |p - a| = 255, |p - b| = 255,
         // |p - c| = 510: a.
-        assert_eq!(paeth(0, 0, 255), 0);
+        assert_eq!(paeth_predictor(0, 0, 255), 0);
     }
 }
