@@ -266,11 +266,12 @@ pub fn height2normal_tuned(
     };
     let target = match (storage, format) {
         (Storage::Unorm(bits), OutputFormat::Png) => Some(StreamTarget::Png(bits, channels)),
+        (Storage::Unorm(bits), OutputFormat::Tiff) => Some(StreamTarget::Tiff(bits, channels)),
         (Storage::Float, OutputFormat::Exr) => Some(StreamTarget::Exr(channels)),
         _ => None,
     };
     let mut not_streamed = if target.is_none() {
-        Some("only PNG and OpenEXR outputs stream so far (TIFF outputs hold the whole map)")
+        Some("this output layout does not stream")
     } else if options.density != 1.0 {
         Some("density other than 1 needs the whole map (its gradient planes span it)")
     } else if let Some(why) = options.needs_whole_map() {
@@ -620,6 +621,11 @@ fn stream_bytes(
             let row_bytes = w.saturating_mul(png_bytes_per_texel(bits) as u64) + 1;
             (4 * band + 2 * (r + 1)).saturating_mul(row_bytes)
         }
+        // A strip of about 1 MB (the `tiff` crate's), and its 16-bit samples.
+        StreamTarget::Tiff(bits, _) => {
+            let row_bytes = w.saturating_mul(png_bytes_per_texel(bits) as u64);
+            (2 << 20) + 2 * row_bytes
+        }
         // The band's samples and their compressed blocks (at most as large: a block that does
         // not shrink is stored raw).
         StreamTarget::Exr(channels) => (2 * band)
@@ -633,10 +639,12 @@ fn stream_bytes(
         .saturating_add(4 << 20)
 }
 
-/// What a streamed run writes: a PNG in one of the layouts it holds, or float OpenEXR.
+/// What a streamed run writes: a PNG or TIFF in one of the layouts they hold, or float
+/// OpenEXR.
 #[derive(Clone, Copy, Debug)]
 enum StreamTarget {
     Png(Bits, Channels),
+    Tiff(Bits, Channels),
     Exr(Channels),
 }
 
@@ -645,7 +653,9 @@ impl StreamTarget {
     /// takes [`io::EXR_BAND_LINES`] lines at a time (its ZIP blocks, several compressed at once).
     fn band_rows(self, width: usize, height: usize) -> usize {
         match self {
-            StreamTarget::Png(bits, _) => png_band_rows(width, height, bits),
+            StreamTarget::Png(bits, _) | StreamTarget::Tiff(bits, _) => {
+                png_band_rows(width, height, bits)
+            }
             StreamTarget::Exr(_) => io::EXR_BAND_LINES.min(height.max(1)),
         }
     }
@@ -653,7 +663,7 @@ impl StreamTarget {
     /// Bits of a stored sample, as [`Height2NormalReport::bits`] gives them.
     fn sample_bits(self) -> u32 {
         match self {
-            StreamTarget::Png(bits, _) => sample_bits(bits),
+            StreamTarget::Png(bits, _) | StreamTarget::Tiff(bits, _) => sample_bits(bits),
             StreamTarget::Exr(_) => 32,
         }
     }
@@ -665,8 +675,8 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
     ((1 << 20) / (png_bytes_per_texel(bits) * width.max(1))).clamp(1, height.max(1))
 }
 
-/// The streamed form of [`write_normal_png`] and of the banded OpenEXR output (density 1, a
-/// row-local filter): height rows are decoded from `rows` at most [`DECODE_QUEUE_BANDS`] bands
+/// The streamed form of [`write_normal_png`], of TIFF outputs and of the banded OpenEXR output
+/// (density 1, a row-local filter): height rows are decoded from `rows` at most [`DECODE_QUEUE_BANDS`] bands
 /// ahead of the band of output that needs them, into a [`RowWindow`] that drops them once no
 /// later band reads them, so memory is O(width x band) whatever the map's height. Three stages
 /// overlap: decoding (a thread of its own, feeding a bounded queue), the kernel and the
@@ -677,8 +687,8 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
 /// 3), which the stream gives last. A PNG takes those output rows after all the others
 /// ([`RowWindow::rows_computed_last`], [`io::PngBands::top_rows_last`]), so no row is decoded
-/// twice; OpenEXR blocks are written in line order, so for it those r rows come first from a
-/// second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
+/// twice; TIFF strips and OpenEXR blocks are written in line order, so for them those r rows
+/// come first from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
 /// A decode error at any point stops the run with no output file.
 ///
 /// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes
@@ -696,7 +706,7 @@ fn stream(
     let (width, height) = (rows.width(), rows.height());
     let mut window = RowWindow::new(width, height, kernel);
     let mut on_levels = watch_levels;
-    if let StreamTarget::Exr(_) = target {
+    if !matches!(target, StreamTarget::Png(..)) {
         let last = window.last_rows();
         if !last.is_empty() {
             let heights = rows.rows_ahead(last)?;
@@ -773,6 +783,15 @@ fn stream(
                     top_rows_last: RowWindow::rows_computed_last(height, kernel),
                 };
                 io::write_png_rgb_bands(output, layout, write.png_compression, |band, out| {
+                    let start = band.start;
+                    with_rows(band, &mut |window| {
+                        window_normal_rows_png(window, kernel, bits, channels, start, out)
+                    })
+                })
+            }
+            StreamTarget::Tiff(bits, channels) => {
+                let layout = (width, height, sample_bits(bits));
+                io::write_tiff_rgb_bands(output, layout, |band, out| {
                     let start = band.start;
                     with_rows(band, &mut |window| {
                         window_normal_rows_png(window, kernel, bits, channels, start, out)

@@ -35,6 +35,7 @@ pub use fs::{
 };
 pub use height::{height_from_image, read_height, HeightChannel, PngHeightRows};
 pub use limits::{physical_memory, ByteSize, Limits, FALLBACK_MAX_MEMORY};
+pub use other::write_tiff_rgb_bands;
 pub use png::write_png_rgb8_bands;
 pub use png_bands::{write_png_rgb_bands, PngBands};
 pub use texture::{

@@ -403,3 +403,83 @@ pub(super) fn encode_tiff<W: Write + std::io::Seek>(
         .write_image(&bytes, image.width as u32, image.height as u32, color)
         .map_err(encode_err)
 }
+
+/// Writes a `width` x `height` RGB TIFF of `bits`-bit samples (8 or 16) to `path` atomically,
+/// its rows produced by `produce(rows, samples)` one strip at a time, top to bottom: samples as
+/// [`super::write_png_rgb_bands`] takes them (3 a texel, 16-bit ones big-endian, a two-channel
+/// map widened with blue 0). The strips are those the whole-image writer cuts (the `tiff`
+/// crate's, about 1 MB each, uncompressed), so the bytes are those [`super::write_image`] writes
+/// for the same pixels; memory is one strip whatever the height.
+pub fn write_tiff_rgb_bands(
+    path: &Path,
+    (width, height, bits): (usize, usize, u32),
+    mut produce: impl FnMut(std::ops::Range<usize>, &mut [u8]) -> Result<()>,
+) -> Result<()> {
+    use tiff::encoder::{colortype, TiffEncoder};
+    if super::OutputFormat::from_path(path)? != super::OutputFormat::Tiff
+        || !matches!(bits, 8 | 16)
+        || width == 0
+        || height == 0
+    {
+        return Err(Error::UnsupportedOutput {
+            path: path.to_owned(),
+        });
+    }
+    let tiff_err = |e: tiff::TiffError| Error::Encode {
+        path: path.to_owned(),
+        source: image::ImageError::Encoding(image::error::EncodingError::new(
+            image::error::ImageFormatHint::Exact(image::ImageFormat::Tiff),
+            e,
+        )),
+    };
+    let (w, h) = (
+        u32::try_from(width).map_err(|_| unsupported(path, "too wide for TIFF"))?,
+        u32::try_from(height).map_err(|_| unsupported(path, "too tall for TIFF"))?,
+    );
+    let texel_bytes = 3 * bits as usize / 8;
+    super::fs::write_atomically(path, |file| {
+        let mut encoder = TiffEncoder::new(file).map_err(tiff_err)?;
+        let mut bytes = Vec::new();
+        let mut row = 0;
+        if bits == 8 {
+            let mut image = encoder
+                .new_image::<colortype::RGB8>(w, h)
+                .map_err(tiff_err)?;
+            loop {
+                let samples = image.next_strip_sample_count() as usize;
+                if samples == 0 {
+                    break;
+                }
+                let rows = samples / (3 * width);
+                bytes.resize(samples, 0);
+                produce(row..row + rows, &mut bytes)?;
+                image.write_strip(&bytes).map_err(tiff_err)?;
+                row += rows;
+            }
+            image.finish().map_err(tiff_err)
+        } else {
+            let mut image = encoder
+                .new_image::<colortype::RGB16>(w, h)
+                .map_err(tiff_err)?;
+            let mut samples16 = Vec::new();
+            loop {
+                let samples = image.next_strip_sample_count() as usize;
+                if samples == 0 {
+                    break;
+                }
+                let rows = samples / (3 * width);
+                bytes.resize(rows * width * texel_bytes, 0);
+                produce(row..row + rows, &mut bytes)?;
+                samples16.clear();
+                samples16.extend(
+                    bytes
+                        .chunks_exact(2)
+                        .map(|b| u16::from_be_bytes([b[0], b[1]])),
+                );
+                image.write_strip(&samples16).map_err(tiff_err)?;
+                row += rows;
+            }
+            image.finish().map_err(tiff_err)
+        }
+    })
+}

@@ -274,7 +274,7 @@ fn a_truncated_png_fails_leaving_nothing() {
 }
 
 /// The report says whether the run streamed and, when it did not, why: every edge mode streams
-/// (wrap too, its first rows written last), to PNG and OpenEXR; TIFF outputs do not.
+/// (wrap too, its first rows written last), to PNG, TIFF and OpenEXR; density 2 does not.
 #[test]
 fn the_report_says_whether_the_run_streamed() {
     let dir = temp_dir();
@@ -292,10 +292,16 @@ fn the_report_says_whether_the_run_streamed() {
     assert_eq!(report(EdgeMode::Mirror, "m.png").not_streamed, None);
     assert_eq!(report(EdgeMode::Wrap, "w.png").not_streamed, None);
     assert_eq!(report(EdgeMode::Wrap, "w.exr").not_streamed, None);
-    let tiff = report(EdgeMode::Clamp, "c.tif")
+    assert_eq!(report(EdgeMode::Wrap, "w.tif").not_streamed, None);
+    let dense = Height2NormalOptions {
+        density: 2.0,
+        ..Height2NormalOptions::default()
+    };
+    let why = height2normal(&input, &dir.path().join("d.png"), &dense, &run_opts)
+        .unwrap()
         .not_streamed
-        .expect("TIFF is not streamed");
-    assert!(tiff.contains("TIFF outputs"), "{tiff}");
+        .expect("density 2 is not streamed");
+    assert!(why.contains("density"), "{why}");
     let out = crate::util::run_ok(&[
         "height2normal",
         s(&input),
@@ -687,6 +693,51 @@ fn banded_png_files_pass_a_strict_reader() {
                         assert_eq!((got.0, got.1, got.2), (w, h, depth), "{what}");
                         assert!(got.3 == expected, "{what}: pixels differ");
                     }
+                }
+            }
+        }
+    }
+}
+
+/// TIFF outputs stream strip by strip with the bytes of the whole-image writer (the image crate's
+/// TIFF encoder on the codec's samples), in both depths and channel layouts, every edge mode,
+/// through maps of several strips (a 20 000-texel row is 60 000 bytes: 17 rows a strip), 1 and 3
+/// threads.
+#[test]
+fn tiff_outputs_stream_the_whole_image_bytes() {
+    let dir = temp_dir();
+    let d = dir.path();
+    for (w, h) in [(1, 1), (13, 9), (20_000, 40)] {
+        let input = d.join(format!("h{w}x{h}.png"));
+        write_heights(&input, w, h, 1, 16);
+        let image = io::read_image(&input, &Limits::default()).unwrap();
+        let heights = io::height_from_image(&image, HeightChannel::default()).unwrap();
+        for layout in LAYOUTS {
+            for edge in EdgeMode::ALL {
+                let options = Height2NormalOptions {
+                    layout,
+                    ..options(Filter::Central4, edge)
+                };
+                let kernel = options.kernel(image.info().bits, heights.width()).unwrap();
+                let source = HeightToNormals {
+                    heights: &heights,
+                    options: &kernel,
+                };
+                let whole =
+                    encode_normal_image(&source, Storage::Unorm(layout.bits), layout.channels)
+                        .unwrap();
+                let reference = d.join("reference.tif");
+                io::write_image(&whole, &reference).unwrap();
+                let expected = std::fs::read(&reference).unwrap();
+                for n in [1, 3] {
+                    let out = d.join("streamed.tif");
+                    let report = height2normal(&input, &out, &options, &threads(n)).unwrap();
+                    assert_eq!(report.not_streamed, None);
+                    assert_eq!((report.bits, report.channels), reported(layout));
+                    assert!(
+                        std::fs::read(&out).unwrap() == expected,
+                        "{w} x {h}, {layout:?}, {edge:?}, {n} threads"
+                    );
                 }
             }
         }
