@@ -251,6 +251,90 @@ pub struct StreamTuning {
     pub band_rows: Option<usize>,
     /// [`WRAP_STREAM_MIN_BYTES`]; 0 streams every `wrap` run.
     pub wrap_stream_min_bytes: u64,
+    /// Where the rows are decoded; `None`: [`DecodeStage::plan`]'s choice. The bytes written do
+    /// not depend on it.
+    pub decode: Option<DecodeStage>,
+}
+
+/// Where the streamed path decodes its height rows ([`StreamTuning::decode`]).
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DecodeStage {
+    /// In the band producer, on the worker that needs the rows: `threads` workers in all.
+    Inline,
+    /// A thread of its own, a bounded queue ahead of the kernel, beside `threads - 1` workers
+    /// (at least 1): `threads` threads in all from 2 threads on.
+    Thread,
+    /// A thread of its own beside `threads` workers: one thread more than `--threads` (what the
+    /// streamed path did first; kept to measure against).
+    ThreadBeside,
+}
+
+impl DecodeStage {
+    /// The stage for `run` and the run options of the worker pool beside it. With one thread
+    /// (and on a caller's pool, whose threads the batch engine already gives to other files)
+    /// decoding is inline: a decode thread would be a second core busy beside the one worker
+    /// `--threads 1` asks for. From 2 threads on, a decode thread of its own and a pool one
+    /// thread smaller: measured on a 4096 x 4096 16-bit PNG -> 8-bit PNG (README, "Streamed
+    /// height2normal"), it is faster than decoding inline on two workers, since inflate then
+    /// runs while the kernel and deflate run, not between them.
+    pub fn plan(run: &RunOptions, asked: Option<DecodeStage>) -> (DecodeStage, RunOptions) {
+        let threads = if run.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            run.threads
+        };
+        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool {
+            DecodeStage::Inline
+        } else {
+            DecodeStage::Thread
+        });
+        let pool = match stage {
+            DecodeStage::Thread if !run.in_caller_pool => RunOptions {
+                threads: (threads - 1).max(1),
+                ..*run
+            },
+            _ => *run,
+        };
+        (stage, pool)
+    }
+}
+
+/// Where [`stream_png`]'s band producer takes its next height row from.
+enum RowFeed {
+    /// A decode thread's bounded queue.
+    Queue(std::sync::mpsc::Receiver<Result<Vec<f32>>>),
+    /// The reader itself, decoded on the spot: `read` rows of `height` so far; after the last,
+    /// one more call checks the end of the file (`finish`) and yields an empty row, as the
+    /// queue's last message.
+    Inline {
+        rows: Option<io::HeightRows>,
+        read: usize,
+        height: usize,
+    },
+}
+
+impl RowFeed {
+    fn next(&mut self) -> Result<Vec<f32>> {
+        let stopped = || {
+            crate::Error::InvalidOption("internal: the decode stage stopped".into())
+        };
+        match self {
+            RowFeed::Queue(receive) => receive.recv().unwrap_or_else(|_| Err(stopped())),
+            RowFeed::Inline { rows, read, height } => {
+                if *read < *height {
+                    let source = rows.as_mut().ok_or_else(stopped)?;
+                    let mut row = Vec::with_capacity(source.width());
+                    source.read_row(&mut row)?;
+                    *read += 1;
+                    Ok(row)
+                } else {
+                    rows.take().ok_or_else(stopped)?.finish()?;
+                    Ok(Vec::new())
+                }
+            }
+        }
+    }
 }
 
 impl Default for StreamTuning {
@@ -258,6 +342,7 @@ impl Default for StreamTuning {
         StreamTuning {
             band_rows: None,
             wrap_stream_min_bytes: WRAP_STREAM_MIN_BYTES,
+            decode: None,
         }
     }
 }
@@ -292,11 +377,15 @@ pub fn height2normal_tuned(
     } else if let Some(why) = options.needs_whole_map() {
         Some(why)
     } else {
-        Some("only non-interlaced PNG inputs in regular files stream so far")
+        None
     };
     if let (Some(bits), true, None) = (png_bits, options.density == 1.0, options.needs_whole_map())
     {
-        if let Some(rows) = io::PngHeightRows::open(input, options.channel, &run.limits)? {
+        let opened = io::HeightRows::open_or_why(input, options.channel, &run.limits)?;
+        if let Err(why) = opened {
+            not_streamed = Some(why);
+        }
+        if let Ok(rows) = opened {
             let (width, height) = (rows.width(), rows.height());
             let source = rows.info().clone();
             // Dequantising needs the whole map (its coarse-to-fine pyramid spans it). Under
@@ -313,8 +402,11 @@ pub fn height2normal_tuned(
                 .kernel(source.bits, width)
                 .map_err(|e| e.with_path(input))?;
             let heights_bytes = (width as u64) * (height as u64) * 4;
-            let wrap_whole =
-                kernel.edge == EdgeMode::Wrap && heights_bytes <= tuning.wrap_stream_min_bytes;
+            // Only a PNG pays a second decode for `wrap`'s last rows; TIFF and OpenEXR reach
+            // them through their chunk offsets.
+            let wrap_whole = kernel.edge == EdgeMode::Wrap
+                && source.format == crate::image::Format::Png
+                && heights_bytes <= tuning.wrap_stream_min_bytes;
             not_streamed = Some(if may_dequantize {
                 "dequantize needs the whole map (its coarse-to-fine pyramid spans it)"
             } else {
@@ -329,10 +421,15 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| png_band_rows(width, height, bits));
-                let needed = stream_bytes(width, band_rows, &kernel, bits);
-                let what = format!("streaming this {width} x {height} PNG height map");
+                let needed =
+                    stream_bytes(width, band_rows, &kernel, bits).saturating_add(rows.decode_bytes());
+                let what = format!(
+                    "streaming this {width} x {height} {} height map",
+                    source.format.name().to_uppercase()
+                );
                 run.limits.check_memory(input, needed.into(), what)?;
-                let streamed = run.install(|| {
+                let (decode, pool) = DecodeStage::plan(run, tuning.decode);
+                let streamed = pool.install(|| {
                     let layout = (bits, channels);
                     stream_png(
                         rows,
@@ -342,6 +439,7 @@ pub fn height2normal_tuned(
                         &run.write,
                         band_rows,
                         watch_levels,
+                        decode,
                     )
                 })?;
                 if streamed {
@@ -628,9 +726,9 @@ pub fn write_normal_png(
 /// The most bytes the streamed path holds for a `width`-texel map in bands of `band_rows`: the
 /// [`RowWindow`] (a band and the stencil's reach above and below it, plus the first and, for
 /// wrap, the last rows: at most `band_rows + 4 r` rows of f32, r <= 3), the two output bands
-/// of the overlapped writer (3 or 6 bytes a texel each, [`png_bytes_per_texel`]), two PNG decoders' row buffers (16 bytes a
-/// texel each, [`io::PngHeightRows::rows_ahead`] runs the second) and 4 MiB for the
-/// compressor's and the readers' fixed buffers.
+/// of the overlapped writer (3 or 6 bytes a texel each, [`png_bytes_per_texel`]) and 4 MiB for the
+/// compressor's and the readers' fixed buffers; the reader's own (a PNG's row buffers, a TIFF's
+/// strip or row of tiles, an OpenEXR block) are [`io::HeightRows::decode_bytes`].
 fn stream_bytes(width: usize, band_rows: usize, kernel: &NormalOptions, bits: Bits) -> u64 {
     let r = kernel.filter.stencil().row_radius() as u64;
     let (w, band) = (width as u64, band_rows as u64);
@@ -640,11 +738,7 @@ fn stream_bytes(width: usize, band_rows: usize, kernel: &NormalOptions, bits: Bi
     let output = band
         .saturating_mul(w)
         .saturating_mul(2 * png_bytes_per_texel(bits) as u64);
-    let decoders = w.saturating_mul(32);
-    window
-        .saturating_add(output)
-        .saturating_add(decoders)
-        .saturating_add(4 << 20)
+    window.saturating_add(output).saturating_add(4 << 20)
 }
 
 /// Rows per band of the banded PNG writers: about 1 MiB of output keeps both stages busy without
@@ -671,13 +765,14 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// off the 8-bit levels; if the map has none, the output is dropped before it is kept and the
 /// result is `Ok(false)`: the caller dequantises the whole map instead.
 fn stream_png(
-    rows: io::PngHeightRows,
+    rows: io::HeightRows,
     kernel: &NormalOptions,
     (bits, channels): (Bits, Channels),
     output: &Path,
     write: &WriteOptions,
     band_rows: usize,
     watch_levels: bool,
+    decode: DecodeStage,
 ) -> Result<bool> {
     let (width, height) = (rows.width(), rows.height());
     let mut window = RowWindow::new(width, height, kernel);
@@ -689,33 +784,36 @@ fn stream_png(
         window.set_tail(tail_heights);
     }
     std::thread::scope(|scope| {
-        // The decode stage: a thread of its own, ahead of the kernel by at most
-        // `DECODE_QUEUE_BANDS` bands of rows (a bounded queue), so inflating overlaps both the
-        // kernel and compression. Each message is a row; the last is the end of the file
-        // checked (`finish`), or the first error. If the writer stops first, the queue's
-        // receiver is dropped and the thread ends at its next send.
-        let (send, receive) =
-            std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
-        scope.spawn(move || {
-            let mut rows = rows;
-            for _ in 0..height {
-                let mut row = Vec::with_capacity(width);
-                let read = rows.read_row(&mut row).map(|()| row);
-                let failed = read.is_err();
-                if send.send(read).is_err() || failed {
-                    return;
-                }
+        // The decode stage ([`DecodeStage`]): in the band producer itself, or a thread of its
+        // own ahead of the kernel by at most `DECODE_QUEUE_BANDS` bands of rows (a bounded
+        // queue), so inflating overlaps both the kernel and compression. Each message is a row;
+        // the last is the end of the file checked (`finish`), or the first error. If the writer
+        // stops first, the queue's receiver is dropped and the thread ends at its next send.
+        let feed = if decode == DecodeStage::Inline {
+            RowFeed::Inline {
+                rows: Some(rows),
+                read: 0,
+                height,
             }
-            let _ = send.send(rows.finish().map(|()| Vec::new()));
-        });
-        let state = Mutex::new((receive, window, on_levels));
-        let next = |receive: &std::sync::mpsc::Receiver<Result<Vec<f32>>>| {
-            receive.recv().unwrap_or_else(|_| {
-                Err(crate::Error::InvalidOption(
-                    "internal: the decode stage stopped".into(),
-                ))
-            })
+        } else {
+            let (send, receive) =
+                std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
+            scope.spawn(move || {
+                let mut rows = rows;
+                for _ in 0..height {
+                    let mut row = Vec::with_capacity(width);
+                    let read = rows.read_row(&mut row).map(|()| row);
+                    let failed = read.is_err();
+                    if send.send(read).is_err() || failed {
+                        return;
+                    }
+                }
+                let _ = send.send(rows.finish().map(|()| Vec::new()));
+            });
+            RowFeed::Queue(receive)
         };
+        let state = Mutex::new((feed, window, on_levels));
+        let next = |feed: &mut RowFeed| feed.next();
         let result = io::try_write_png_rgb_bands(
             output,
             width,
@@ -725,10 +823,10 @@ fn stream_png(
             write.png_compression,
             |band, out| {
                 let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
-                let (receive, window, on_levels) = &mut *guard;
+                let (feed, window, on_levels) = &mut *guard;
                 window.release(band.clone());
                 while window.pushed() < window.rows_needed(band.clone()) {
-                    let row = next(receive)?;
+                    let row = next(feed)?;
                     *on_levels = *on_levels && on_8bit_levels(&row);
                     window.push_row(|v| {
                         v.extend_from_slice(&row);
@@ -740,9 +838,9 @@ fn stream_png(
                 // of the file, before the output is kept.
                 if band.end == height {
                     for _ in window.pushed()..height {
-                        next(receive)?;
+                        next(feed)?;
                     }
-                    next(receive)?;
+                    next(feed)?;
                     if *on_levels {
                         // Every code is on the 8-bit levels: not the output `auto` wants.
                         return Err(crate::error::Error::InvalidOption(

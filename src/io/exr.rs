@@ -88,6 +88,45 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
         .find(|h| !h.deep)
         .ok_or_else(|| unsupported(path, "OpenEXR file holds only deep data; not supported"))?;
     let (width, height) = (header.layer_size.0, header.layer_size.1);
+    let picked = pick_channels(header, path)?;
+    let block_pixels = match header.blocks {
+        // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
+        // bytes by the declared tile's size, so a forged tile of 2^28 x 64 pixels on a 5 x 4
+        // layer would let one chunk claim gigabytes. Real files' tiles (64 x 64, 256 x 256) pass.
+        exr::meta::BlockDescription::Tiles(tiles) => {
+            (tiles.tile_size.0 as u64).saturating_mul(tiles.tile_size.1 as u64)
+        }
+        exr::meta::BlockDescription::ScanLines => {
+            header.compression.scan_lines_per_block().min(height) as u64 * width as u64
+        }
+    };
+    let block_bytes = block_pixels.saturating_mul(channel_bytes(header));
+    let size = (width as u64, height as u64);
+    let per_pixel = picked.len() as u64 * 8;
+    let other_bytes = (bytes.len() as u64).saturating_add(block_bytes);
+    limits.check_whole(path, size, per_pixel, other_bytes, "OpenEXR layer")?;
+    let names: Vec<Text> = picked.iter().map(|c| c.name.clone()).collect();
+    let channels = names.len();
+    let samples = read_exr_channels(bytes, &names, (width, height), path)?;
+    RawImage::new(
+        width,
+        height,
+        channels,
+        Samples::F32(samples),
+        Format::Exr,
+        ColorTags::default(),
+    )
+    .map_err(|e| e.with_path(path))
+}
+
+/// The channels of `header` that make the height map, in interleaved order: R G B (A), or Y, or
+/// R G (names matched without case), or its only channel. Shared by [`decode_exr`] and the
+/// streamed reader (`io::rows`), so both take the same samples. Subsampled channels are refused.
+pub(super) fn pick_channels<'h>(
+    header: &'h exr::meta::header::Header,
+    path: &Path,
+) -> Result<Vec<&'h exr::meta::attribute::ChannelDescription>> {
+    use exr::prelude::*;
     let list = &header.channels.list;
     let find = |name: &str| list.iter().find(|c| c.name.eq_case_insensitive(name));
     let picked: Vec<_> = if let (Some(r), Some(g), Some(b)) = (find("R"), find("G"), find("B")) {
@@ -117,34 +156,7 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
             format!("OpenEXR channel {} is subsampled; not supported", c.name),
         ));
     }
-    let block_pixels = match header.blocks {
-        // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
-        // bytes by the declared tile's size, so a forged tile of 2^28 x 64 pixels on a 5 x 4
-        // layer would let one chunk claim gigabytes. Real files' tiles (64 x 64, 256 x 256) pass.
-        exr::meta::BlockDescription::Tiles(tiles) => {
-            (tiles.tile_size.0 as u64).saturating_mul(tiles.tile_size.1 as u64)
-        }
-        exr::meta::BlockDescription::ScanLines => {
-            header.compression.scan_lines_per_block().min(height) as u64 * width as u64
-        }
-    };
-    let block_bytes = block_pixels.saturating_mul(channel_bytes(header));
-    let size = (width as u64, height as u64);
-    let per_pixel = picked.len() as u64 * 8;
-    let other_bytes = (bytes.len() as u64).saturating_add(block_bytes);
-    limits.check_whole(path, size, per_pixel, other_bytes, "OpenEXR layer")?;
-    let names: Vec<Text> = picked.iter().map(|c| c.name.clone()).collect();
-    let channels = names.len();
-    let samples = read_exr_channels(bytes, &names, (width, height), path)?;
-    RawImage::new(
-        width,
-        height,
-        channels,
-        Samples::F32(samples),
-        Format::Exr,
-        ColorTags::default(),
-    )
-    .map_err(|e| e.with_path(path))
+    Ok(picked)
 }
 
 /// Reads the channels `names` (1 to 4, exact names) of the first layer that has them, at its

@@ -69,7 +69,7 @@ impl std::fmt::Display for HeightChannel {
 /// How the samples of one texel become its height: a single channel copied exactly, or a mix
 /// weighted in channel order. Integer samples map to [0, 1] (value / (2^bits - 1)).
 #[derive(Clone, Copy, Debug)]
-struct Extraction {
+pub(super) struct Extraction {
     channels: usize,
     weights: [f32; 4],
     /// The channel whose weight is 1, when the height is that channel alone.
@@ -77,7 +77,7 @@ struct Extraction {
 }
 
 impl Extraction {
-    fn new(channel: HeightChannel, channels: usize) -> Result<Extraction> {
+    pub(super) fn new(channel: HeightChannel, channels: usize) -> Result<Extraction> {
         let weights = match channel {
             HeightChannel::A if channels == 2 || channels == 4 => {
                 let mut w = [0.0; 4];
@@ -122,7 +122,7 @@ impl Extraction {
     }
 
     /// Appends the heights of `samples` in whichever storage they come.
-    fn extend_samples(&self, samples: SampleSlice<'_>, out: &mut Vec<f32>) {
+    pub(super) fn extend_samples(&self, samples: SampleSlice<'_>, out: &mut Vec<f32>) {
         match samples {
             SampleSlice::U8(v) => self.extend(v, |s| f32::from(s) / 255.0, out),
             SampleSlice::U16(v) => self.extend(v, |s| f32::from(s) / 65535.0, out),
@@ -133,7 +133,7 @@ impl Extraction {
 
 /// A borrowed run of samples.
 #[derive(Clone, Copy)]
-enum SampleSlice<'a> {
+pub(super) enum SampleSlice<'a> {
     U8(&'a [u8]),
     U16(&'a [u16]),
     F32(&'a [f32]),
@@ -158,9 +158,9 @@ pub fn height_from_image(image: &RawImage, channel: HeightChannel) -> Result<Hei
 /// A reader with its own position over a shared open file, so that a second decoder can read
 /// the same file (the same inode, whatever happens to the path meanwhile) while the first one is
 /// paused: positioned reads (`pread`) on Unix, a seek before every read elsewhere.
-struct SharedFile {
-    file: Arc<fs::File>,
-    pos: u64,
+pub(super) struct SharedFile {
+    pub(super) file: Arc<fs::File>,
+    pub(super) pos: u64,
 }
 
 impl Read for SharedFile {

@@ -18,6 +18,7 @@ mod ktx;
 mod limits;
 mod other;
 mod png;
+mod rows;
 mod texture;
 
 use std::io::{Cursor, Write};
@@ -33,6 +34,7 @@ pub use fs::{
 };
 pub use height::{height_from_image, read_height, HeightChannel, PngHeightRows};
 pub use limits::{physical_memory, ByteSize, Limits, FALLBACK_MAX_MEMORY};
+pub use rows::{ExrHeightRows, HeightRows, TiffHeightRows};
 pub use png::{try_write_png_rgb8_bands, try_write_png_rgb_bands, write_png_rgb8_bands};
 pub use texture::{
     decode_blocks, decode_texture, encode_texture, mip_sizes, read_texture, texture_image,

@@ -114,7 +114,7 @@ fn tiff_bytes_per_pixel(color: tiff::ColorType) -> Option<u64> {
     Some(stored + (samples * 4).max(4))
 }
 
-fn tiff_error(path: &Path, err: tiff::TiffError) -> Error {
+pub(super) fn tiff_error(path: &Path, err: tiff::TiffError) -> Error {
     Error::Decode {
         path: path.to_owned(),
         source: image::ImageError::Decoding(image::error::DecodingError::new(

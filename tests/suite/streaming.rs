@@ -120,6 +120,7 @@ fn streaming(band_rows: Option<usize>) -> StreamTuning {
     StreamTuning {
         band_rows,
         wrap_stream_min_bytes: 0,
+        ..StreamTuning::default()
     }
 }
 
