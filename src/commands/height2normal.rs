@@ -316,9 +316,7 @@ enum RowFeed {
 
 impl RowFeed {
     fn next(&mut self) -> Result<Vec<f32>> {
-        let stopped = || {
-            crate::Error::InvalidOption("internal: the decode stage stopped".into())
-        };
+        let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
         match self {
             RowFeed::Queue(receive) => receive.recv().unwrap_or_else(|_| Err(stopped())),
             RowFeed::Inline { rows, read, height } => {
@@ -421,8 +419,8 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| png_band_rows(width, height, bits));
-                let needed =
-                    stream_bytes(width, band_rows, &kernel, bits).saturating_add(rows.decode_bytes());
+                let needed = stream_bytes(width, band_rows, &kernel, bits)
+                    .saturating_add(rows.decode_bytes());
                 let what = format!(
                     "streaming this {width} x {height} {} height map",
                     source.format.name().to_uppercase()

@@ -34,8 +34,8 @@ pub use fs::{
 };
 pub use height::{height_from_image, read_height, HeightChannel, PngHeightRows};
 pub use limits::{physical_memory, ByteSize, Limits, FALLBACK_MAX_MEMORY};
-pub use rows::{ExrHeightRows, HeightRows, TiffHeightRows};
 pub use png::{try_write_png_rgb8_bands, try_write_png_rgb_bands, write_png_rgb8_bands};
+pub use rows::{ExrHeightRows, HeightRows, TiffHeightRows};
 pub use texture::{
     decode_blocks, decode_texture, encode_texture, mip_sizes, read_texture, texture_image,
     write_texture, Container, GpuFormat, Texture,

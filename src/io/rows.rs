@@ -130,7 +130,9 @@ impl HeightRows {
         match self {
             HeightRows::Png(r) => (r.width() as u64).saturating_mul(32),
             HeightRows::Tiff(r) => r.rows.held_bytes(r.chunk_bytes),
-            HeightRows::Exr(r) => r.rows.held_bytes(r.block_bytes + r.offsets.len() as u64 * 8),
+            HeightRows::Exr(r) => r
+                .rows
+                .held_bytes(r.block_bytes + r.offsets.len() as u64 * 8),
         }
     }
 
@@ -158,11 +160,15 @@ impl HeightRows {
             HeightRows::Png(r) => r.rows_ahead(rows),
             HeightRows::Tiff(r) => {
                 let mut again = r.reopen()?;
-                again.rows.read_range(rows, |band, buf| again.decoder.load(band, buf))
+                again
+                    .rows
+                    .read_range(rows, |band, buf| again.decoder.load(band, buf))
             }
             HeightRows::Exr(r) => {
                 let mut again = r.reopen()?;
-                again.rows.read_range(rows, |band, buf| again.decoder.load(band, buf))
+                again
+                    .rows
+                    .read_range(rows, |band, buf| again.decoder.load(band, buf))
             }
         }
     }
@@ -364,16 +370,15 @@ impl TiffHeightRows {
             return Ok(Err(WHOLE));
         };
         let (width, height) = (w as usize, h as usize);
-        const LAYOUT: &str = "TIFF inputs other than chunky grey, grey-alpha, RGB or RGBA of 8/16-bit \
+        const LAYOUT: &str =
+            "TIFF inputs other than chunky grey, grey-alpha, RGB or RGBA of 8/16-bit \
                               integers or floats are read whole";
         let formats = match decoder.find_tag_unsigned_vec::<u16>(Tag::SampleFormat) {
             Ok(f) => f.unwrap_or_default(),
             Err(_) => return Ok(Err(WHOLE)),
         };
-        let float = !formats.is_empty()
-            && formats
-                .iter()
-                .all(|&f| f == SampleFormat::IEEEFP.to_u16());
+        let float =
+            !formats.is_empty() && formats.iter().all(|&f| f == SampleFormat::IEEEFP.to_u16());
         let unsigned = formats.iter().all(|&f| f == SampleFormat::Uint.to_u16());
         let (channels, bits) = match color {
             C::Gray(b) => (1, b),
@@ -787,7 +792,8 @@ impl ExrBlocks {
             path: path.to_owned(),
             source,
         })?;
-        let block = UncompressedBlock::decompress_chunk(chunk, &self.meta, false).map_err(exr_err)?;
+        let block =
+            UncompressedBlock::decompress_chunk(chunk, &self.meta, false).map_err(exr_err)?;
         let first = k * self.lines_per_block;
         let lines = block.index.pixel_size.1;
         if block.index.pixel_position.1 != first

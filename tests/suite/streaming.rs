@@ -568,3 +568,475 @@ fn float_outputs_are_the_whole_image_bytes_band_by_band() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// TIFF and OpenEXR inputs: strips, tiles and scan-line blocks streamed, against the whole-image
+// readers (the image crate's and the tiff crate's whole-image reads, the exr crate's channel
+// reader), which the streamed readers share no decoding code with beyond the crates' chunk
+// expansion.
+
+/// How a hand-written TIFF stores its samples.
+#[derive(Clone, Copy, Debug)]
+enum TiffChunks {
+    /// Strips of this many rows.
+    Strips(usize),
+    /// Tiles of this width and height.
+    Tiles(usize, usize),
+}
+
+/// The samples of a hand-written TIFF.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum TiffSamples {
+    U8,
+    U16,
+    F32,
+}
+
+/// A little-endian baseline TIFF written by hand (TIFF 6.0: header, one IFD with its tags sorted,
+/// out-of-line values after it, then the chunks), uncompressed, chunky, grey (1 channel) or RGB
+/// (3). The IFD comes first, so a file cut short still opens and fails in its chunks. The
+/// samples are [`sample`]'s hash, floats scaled into [0, 1).
+fn tiff_bytes(
+    (width, height, channels): (usize, usize, usize),
+    kind: TiffSamples,
+    chunks: TiffChunks,
+    orientation: u16,
+) -> Vec<u8> {
+    let bytes_per_sample = match kind {
+        TiffSamples::U8 => 1,
+        TiffSamples::U16 => 2,
+        TiffSamples::F32 => 4,
+    };
+    let put = |out: &mut Vec<u8>, x: usize, y: usize, c: usize| {
+        let h = sample(x, y, c, 7);
+        match kind {
+            TiffSamples::U8 => out.push(h as u8),
+            TiffSamples::U16 => out.extend_from_slice(&(h as u16).to_le_bytes()),
+            TiffSamples::F32 => out.extend_from_slice(&((h % 4096) as f32 / 4096.0).to_le_bytes()),
+        }
+    };
+    // The chunks' bytes, in the order of their index (rows of tiles left to right).
+    let mut data: Vec<Vec<u8>> = Vec::new();
+    match chunks {
+        TiffChunks::Strips(rows) => {
+            for y0 in (0..height).step_by(rows) {
+                let mut strip = Vec::new();
+                for y in y0..(y0 + rows).min(height) {
+                    for x in 0..width {
+                        for c in 0..channels {
+                            put(&mut strip, x, y, c);
+                        }
+                    }
+                }
+                data.push(strip);
+            }
+        }
+        TiffChunks::Tiles(tw, th) => {
+            for y0 in (0..height).step_by(th) {
+                for x0 in (0..width).step_by(tw) {
+                    let mut tile = Vec::new();
+                    for y in y0..y0 + th {
+                        for x in x0..x0 + tw {
+                            for c in 0..channels {
+                                if x < width && y < height {
+                                    put(&mut tile, x, y, c);
+                                } else {
+                                    // Padding beyond the image, as the format stores it.
+                                    tile.extend(std::iter::repeat_n(0u8, bytes_per_sample));
+                                }
+                            }
+                        }
+                    }
+                    data.push(tile);
+                }
+            }
+        }
+    }
+    const SHORT: u16 = 3;
+    const LONG: u16 = 4;
+    let n = channels as u32;
+    let count = data.len();
+    let mut entries: Vec<(u16, u16, Vec<u32>)> = vec![
+        (256, LONG, vec![width as u32]),
+        (257, LONG, vec![height as u32]),
+        (258, SHORT, vec![8 * bytes_per_sample as u32; channels]),
+        (259, SHORT, vec![1]),
+        (262, SHORT, vec![if channels == 3 { 2 } else { 1 }]),
+        (274, SHORT, vec![u32::from(orientation)]),
+        (277, SHORT, vec![n]),
+        (284, SHORT, vec![1]),
+        (
+            339,
+            SHORT,
+            vec![if kind == TiffSamples::F32 { 3 } else { 1 }; channels],
+        ),
+    ];
+    // Chunk offsets are filled in once the layout is known.
+    let (offsets_tag, counts_tag) = match chunks {
+        TiffChunks::Strips(rows) => {
+            entries.push((278, LONG, vec![rows as u32]));
+            (273, 279)
+        }
+        TiffChunks::Tiles(tw, th) => {
+            entries.push((322, LONG, vec![tw as u32]));
+            entries.push((323, LONG, vec![th as u32]));
+            (324, 325)
+        }
+    };
+    entries.push((offsets_tag, LONG, vec![0; count]));
+    entries.push((
+        counts_tag,
+        LONG,
+        data.iter().map(|d| d.len() as u32).collect(),
+    ));
+    entries.sort_by_key(|e| e.0);
+    let size_of = |e: &(u16, u16, Vec<u32>)| e.2.len() * if e.1 == SHORT { 2 } else { 4 };
+    let ifd_len = 2 + 12 * entries.len() + 4;
+    let extra: usize = entries.iter().map(size_of).filter(|&b| b > 4).sum();
+    let mut at = 8 + ifd_len + extra;
+    let offsets: Vec<u32> = data
+        .iter()
+        .map(|d| {
+            let o = at as u32;
+            at += d.len();
+            o
+        })
+        .collect();
+    for e in &mut entries {
+        if e.0 == offsets_tag {
+            e.2 = offsets.clone();
+        }
+    }
+    let mut out = b"II*\0".to_vec();
+    out.extend_from_slice(&8u32.to_le_bytes());
+    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    let mut extra_bytes = Vec::new();
+    let encode = |e: &(u16, u16, Vec<u32>)| -> Vec<u8> {
+        e.2.iter()
+            .flat_map(|&v| {
+                if e.1 == SHORT {
+                    (v as u16).to_le_bytes().to_vec()
+                } else {
+                    v.to_le_bytes().to_vec()
+                }
+            })
+            .collect()
+    };
+    for e in &entries {
+        out.extend_from_slice(&e.0.to_le_bytes());
+        out.extend_from_slice(&e.1.to_le_bytes());
+        out.extend_from_slice(&(e.2.len() as u32).to_le_bytes());
+        let mut value = encode(e);
+        if value.len() > 4 {
+            let o = (8 + ifd_len + extra_bytes.len()) as u32;
+            extra_bytes.append(&mut value);
+            out.extend_from_slice(&o.to_le_bytes());
+        } else {
+            value.resize(4, 0);
+            out.extend_from_slice(&value);
+        }
+    }
+    out.extend_from_slice(&0u32.to_le_bytes());
+    out.extend_from_slice(&extra_bytes);
+    for d in &data {
+        out.extend_from_slice(d);
+    }
+    out
+}
+
+/// A TIFF through the tiff crate's encoder: strips of `rows` rows, deflate with the horizontal
+/// predictor (what exporters write), 16-bit grey.
+fn tiff_deflate_bytes(width: usize, height: usize, rows: u32) -> Vec<u8> {
+    use tiff::encoder::{colortype::Gray16, Compression, Predictor, TiffEncoder};
+    let samples: Vec<u16> = (0..width * height)
+        .map(|i| sample(i % width, i / width, 0, 3) as u16)
+        .collect();
+    let mut out = std::io::Cursor::new(Vec::new());
+    let mut encoder = TiffEncoder::new(&mut out)
+        .unwrap()
+        .with_compression(Compression::Deflate(Default::default()))
+        .with_predictor(Predictor::Horizontal);
+    let mut image = encoder
+        .new_image::<Gray16>(width as u32, height as u32)
+        .unwrap();
+    image.rows_per_strip(rows).unwrap();
+    image.write_data(&samples).unwrap();
+    out.into_inner()
+}
+
+/// An OpenEXR file of `names` channels (f16 or f32), `compression`, scan lines in `order` (or
+/// tiles of `tile` texels), through the exr crate's writer.
+fn exr_file(
+    (width, height): (usize, usize),
+    names: &[&str],
+    f16: bool,
+    compression: exr::prelude::Compression,
+    order: exr::prelude::LineOrder,
+    tile: Option<usize>,
+) -> Vec<u8> {
+    use exr::prelude::*;
+    let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = names
+        .iter()
+        .enumerate()
+        .map(|(c, name)| {
+            let v = (0..width * height)
+                .map(|i| (sample(i % width, i / width, c, 11) % 2048) as f32 / 2048.0);
+            let samples = if f16 {
+                FlatSamples::F16(v.map(f16::from_f32).collect())
+            } else {
+                FlatSamples::F32(v.collect())
+            };
+            AnyChannel::new(*name, samples)
+        })
+        .collect();
+    let blocks = match tile {
+        Some(t) => Blocks::Tiles(Vec2(t, t)),
+        None => Blocks::ScanLines,
+    };
+    let layer = Layer::new(
+        (width, height),
+        LayerAttributes::default(),
+        Encoding {
+            compression,
+            blocks,
+            line_order: order,
+        },
+        AnyChannels::sort(list),
+    );
+    let mut out = std::io::Cursor::new(Vec::new());
+    Image::from_layer(layer)
+        .write()
+        .non_parallel()
+        .to_buffered(&mut out)
+        .unwrap();
+    out.into_inner()
+}
+
+/// A few filters (the widest stencil, the widest smoothing, the commonest) on every edge mode
+/// and two output layouts, bands of 1, 3 and the default, 1 and 3 threads.
+fn check_every_edge(dir: &Path, input: &Path) {
+    for filter in [Filter::Central6, Filter::Farid5, Filter::Sobel] {
+        for edge in EdgeMode::ALL {
+            for layout in [LAYOUTS[0], LAYOUTS[3]] {
+                let options = Height2NormalOptions {
+                    layout,
+                    ..options(filter, edge)
+                };
+                check_identical(dir, input, &options, &[Some(1), Some(3), None]);
+            }
+        }
+    }
+}
+
+#[test]
+fn tiff_strips_and_tiles_stream_the_whole_image_bytes() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.tif");
+    // Odd sizes: partial last strips, partial tiles on the right and at the bottom, one row.
+    for (width, height) in [(37, 29), (5, 2), (17, 1)] {
+        let cases = [
+            (1, TiffSamples::U16, TiffChunks::Strips(3)),
+            (1, TiffSamples::U8, TiffChunks::Strips(1)),
+            (3, TiffSamples::U16, TiffChunks::Strips(4)),
+            (1, TiffSamples::F32, TiffChunks::Strips(2)),
+            (1, TiffSamples::U16, TiffChunks::Tiles(16, 16)),
+            (3, TiffSamples::U8, TiffChunks::Tiles(32, 16)),
+            (1, TiffSamples::F32, TiffChunks::Tiles(16, 32)),
+        ];
+        for (channels, kind, chunks) in cases {
+            let bytes = tiff_bytes((width, height, channels), kind, chunks, 1);
+            std::fs::write(&input, bytes).unwrap();
+            check_every_edge(dir.path(), &input);
+        }
+    }
+    // Deflate with the predictor, through the tiff crate's own encoder.
+    std::fs::write(&input, tiff_deflate_bytes(23, 19, 4)).unwrap();
+    check_every_edge(dir.path(), &input);
+}
+
+#[test]
+fn openexr_scan_line_blocks_stream_the_whole_image_bytes() {
+    use exr::prelude::{Compression, LineOrder};
+    let dir = temp_dir();
+    let input = dir.path().join("h.exr");
+    // ZIP: 16 lines a block, PIZ 32, RLE and none 1; lines stored decreasing read through the
+    // offset table; grey (Y) and RGB (luma), f16 and f32.
+    let cases = [
+        (&["Y"][..], false, Compression::ZIP16, LineOrder::Increasing),
+        (&["Y"][..], true, Compression::PIZ, LineOrder::Increasing),
+        (
+            &["R", "G", "B"][..],
+            true,
+            Compression::RLE,
+            LineOrder::Decreasing,
+        ),
+        (
+            &["R", "G", "B", "A"][..],
+            false,
+            Compression::Uncompressed,
+            LineOrder::Increasing,
+        ),
+        (&["Y"][..], false, Compression::ZIP16, LineOrder::Decreasing),
+    ];
+    for (width, height) in [(13, 37), (6, 1)] {
+        for (names, f16, compression, order) in cases {
+            let bytes = exr_file((width, height), names, f16, compression, order, None);
+            std::fs::write(&input, bytes).unwrap();
+            check_every_edge(dir.path(), &input);
+        }
+    }
+}
+
+/// The layouts read whole say why, and give the same bytes through the whole-image path.
+#[test]
+fn tiff_and_openexr_layouts_that_do_not_stream_say_why() {
+    use exr::prelude::{Compression, LineOrder};
+    let dir = temp_dir();
+    let cases: [(&str, Vec<u8>, &str); 2] = [
+        (
+            "turned.tif",
+            tiff_bytes((9, 7, 1), TiffSamples::U16, TiffChunks::Strips(2), 3),
+            "orientation",
+        ),
+        (
+            "tiled.exr",
+            exr_file(
+                (9, 7),
+                &["Y"],
+                false,
+                Compression::ZIP16,
+                LineOrder::Increasing,
+                Some(4),
+            ),
+            "tiled OpenEXR",
+        ),
+    ];
+    for (name, bytes, why) in cases {
+        let input = dir.path().join(name);
+        std::fs::write(&input, bytes).unwrap();
+        let options = options(Filter::Sobel, EdgeMode::Clamp);
+        let reference = dir.path().join("reference.png");
+        whole_image(&input, &reference, &options);
+        let out = dir.path().join("out.png");
+        let report = height2normal(&input, &out, &options, &threads(2)).unwrap();
+        let said = report.not_streamed.expect("read whole");
+        assert!(said.contains(why), "{name}: {said}");
+        assert_eq!(
+            std::fs::read(&out).unwrap(),
+            std::fs::read(&reference).unwrap()
+        );
+    }
+}
+
+/// A TIFF or OpenEXR file cut in its chunks: the run fails naming the file, exit 1 from the
+/// command line, and leaves no output and no temporary file, whichever band the error is in.
+#[test]
+fn truncated_tiff_and_openexr_inputs_fail_leaving_nothing() {
+    use exr::prelude::{Compression, LineOrder};
+    let dir = temp_dir();
+    let tiff = tiff_bytes((40, 64, 1), TiffSamples::U16, TiffChunks::Strips(4), 1);
+    let tiles = tiff_bytes((40, 64, 1), TiffSamples::U16, TiffChunks::Tiles(16, 16), 1);
+    let exr = exr_file(
+        (40, 64),
+        &["Y"],
+        false,
+        Compression::ZIP16,
+        LineOrder::Increasing,
+        None,
+    );
+    // OpenEXR cut at half (the offset table points past the end: refused on opening) and 10
+    // bytes into its last block (refused when that block is read, after the first bands).
+    let last_block = {
+        let meta =
+            exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&exr), false).unwrap();
+        let blocks = meta.headers[0].chunk_count;
+        // The offset table: `blocks` u64s right before the first block, whose offset is the
+        // table's first entry (the writer stores the blocks in increasing order).
+        let first_block = (0..exr.len() - 8)
+            .find(|&i| {
+                let o = u64::from_le_bytes(exr[i..i + 8].try_into().unwrap()) as usize;
+                o == i + 8 * blocks
+            })
+            .expect("offset table");
+        let at = first_block + 8 * (blocks - 1);
+        u64::from_le_bytes(exr[at..at + 8].try_into().unwrap()) as usize
+    };
+    let cases: [(&str, &[u8]); 4] = [
+        ("cut.tif", &tiff[..tiff.len() / 2]),
+        ("tiles.tif", &tiles[..tiles.len() / 2]),
+        ("half.exr", &exr[..exr.len() / 2]),
+        ("last.exr", &exr[..last_block + 10]),
+    ];
+    for (name, bytes) in cases {
+        let input = dir.path().join(name);
+        std::fs::write(&input, bytes).unwrap();
+        for edge in EdgeMode::ALL {
+            for band in [Some(2), None] {
+                for n in [1, 2] {
+                    let out = dir.path().join("out.png");
+                    let err = height2normal_tuned(
+                        &input,
+                        &out,
+                        &options(Filter::Sobel, edge),
+                        &threads(n),
+                        &streaming(band),
+                    )
+                    .expect_err("a truncated file must fail");
+                    assert!(err.to_string().contains(name), "{name} {edge:?}: {err}");
+                    assert_eq!(files_in(dir.path()), [name], "{edge:?} {band:?}");
+                }
+            }
+        }
+        let out = dir.path().join("out.png");
+        let result = run(&["height2normal", s(&input), "-o", s(&out), "--edge", "clamp"]);
+        assert_eq!(
+            result.status.code(),
+            Some(1),
+            "{}",
+            String::from_utf8_lossy(&result.stderr)
+        );
+        assert_eq!(files_in(dir.path()), [name]);
+        std::fs::remove_file(&input).unwrap();
+    }
+}
+
+/// The memory a streamed TIFF needs is a strip, not the map: a 1024 x 2048 16-bit map in strips
+/// of 8 rows streams in 8 MiB, which the whole map's f32 heights alone (8 MiB) exceed; the same
+/// map in one strip is refused up front, before a byte of it is decoded.
+#[test]
+fn a_streamed_tiff_is_budgeted_by_its_strip() {
+    let dir = temp_dir();
+    let limits = Limits {
+        max_memory: 8 << 20,
+        ..Limits::default()
+    };
+    let run_opts = RunOptions {
+        threads: 2,
+        limits,
+        ..RunOptions::default()
+    };
+    let options = options(Filter::Sobel, EdgeMode::Wrap);
+    let tuning = streaming(Some(8));
+    let strips = dir.path().join("strips.tif");
+    let size = (1024, 2048, 1);
+    std::fs::write(
+        &strips,
+        tiff_bytes(size, TiffSamples::U16, TiffChunks::Strips(8), 1),
+    )
+    .unwrap();
+    let out = dir.path().join("out.png");
+    let report = height2normal_tuned(&strips, &out, &options, &run_opts, &tuning).unwrap();
+    assert_eq!(report.not_streamed, None);
+    // The whole-image path is refused within the same budget.
+    let whole = io::read_height(&strips, HeightChannel::Luma, &limits);
+    assert!(whole.is_err(), "the whole map fits in 8 MiB?");
+    let one = dir.path().join("one.tif");
+    std::fs::write(
+        &one,
+        tiff_bytes(size, TiffSamples::U16, TiffChunks::Strips(2048), 1),
+    )
+    .unwrap();
+    let err = height2normal_tuned(&one, &out, &options, &run_opts, &tuning)
+        .expect_err("one strip of 4 MiB, decoded twice over, is above 8 MiB");
+    assert!(err.to_string().contains("streaming"), "{err}");
+}
