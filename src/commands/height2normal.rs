@@ -372,10 +372,8 @@ pub fn height2normal_tuned(
         Some("only PNG outputs stream so far (TIFF and OpenEXR outputs hold the whole map)")
     } else if options.density != 1.0 {
         Some("density other than 1 needs the whole map (its gradient planes span it)")
-    } else if let Some(why) = options.needs_whole_map() {
-        Some(why)
     } else {
-        None
+        options.needs_whole_map()
     };
     if let (Some(bits), true, None) = (png_bits, options.density == 1.0, options.needs_whole_map())
     {
@@ -435,9 +433,8 @@ pub fn height2normal_tuned(
                         layout,
                         output,
                         &run.write,
-                        band_rows,
+                        (band_rows, decode),
                         watch_levels,
-                        decode,
                     )
                 })?;
                 if streamed {
@@ -768,9 +765,8 @@ fn stream_png(
     (bits, channels): (Bits, Channels),
     output: &Path,
     write: &WriteOptions,
-    band_rows: usize,
+    (band_rows, decode): (usize, DecodeStage),
     watch_levels: bool,
-    decode: DecodeStage,
 ) -> Result<bool> {
     let (width, height) = (rows.width(), rows.height());
     let mut window = RowWindow::new(width, height, kernel);

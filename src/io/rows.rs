@@ -28,7 +28,7 @@ const NOT_STREAMED_FORMAT: &str =
 /// A height map read top to bottom, a row at a time, from whichever format streams.
 pub enum HeightRows {
     /// A non-interlaced PNG, row by row.
-    Png(PngHeightRows),
+    Png(Box<PngHeightRows>),
     /// A TIFF, strip by strip or a row of tiles at a time.
     Tiff(Box<TiffHeightRows>),
     /// An OpenEXR scan-line file, block by block.
@@ -76,7 +76,7 @@ impl HeightRows {
         if head.starts_with(b"\x89PNG\r\n\x1a\n") {
             drop(file);
             return Ok(PngHeightRows::open(path, channel, limits)?
-                .map(HeightRows::Png)
+                .map(|p| HeightRows::Png(Box::new(p)))
                 .ok_or("interlaced PNG inputs are read whole (their passes span the map)"));
         }
         if head.starts_with(b"II*\0")
