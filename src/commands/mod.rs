@@ -43,8 +43,9 @@ pub use gpu::{
     MipsReport, TextureOptions, TextureReport, TEXTURE_BYTES_PER_TEXEL,
 };
 pub use height2normal::{
-    height2normal, height2normal_tuned, write_normal_png, write_normal_png_rgb8, FilterChoice,
-    Height2NormalOptions, Height2NormalReport, StreamTuning, Strength, WRAP_STREAM_MIN_BYTES,
+    height2normal, height2normal_tuned, write_normal_png, write_normal_png_rgb8, DecodeStage,
+    FilterChoice, Height2NormalOptions, Height2NormalReport, StreamTuning, Strength,
+    WRAP_STREAM_MIN_BYTES,
 };
 pub use normal2height::{
     heights_of, normal2height, normalise, read_slopes, Normal2HeightOptions, Normal2HeightReport,
