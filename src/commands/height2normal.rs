@@ -271,20 +271,25 @@ pub enum DecodeStage {
 }
 
 impl DecodeStage {
-    /// The stage for `run` and the run options of the worker pool beside it. With one thread
+    /// The stage for `run` and the run options of the worker pool beside it. Up to 2 threads
     /// (and on a caller's pool, whose threads the batch engine already gives to other files)
-    /// decoding is inline: a decode thread would be a second core busy beside the one worker
-    /// `--threads 1` asks for. From 2 threads on, a decode thread of its own and a pool one
-    /// thread smaller: measured on a 4096 x 4096 16-bit PNG -> 8-bit PNG (README, "Streamed
-    /// height2normal"), it is faster than decoding inline on two workers, since inflate then
-    /// runs while the kernel and deflate run, not between them.
+    /// decoding is inline, so `--threads` counts every thread the run keeps busy: with one, a
+    /// decode thread would be a second core beside the one worker asked for; with two, the
+    /// band producer decodes and runs the kernel while the other worker compresses. Measured
+    /// (`scripts/bench-decode-stage.sh`, 4096 x 4096 16-bit PNG and TIFF -> 8-bit PNG, clamp,
+    /// 2 cores under a load of about 5, medians of 9 interleaved runs): 2 threads, PNG 0.33 s
+    /// inline against 0.37 s with a decode thread beside one worker and 0.36 s beside two
+    /// (three threads); TIFF 0.37 s against 0.42 s and 0.39 s; inline also takes the least CPU
+    /// time (no queue). From 3 threads on (not measurable on this machine), a decode thread of
+    /// its own beside `threads - 1` workers, so inflate overlaps a kernel that has workers to
+    /// spare.
     pub fn plan(run: &RunOptions, asked: Option<DecodeStage>) -> (DecodeStage, RunOptions) {
         let threads = if run.threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
             run.threads
         };
-        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool {
+        let stage = asked.unwrap_or(if threads <= 2 || run.in_caller_pool {
             DecodeStage::Inline
         } else {
             DecodeStage::Thread
@@ -745,15 +750,16 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// The streamed form of [`write_normal_png`] (density 1, any layout PNG holds): height rows are decoded from `rows`
 /// at most [`DECODE_QUEUE_BANDS`] bands ahead of the band of output that needs them, into a
 /// [`RowWindow`] that drops them once no later band reads them, so memory is O(width x band)
-/// whatever the map's height. Three stages overlap: decoding (a thread of its own, feeding a
-/// bounded queue), the kernel for band k + 1 and the compression of band k (the worker
-/// threads, `threads`). The codes are those of the whole-image
-/// path (the same kernel on the same f32 heights), and so are the bytes.
+/// whatever the map's height. Three stages overlap: decoding (inline in the band producer, or
+/// a thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]), the kernel for
+/// band k + 1 and the compression of band k (the worker threads). The codes are those of the
+/// whole-image path (the same kernel on the same f32 heights), and so are the bytes.
 ///
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most
 /// 3) before a top-to-bottom stream reaches them, and PNG rows must be written top first: those
-/// rows come from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]);
-/// [`WRAP_STREAM_MIN_BYTES`] says when that is worth it.
+/// rows come from [`io::HeightRows::rows_ahead`] (for a PNG a second decode of the same open
+/// file, which [`WRAP_STREAM_MIN_BYTES`] says when it is worth; a TIFF or OpenEXR file reads
+/// just the chunks that hold them).
 /// A decode error at any point stops the run with no output file.
 ///
 /// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes

@@ -1040,3 +1040,57 @@ fn a_streamed_tiff_is_budgeted_by_its_strip() {
         .expect_err("one strip of 4 MiB, decoded twice over, is above 8 MiB");
     assert!(err.to_string().contains("streaming"), "{err}");
 }
+
+/// Where the rows are decoded (inline, a thread beside `threads - 1` workers, or beside
+/// `threads`) does not change a byte, for PNG, TIFF and OpenEXR inputs.
+#[test]
+fn every_decode_stage_writes_the_same_bytes() {
+    use bumpbake::commands::DecodeStage;
+    use exr::prelude::{Compression, LineOrder};
+    let dir = temp_dir();
+    let png = dir.path().join("h.png");
+    write_heights(&png, 19, 23, 1, 16);
+    let tif = dir.path().join("h.tif");
+    std::fs::write(
+        &tif,
+        tiff_bytes((19, 23, 1), TiffSamples::U16, TiffChunks::Tiles(16, 16), 1),
+    )
+    .unwrap();
+    let exr = dir.path().join("h.exr");
+    let exr_bytes = exr_file(
+        (19, 23),
+        &["Y"],
+        true,
+        Compression::ZIP16,
+        LineOrder::Increasing,
+        None,
+    );
+    std::fs::write(&exr, exr_bytes).unwrap();
+    for input in [&png, &tif, &exr] {
+        let options = options(Filter::Sobel, EdgeMode::Wrap);
+        let reference = dir.path().join("reference.png");
+        whole_image(input, &reference, &options);
+        let expected = std::fs::read(&reference).unwrap();
+        for stage in [
+            DecodeStage::Inline,
+            DecodeStage::Thread,
+            DecodeStage::ThreadBeside,
+        ] {
+            for n in [1, 2, 3] {
+                let out = dir.path().join("out.png");
+                let tuning = StreamTuning {
+                    decode: Some(stage),
+                    ..streaming(Some(2))
+                };
+                let report =
+                    height2normal_tuned(input, &out, &options, &threads(n), &tuning).unwrap();
+                assert_eq!(report.not_streamed, None);
+                assert!(
+                    std::fs::read(&out).unwrap() == expected,
+                    "{}: {stage:?}, {n} threads",
+                    input.display()
+                );
+            }
+        }
+    }
+}
