@@ -306,7 +306,7 @@ fn check_finite_rows(heights: &[f32], width: usize, first: usize, path: &Path) -
 ///
 /// Streams: chunky (interleaved) grey, grey and alpha, RGB and RGBA of 8 or 16-bit unsigned
 /// integers (what the image crate decodes for the whole-image path) and of 16, 32 or 64-bit
-/// floats ([`super::other`]'s float reader), orientation top-left. Anything else is read whole.
+/// floats (the float TIFF reader of `io::other`), orientation top-left. Anything else is read whole.
 pub struct TiffHeightRows {
     decoder: TiffChunks,
     rows: Bands,
@@ -563,7 +563,7 @@ impl TiffChunks {
 /// An OpenEXR scan-line file (one part, flat data) read block by block in increasing line order,
 /// each block found through the file's offset table (so any stored line order reads top to
 /// bottom) and decompressed by the `exr` crate. The channels are those the whole-image reader
-/// picks ([`super::exr::pick_channels`]), converted to f32 as it converts them (f16 exactly,
+/// picks (`io::exr::pick_channels`), converted to f32 as it converts them (f16 exactly,
 /// u32 rounded to nearest).
 pub struct ExrHeightRows {
     decoder: ExrBlocks,
