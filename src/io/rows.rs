@@ -583,13 +583,19 @@ struct ExrBlocks {
     offsets: Arc<[u64]>,
     extraction: Extraction,
     width: usize,
+    /// Lines of a scan-line block or of a tile.
     lines_per_block: usize,
-    /// Bytes of one line of the block, every channel; each picked channel's offset in it and
-    /// sample type.
-    line_bytes: usize,
+    /// The tiles' width (the map's for scan lines) and the blocks across a band (1 for scan
+    /// lines).
+    block_width: usize,
+    across: usize,
+    /// The bytes of one sample of each of the file's channels, in the file's order; the picked
+    /// channels' indices in that list and sample types, in interleaved order.
+    sample_bytes: Vec<usize>,
     picked: Vec<(usize, exr::meta::attribute::SampleType)>,
-    /// One line's picked samples, interleaved as f32.
+    /// One line's picked samples, interleaved as f32, and their heights.
     texels: Vec<f32>,
+    scratch: Vec<f32>,
 }
 
 impl ExrHeightRows {
@@ -629,12 +635,25 @@ impl ExrHeightRows {
         if header.deep {
             return Ok(Err(WHOLE));
         }
-        if header.blocks != BlockDescription::ScanLines {
-            return Ok(Err(
-                "tiled OpenEXR inputs are read whole (only scan-line files stream)",
-            ));
-        }
         let (width, height) = (header.layer_size.0, header.layer_size.1);
+        // Scan-line blocks, or tiles of a single level (mip and rip levels store smaller
+        // copies the whole-image reader skips; their offsets interleave with the full level's).
+        let (block_width, lines_per_block) =
+            match header.blocks {
+                BlockDescription::ScanLines => (width, header.compression.scan_lines_per_block()),
+                BlockDescription::Tiles(t)
+                    if t.level_mode == exr::meta::attribute::LevelMode::Singular =>
+                {
+                    (t.tile_size.0, t.tile_size.1)
+                }
+                BlockDescription::Tiles(_) => return Ok(Err(
+                    "mip- or rip-mapped OpenEXR inputs are read whole (only their largest level \
+                     is used)",
+                )),
+            };
+        if block_width == 0 || lines_per_block == 0 {
+            return Ok(Err(WHOLE));
+        }
         limits.check_pixels(path, width as u64, height as u64)?;
         // The bound `read_image` puts on the file's length (its OpenEXR part: 64 bytes a
         // pixel plus 4 times its channels' bytes, and the metadata).
@@ -658,13 +677,11 @@ impl ExrHeightRows {
             return Ok(Err(WHOLE));
         };
         let list = &header.channels.list;
-        let mut offset = 0;
-        let mut at = Vec::with_capacity(list.len());
-        for c in list.iter() {
-            at.push(offset);
-            offset += width * c.sample_type.bytes_per_sample();
-        }
-        let line_bytes = offset;
+        let sample_bytes: Vec<usize> = list
+            .iter()
+            .map(|c| c.sample_type.bytes_per_sample())
+            .collect();
+        let line_bytes = width * sample_bytes.iter().sum::<usize>();
         let picked: Vec<(usize, SampleType)> = picked
             .iter()
             .map(|p| {
@@ -672,15 +689,15 @@ impl ExrHeightRows {
                     .iter()
                     .position(|c| std::ptr::eq(c, *p))
                     .unwrap_or_default();
-                (at[k], p.sample_type)
+                (k, p.sample_type)
             })
             .collect();
         let channels = picked.len();
         let extraction = Extraction::new(channel, channels).map_err(|e| e.with_path(path))?;
-        // The offset table: one u64 a block, in increasing line order whatever the order the
-        // blocks are stored in.
-        let lines_per_block = header.compression.scan_lines_per_block();
-        let count = height.div_ceil(lines_per_block);
+        // The offset table: one u64 a block, in increasing line order (tiles: rows of tiles,
+        // left to right) whatever the order the blocks are stored in.
+        let across = width.div_ceil(block_width);
+        let count = height.div_ceil(lines_per_block) * across;
         if header.chunk_count != count {
             return Ok(Err(WHOLE));
         }
@@ -701,8 +718,8 @@ impl ExrHeightRows {
         // A compressed block, its decompressed bytes and the lines' f32 texels.
         let block_bytes = (header.max_block_byte_size() as u64)
             .saturating_mul(2)
-            .saturating_add((line_bytes * lines_per_block) as u64)
-            .saturating_add((width * channels * 4) as u64);
+            .saturating_add((line_bytes * lines_per_block / across) as u64)
+            .saturating_add((width * channels * 8) as u64);
         let meta = Arc::new(meta);
         Ok(Ok(ExrHeightRows {
             decoder: ExrBlocks {
@@ -715,9 +732,12 @@ impl ExrHeightRows {
                 extraction,
                 width,
                 lines_per_block,
-                line_bytes,
+                block_width,
+                across,
+                sample_bytes,
                 picked,
                 texels: Vec::new(),
+                scratch: Vec::new(),
             },
             rows: Bands::new(path, width, height, lines_per_block),
             block_bytes,
@@ -750,9 +770,12 @@ impl ExrHeightRows {
                 extraction: d.extraction,
                 width: d.width,
                 lines_per_block: d.lines_per_block,
-                line_bytes: d.line_bytes,
+                block_width: d.block_width,
+                across: d.across,
+                sample_bytes: d.sample_bytes.clone(),
                 picked: d.picked.clone(),
                 texels: Vec::new(),
+                scratch: Vec::new(),
             },
             rows: Bands::new(
                 &self.rows.path,
@@ -768,8 +791,16 @@ impl ExrHeightRows {
 }
 
 impl ExrBlocks {
-    /// Decodes block `k` (lines `k x lines_per_block ..`) into `out`, raster order.
+    /// Decodes band `k` (scan-line block `k`, or row `k` of tiles) into `out`, raster order.
     fn load(&mut self, k: usize, out: &mut Vec<f32>) -> Result<()> {
+        for j in 0..self.across {
+            self.load_block(k, j, out)?;
+        }
+        Ok(())
+    }
+
+    /// Decodes block `j` of band `k` into its columns of `out`.
+    fn load_block(&mut self, k: usize, j: usize, out: &mut Vec<f32>) -> Result<()> {
         use exr::block::chunk::Chunk;
         use exr::block::UncompressedBlock;
         use exr::meta::attribute::SampleType;
@@ -778,41 +809,53 @@ impl ExrBlocks {
             path: path.to_owned(),
             source,
         };
-        let offset = self.offsets[k];
-        if offset != self.pos {
-            self.reader
-                .seek(SeekFrom::Start(offset))
-                .map_err(|source| Error::Io {
-                    path: path.to_owned(),
-                    source,
-                })?;
-        }
-        let chunk = Chunk::read(&mut self.reader, &self.meta).map_err(exr_err)?;
-        self.pos = self.reader.stream_position().map_err(|source| Error::Io {
+        let io_err = |source| Error::Io {
             path: path.to_owned(),
             source,
-        })?;
+        };
+        let offset = self.offsets[k * self.across + j];
+        if offset != self.pos {
+            self.reader.seek(SeekFrom::Start(offset)).map_err(io_err)?;
+        }
+        let chunk = Chunk::read(&mut self.reader, &self.meta).map_err(exr_err)?;
+        self.pos = self.reader.stream_position().map_err(io_err)?;
         let block =
             UncompressedBlock::decompress_chunk(chunk, &self.meta, false).map_err(exr_err)?;
-        let first = k * self.lines_per_block;
+        let (x0, y0) = (j * self.block_width, k * self.lines_per_block);
+        let dw = self.block_width.min(self.width.saturating_sub(x0));
         let lines = block.index.pixel_size.1;
-        if block.index.pixel_position.1 != first
-            || block.index.pixel_position.0 != 0
-            || block.index.pixel_size.0 != self.width
-            || block.data.len() != lines * self.line_bytes
+        let line_bytes = dw * self.sample_bytes.iter().sum::<usize>();
+        if block.index.pixel_position != exr::math::Vec2(x0, y0)
+            || block.index.pixel_size.0 != dw
+            || lines == 0
+            || block.data.len() != lines * line_bytes
         {
             return Err(unsupported(
                 path,
-                format!("OpenEXR block {k} is not the block of lines {first}.. its offset table names: the file is corrupt"),
+                format!(
+                    "OpenEXR block {} is not the block at ({x0}, {y0}) its offset table names: \
+                     the file is corrupt",
+                    k * self.across + j
+                ),
             ));
         }
+        // Each line holds every channel's `dw` samples in turn, in the file's channel order.
+        let mut at = Vec::with_capacity(self.sample_bytes.len());
+        let mut o = 0;
+        for &b in &self.sample_bytes {
+            at.push(o);
+            o += b * dw;
+        }
+        if self.across > 1 && j == 0 {
+            out.resize(lines * self.width, 0.0);
+        }
         let c = self.picked.len();
-        for line in block.data.chunks_exact(self.line_bytes.max(1)) {
+        for (r, line) in block.data.chunks_exact(line_bytes.max(1)).enumerate() {
             self.texels.clear();
-            self.texels.resize(self.width * c, 0.0);
-            for (i, &(at, kind)) in self.picked.iter().enumerate() {
-                let samples = &line[at..];
-                for x in 0..self.width {
+            self.texels.resize(dw * c, 0.0);
+            for (i, &(channel, kind)) in self.picked.iter().enumerate() {
+                let samples = &line[at[channel]..];
+                for x in 0..dw {
                     self.texels[x * c + i] = match kind {
                         SampleType::F16 => {
                             let b = [samples[2 * x], samples[2 * x + 1]];
@@ -829,8 +872,19 @@ impl ExrBlocks {
                     };
                 }
             }
+            if self.across == 1 {
+                self.extraction
+                    .extend_samples(SampleSlice::F32(&self.texels), out);
+                continue;
+            }
+            self.scratch.clear();
             self.extraction
-                .extend_samples(SampleSlice::F32(&self.texels), out);
+                .extend_samples(SampleSlice::F32(&self.texels), &mut self.scratch);
+            let to = r * self.width + x0;
+            match out.get_mut(to..to + dw) {
+                Some(slot) => slot.copy_from_slice(&self.scratch),
+                None => return Err(unsupported(path, "OpenEXR tiles of unequal heights")),
+            }
         }
         Ok(())
     }

@@ -765,9 +765,9 @@ fn tiff_deflate_bytes(width: usize, height: usize, rows: u32) -> Vec<u8> {
 }
 
 /// An OpenEXR file of `names` channels (f16 or f32), `compression`, scan lines in `order` (or
-/// tiles of `tile` texels), through the exr crate's writer.
+/// tiles of `tile` texels), through the exr crate's writer; 2 `parts`: the same layer twice.
 fn exr_file(
-    (width, height): (usize, usize),
+    (width, height, parts): (usize, usize, usize),
     names: &[&str],
     f16: bool,
     compression: exr::prelude::Compression,
@@ -804,11 +804,24 @@ fn exr_file(
         AnyChannels::sort(list),
     );
     let mut out = std::io::Cursor::new(Vec::new());
-    Image::from_layer(layer)
-        .write()
-        .non_parallel()
-        .to_buffered(&mut out)
-        .unwrap();
+    if parts == 1 {
+        Image::from_layer(layer)
+            .write()
+            .non_parallel()
+            .to_buffered(&mut out)
+            .unwrap();
+    } else {
+        let named = |name: &str| Layer {
+            attributes: LayerAttributes::named(name),
+            ..layer.clone()
+        };
+        let bounds = IntegerBounds::from_dimensions((width, height));
+        Image::from_layers(ImageAttributes::new(bounds), vec![named("a"), named("b")])
+            .write()
+            .non_parallel()
+            .to_buffered(&mut out)
+            .unwrap();
+    }
     out.into_inner()
 }
 
@@ -855,32 +868,67 @@ fn tiff_strips_and_tiles_stream_the_whole_image_bytes() {
 }
 
 #[test]
-fn openexr_scan_line_blocks_stream_the_whole_image_bytes() {
+fn openexr_scan_line_blocks_and_tiles_stream_the_whole_image_bytes() {
     use exr::prelude::{Compression, LineOrder};
     let dir = temp_dir();
     let input = dir.path().join("h.exr");
     // ZIP: 16 lines a block, PIZ 32, RLE and none 1; lines stored decreasing read through the
     // offset table; grey (Y) and RGB (luma), f16 and f32.
+    // Tiles of a single level: 4 x 4 and 8 x 8, partial on the right and at the bottom.
     let cases = [
-        (&["Y"][..], false, Compression::ZIP16, LineOrder::Increasing),
-        (&["Y"][..], true, Compression::PIZ, LineOrder::Increasing),
+        (
+            &["Y"][..],
+            false,
+            Compression::ZIP16,
+            LineOrder::Increasing,
+            None,
+        ),
+        (
+            &["Y"][..],
+            true,
+            Compression::PIZ,
+            LineOrder::Increasing,
+            None,
+        ),
         (
             &["R", "G", "B"][..],
             true,
             Compression::RLE,
             LineOrder::Decreasing,
+            None,
         ),
         (
             &["R", "G", "B", "A"][..],
             false,
             Compression::Uncompressed,
             LineOrder::Increasing,
+            None,
         ),
-        (&["Y"][..], false, Compression::ZIP16, LineOrder::Decreasing),
+        (
+            &["Y"][..],
+            false,
+            Compression::ZIP16,
+            LineOrder::Decreasing,
+            None,
+        ),
+        (
+            &["Y"][..],
+            true,
+            Compression::ZIP1,
+            LineOrder::Increasing,
+            Some(4),
+        ),
+        (
+            &["R", "G", "B"][..],
+            false,
+            Compression::PIZ,
+            LineOrder::Increasing,
+            Some(8),
+        ),
     ];
     for (width, height) in [(13, 37), (6, 1)] {
-        for (names, f16, compression, order) in cases {
-            let bytes = exr_file((width, height), names, f16, compression, order, None);
+        for (names, f16, compression, order, tile) in cases {
+            let bytes = exr_file((width, height, 1), names, f16, compression, order, tile);
             std::fs::write(&input, bytes).unwrap();
             check_every_edge(dir.path(), &input);
         }
@@ -899,16 +947,16 @@ fn tiff_and_openexr_layouts_that_do_not_stream_say_why() {
             "orientation",
         ),
         (
-            "tiled.exr",
+            "parts.exr",
             exr_file(
-                (9, 7),
+                (9, 7, 2),
                 &["Y"],
                 false,
                 Compression::ZIP16,
                 LineOrder::Increasing,
-                Some(4),
+                None,
             ),
-            "tiled OpenEXR",
+            "multi-part OpenEXR",
         ),
     ];
     for (name, bytes, why) in cases {
@@ -937,7 +985,7 @@ fn truncated_tiff_and_openexr_inputs_fail_leaving_nothing() {
     let tiff = tiff_bytes((40, 64, 1), TiffSamples::U16, TiffChunks::Strips(4), 1);
     let tiles = tiff_bytes((40, 64, 1), TiffSamples::U16, TiffChunks::Tiles(16, 16), 1);
     let exr = exr_file(
-        (40, 64),
+        (40, 64, 1),
         &["Y"],
         false,
         Compression::ZIP16,
@@ -1058,7 +1106,7 @@ fn every_decode_stage_writes_the_same_bytes() {
     .unwrap();
     let exr = dir.path().join("h.exr");
     let exr_bytes = exr_file(
-        (19, 23),
+        (19, 23, 1),
         &["Y"],
         true,
         Compression::ZIP16,
