@@ -1,12 +1,12 @@
 //! Height maps read row by row for the streamed `height2normal` path: PNG (row by row), TIFF
-//! (strip by strip, or a row of tiles at a time) and OpenEXR scan-line files (block by block, in
-//! increasing line order), each through the same extraction as the whole-image path
+//! (strip by strip, or a row of tiles at a time) and OpenEXR files (scan-line blocks, or a row of
+//! tiles at a time, in increasing line order), each through the same extraction as the whole-image path
 //! ([`super::height_from_image`]) so the f32 heights, and the normal maps made from them, are bit
 //! for bit the same. Only a chunk of the file is decoded at a time: memory O(width x chunk),
 //! counted up front ([`HeightRows::decode_bytes`]).
 //!
 //! A file whose layout this module does not read in order (an interlaced PNG, a planar TIFF, a
-//! tiled OpenEXR, ...) opens as `Err(why)` from [`HeightRows::open_or_why`]: the caller reads it
+//! mip-mapped or multi-part OpenEXR, ...) opens as `Err(why)` from [`HeightRows::open_or_why`]: the caller reads it
 //! whole instead, and says why.
 
 use std::fs;
@@ -31,7 +31,7 @@ pub enum HeightRows {
     Png(Box<PngHeightRows>),
     /// A TIFF, strip by strip or a row of tiles at a time.
     Tiff(Box<TiffHeightRows>),
-    /// An OpenEXR scan-line file, block by block.
+    /// An OpenEXR file, a scan-line block or a row of tiles at a time.
     Exr(Box<ExrHeightRows>),
 }
 
@@ -205,7 +205,8 @@ impl Bands {
             path: path.to_owned(),
             width,
             height,
-            band_rows: band_rows.max(1),
+            // A tile taller than the map holds only the map's rows.
+            band_rows: band_rows.clamp(1, height.max(1)),
             band: Vec::new(),
             start: 0,
             len: 0,
@@ -409,11 +410,18 @@ impl TiffHeightRows {
                 "TIFF inputs whose orientation is not top-left (rows stored bottom-up or turned) are read whole",
             )),
         }
+        let tiled = decoder.get_chunk_type() == ChunkType::Tile;
         let (chunk_width, chunk_height) = {
             let (cw, ch) = decoder.chunk_dimensions();
-            (cw as usize, ch as usize)
+            // RowsPerStrip may exceed the height (2^32 - 1, the default, means one strip):
+            // a strip holds at most the image's rows.
+            let ch = if tiled {
+                ch as usize
+            } else {
+                (ch as usize).min(height)
+            };
+            (cw as usize, ch)
         };
-        let tiled = decoder.get_chunk_type() == ChunkType::Tile;
         if chunk_width == 0 || chunk_height == 0 || (!tiled && chunk_width != width) {
             return Ok(Err(WHOLE));
         }
@@ -423,12 +431,17 @@ impl TiffHeightRows {
             1
         };
         let down = height.div_ceil(chunk_height);
+        // (The tiff crate's strip count overflows on RowsPerStrip 2^32 - 1: count the offsets.)
         let count = if tiled {
-            decoder.tile_count()
+            decoder.tile_count().ok().map(|c| c as usize)
         } else {
-            decoder.strip_count()
+            decoder
+                .find_tag_unsigned_vec::<u64>(Tag::StripOffsets)
+                .ok()
+                .flatten()
+                .map(|v| v.len())
         };
-        if count.ok().map(|c| c as usize) != Some(across * down) {
+        if count != Some(across * down) {
             return Ok(Err(WHOLE));
         }
         let extraction = Extraction::new(channel, channels).map_err(|e| e.with_path(path))?;
@@ -560,8 +573,8 @@ impl TiffChunks {
     }
 }
 
-/// An OpenEXR scan-line file (one part, flat data) read block by block in increasing line order,
-/// each block found through the file's offset table (so any stored line order reads top to
+/// An OpenEXR file (one part, flat data) read a scan-line block, or a row of tiles of its single
+/// level, at a time in increasing line order, each block found through the file's offset table (so any stored line order reads top to
 /// bottom) and decompressed by the `exr` crate. The channels are those the whole-image reader
 /// picks (`io::exr::pick_channels`), converted to f32 as it converts them (f16 exactly,
 /// u32 rounded to nearest).

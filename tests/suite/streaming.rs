@@ -621,7 +621,7 @@ fn tiff_bytes(
         TiffChunks::Strips(rows) => {
             for y0 in (0..height).step_by(rows) {
                 let mut strip = Vec::new();
-                for y in y0..(y0 + rows).min(height) {
+                for y in y0..y0.saturating_add(rows).min(height) {
                     for x in 0..width {
                         for c in 0..channels {
                             put(&mut strip, x, y, c);
@@ -849,6 +849,8 @@ fn tiff_strips_and_tiles_stream_the_whole_image_bytes() {
     for (width, height) in [(37, 29), (5, 2), (17, 1)] {
         let cases = [
             (1, TiffSamples::U16, TiffChunks::Strips(3)),
+            // RowsPerStrip 2^32 - 1 (TIFF's default): one strip.
+            (1, TiffSamples::U16, TiffChunks::Strips(u32::MAX as usize)),
             (1, TiffSamples::U8, TiffChunks::Strips(1)),
             (3, TiffSamples::U16, TiffChunks::Strips(4)),
             (1, TiffSamples::F32, TiffChunks::Strips(2)),
