@@ -237,6 +237,93 @@ pub struct StreamTuning {
     /// Output rows per band; `None`: about 1 MiB of output ([`png_band_rows`]). The bytes written
     /// do not depend on it, so tests use a few rows to run maps through many bands.
     pub band_rows: Option<usize>,
+    /// Where the rows are decoded; `None`: [`DecodeStage::plan`]'s choice. The bytes written do
+    /// not depend on it.
+    pub decode: Option<DecodeStage>,
+}
+
+/// Where the streamed path decodes its height rows ([`StreamTuning::decode`]).
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DecodeStage {
+    /// In the band producer, on the worker that needs the rows: `threads` workers in all.
+    Inline,
+    /// A thread of its own, a bounded queue ahead of the kernel, beside `threads - 1` workers
+    /// (at least 1): `threads` threads in all from 2 threads on.
+    Thread,
+    /// A thread of its own beside `threads` workers: one thread more than `--threads` (what the
+    /// streamed path did first; kept to measure against).
+    ThreadBeside,
+}
+
+impl DecodeStage {
+    /// The stage for `run` and the run options of the worker pool beside it. Up to 2 threads
+    /// (and on a caller's pool, whose threads the batch engine already gives to other files)
+    /// decoding is inline, so `--threads` counts every thread the run keeps busy: with one, a
+    /// decode thread would be a second core beside the one worker asked for; with two, the
+    /// band producer decodes and runs the kernel while the other worker compresses. Measured
+    /// (`scripts/bench-decode-stage.sh`, 4096 x 4096 16-bit PNG and TIFF -> 8-bit PNG, clamp,
+    /// 2 cores under a load of about 5, medians of 9 interleaved runs): 2 threads, PNG 0.33 s
+    /// inline against 0.37 s with a decode thread beside one worker and 0.36 s beside two
+    /// (three threads); TIFF 0.37 s against 0.42 s and 0.39 s; inline also takes the least CPU
+    /// time (no queue). From 3 threads on (not measurable on this machine), a decode thread of
+    /// its own beside `threads - 1` workers, so inflate overlaps a kernel that has workers to
+    /// spare.
+    pub fn plan(run: &RunOptions, asked: Option<DecodeStage>) -> (DecodeStage, RunOptions) {
+        let threads = if run.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            run.threads
+        };
+        let stage = asked.unwrap_or(if threads <= 2 || run.in_caller_pool {
+            DecodeStage::Inline
+        } else {
+            DecodeStage::Thread
+        });
+        let pool = match stage {
+            DecodeStage::Thread if !run.in_caller_pool => RunOptions {
+                threads: (threads - 1).max(1),
+                ..*run
+            },
+            _ => *run,
+        };
+        (stage, pool)
+    }
+}
+
+/// Where [`stream`]'s band producer takes its next height row from.
+enum RowFeed {
+    /// A decode thread's bounded queue.
+    Queue(std::sync::mpsc::Receiver<Result<Vec<f32>>>),
+    /// The reader itself, decoded on the spot: `read` rows of `height` so far; after the last,
+    /// one more call checks the end of the file (`finish`) and yields an empty row, as the
+    /// queue's last message.
+    Inline {
+        rows: Option<io::HeightRows>,
+        read: usize,
+        height: usize,
+    },
+}
+
+impl RowFeed {
+    fn next(&mut self) -> Result<Vec<f32>> {
+        let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
+        match self {
+            RowFeed::Queue(receive) => receive.recv().unwrap_or_else(|_| Err(stopped())),
+            RowFeed::Inline { rows, read, height } => {
+                if *read < *height {
+                    let source = rows.as_mut().ok_or_else(stopped)?;
+                    let mut row = Vec::with_capacity(source.width());
+                    source.read_row(&mut row)?;
+                    *read += 1;
+                    Ok(row)
+                } else {
+                    rows.take().ok_or_else(stopped)?.finish()?;
+                    Ok(Vec::new())
+                }
+            }
+        }
+    }
 }
 
 /// [`height2normal`] with the streamed path's knobs.
@@ -274,14 +361,16 @@ pub fn height2normal_tuned(
         Some("this output layout does not stream")
     } else if options.density != 1.0 {
         Some("density other than 1 needs the whole map (its gradient planes span it)")
-    } else if let Some(why) = options.needs_whole_map() {
-        Some(why)
     } else {
-        Some("only non-interlaced PNG inputs in regular files stream so far")
+        options.needs_whole_map()
     };
     if let (Some(target), true, None) = (target, options.density == 1.0, options.needs_whole_map())
     {
-        if let Some(rows) = io::PngHeightRows::open(input, options.channel, &run.limits)? {
+        let opened = io::HeightRows::open_or_why(input, options.channel, &run.limits)?;
+        if let Err(why) = opened {
+            not_streamed = Some(why);
+        }
+        if let Ok(rows) = opened {
             let (width, height) = (rows.width(), rows.height());
             let source = rows.info().clone();
             // Dequantising needs the whole map (its coarse-to-fine pyramid spans it). Under
@@ -303,17 +392,22 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| target.band_rows(width, height));
-                let needed = stream_bytes(width, band_rows, &kernel, target);
-                let what = format!("streaming this {width} x {height} PNG height map");
+                let needed = stream_bytes(width, band_rows, &kernel, target)
+                    .saturating_add(rows.decode_bytes());
+                let what = format!(
+                    "streaming this {width} x {height} {} height map",
+                    source.format.name().to_uppercase()
+                );
                 run.limits.check_memory(input, needed.into(), what)?;
-                let streamed = run.install(|| {
+                let (decode, pool) = DecodeStage::plan(run, tuning.decode);
+                let streamed = pool.install(|| {
                     stream(
                         rows,
                         &kernel,
                         target,
                         output,
                         &run.write,
-                        band_rows,
+                        (band_rows, decode),
                         watch_levels,
                     )
                 })?;
@@ -601,8 +695,9 @@ pub fn write_normal_png(
 /// most `2 r + 1`, and the rows the decode stage queues: at most `band_rows (1 + queue) + 4 r + 1`
 /// rows of f32, r <= 3), the writer's two raw and two filtered bands (3 or 6 bytes a texel,
 /// [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
-/// filtered), the PNG decoder's two rows (16 bytes a texel at most) and 4 MiB for the
-/// compressor's and the reader's fixed buffers.
+/// filtered) and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
+/// PNG's row buffers, a TIFF's strip or row of tiles, an OpenEXR block) are
+/// [`io::HeightRows::decode_bytes`].
 fn stream_bytes(
     width: usize,
     band_rows: usize,
@@ -632,11 +727,7 @@ fn stream_bytes(
             .saturating_mul(w)
             .saturating_mul(4 * channel_count(channels) as u64),
     };
-    let decoder = w.saturating_mul(16);
-    window
-        .saturating_add(output)
-        .saturating_add(decoder)
-        .saturating_add(4 << 20)
+    window.saturating_add(output).saturating_add(4 << 20)
 }
 
 /// What a streamed run writes: a PNG or TIFF in one of the layouts they hold, or float
@@ -679,8 +770,8 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// (density 1, a row-local filter): height rows are decoded from `rows` at most [`DECODE_QUEUE_BANDS`] bands
 /// ahead of the band of output that needs them, into a [`RowWindow`] that drops them once no
 /// later band reads them, so memory is O(width x band) whatever the map's height. Three stages
-/// overlap: decoding (a thread of its own, feeding a bounded queue), the kernel and the
-/// compression (the worker threads, `threads`: for PNG the kernel of band k + 1 runs while band
+/// overlap: decoding (inline in the band producer, or a thread of its own feeding a bounded
+/// queue: `decode`, [`DecodeStage::plan`]), the kernel and the compression (the worker threads: for PNG the kernel of band k + 1 runs while band
 /// k is compressed; OpenEXR compresses a band's blocks on every worker). The values are those
 /// of the whole-image path (the same kernel on the same f32 heights), and so are the bytes.
 ///
@@ -688,19 +779,20 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// 3), which the stream gives last. A PNG takes those output rows after all the others
 /// ([`RowWindow::rows_computed_last`], [`io::PngBands::top_rows_last`]), so no row is decoded
 /// twice; TIFF strips and OpenEXR blocks are written in line order, so for them those r rows
-/// come first from a second decode of the same open file ([`io::PngHeightRows::rows_ahead`]).
+/// come first from [`io::HeightRows::rows_ahead`] (for a PNG input a second decode of the same
+/// open file; a TIFF or OpenEXR input reads just the chunks that hold them).
 /// A decode error at any point stops the run with no output file.
 ///
 /// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes
 /// off the 8-bit levels; if the map has none, the output is dropped before it is kept and the
 /// result is `Ok(false)`: the caller dequantises the whole map instead.
 fn stream(
-    rows: io::PngHeightRows,
+    rows: io::HeightRows,
     kernel: &NormalOptions,
     target: StreamTarget,
     output: &Path,
     write: &WriteOptions,
-    band_rows: usize,
+    (band_rows, decode): (usize, DecodeStage),
     watch_levels: bool,
 ) -> Result<bool> {
     let (width, height) = (rows.width(), rows.height());
@@ -715,40 +807,43 @@ fn stream(
         }
     }
     std::thread::scope(|scope| {
-        // The decode stage: a thread of its own, ahead of the kernel by at most
-        // `DECODE_QUEUE_BANDS` bands of rows (a bounded queue), so inflating overlaps both the
-        // kernel and compression. Each message is a row; the last is the end of the file
-        // checked (`finish`), or the first error. If the writer stops first, the queue's
-        // receiver is dropped and the thread ends at its next send.
-        let (send, receive) =
-            std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
-        scope.spawn(move || {
-            let mut rows = rows;
-            for _ in 0..height {
-                let mut row = Vec::with_capacity(width);
-                let read = rows.read_row(&mut row).map(|()| row);
-                let failed = read.is_err();
-                if send.send(read).is_err() || failed {
-                    return;
-                }
+        // The decode stage ([`DecodeStage`]): in the band producer itself, or a thread of its
+        // own ahead of the kernel by at most `DECODE_QUEUE_BANDS` bands of rows (a bounded
+        // queue), so inflating overlaps both the kernel and compression. Each message is a row;
+        // the last is the end of the file checked (`finish`), or the first error. If the writer
+        // stops first, the queue's receiver is dropped and the thread ends at its next send.
+        let feed = if decode == DecodeStage::Inline {
+            RowFeed::Inline {
+                rows: Some(rows),
+                read: 0,
+                height,
             }
-            let _ = send.send(rows.finish().map(|()| Vec::new()));
-        });
-        let state = Mutex::new((receive, window, on_levels));
-        let next = |receive: &std::sync::mpsc::Receiver<Result<Vec<f32>>>| {
-            receive.recv().unwrap_or_else(|_| {
-                Err(crate::Error::InvalidOption(
-                    "internal: the decode stage stopped".into(),
-                ))
-            })
+        } else {
+            let (send, receive) =
+                std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
+            scope.spawn(move || {
+                let mut rows = rows;
+                for _ in 0..height {
+                    let mut row = Vec::with_capacity(width);
+                    let read = rows.read_row(&mut row).map(|()| row);
+                    let failed = read.is_err();
+                    if send.send(read).is_err() || failed {
+                        return;
+                    }
+                }
+                let _ = send.send(rows.finish().map(|()| Vec::new()));
+            });
+            RowFeed::Queue(receive)
         };
+        let state = Mutex::new((feed, window, on_levels));
+        let next = |feed: &mut RowFeed| feed.next();
         // Brings the window to the rows output rows `band` read, then runs `compute` on it.
         let with_rows = |band: std::ops::Range<usize>, compute: &mut dyn FnMut(&RowWindow)| {
             let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
-            let (receive, window, on_levels) = &mut *guard;
+            let (feed, window, on_levels) = &mut *guard;
             window.release(band.clone());
             while window.pushed() < window.rows_needed(band.clone()) {
-                let row = next(receive)?;
+                let row = next(feed)?;
                 *on_levels = *on_levels && on_8bit_levels(&row);
                 window.push_row(|v| {
                     v.extend_from_slice(&row);
@@ -760,9 +855,9 @@ fn stream(
             // the output is kept. Only a PNG's rows computed last follow.
             if band.end == height {
                 for _ in window.pushed()..height {
-                    next(receive)?;
+                    next(feed)?;
                 }
-                next(receive)?;
+                next(feed)?;
                 if *on_levels {
                     // Every code is on the 8-bit levels: not the output `auto` wants.
                     return Err(crate::error::Error::InvalidOption(

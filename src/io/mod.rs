@@ -19,6 +19,7 @@ mod limits;
 mod other;
 mod png;
 mod png_bands;
+mod rows;
 mod texture;
 
 use std::io::{Cursor, Write};
@@ -38,6 +39,7 @@ pub use limits::{physical_memory, ByteSize, Limits, FALLBACK_MAX_MEMORY};
 pub use other::write_tiff_rgb_bands;
 pub use png::write_png_rgb8_bands;
 pub use png_bands::{write_png_rgb_bands, PngBands};
+pub use rows::{ExrHeightRows, HeightRows, TiffHeightRows};
 pub use texture::{
     decode_blocks, decode_texture, encode_texture, mip_sizes, read_texture, texture_image,
     write_texture, Container, GpuFormat, Texture,
