@@ -257,25 +257,24 @@ pub enum DecodeStage {
 }
 
 impl DecodeStage {
-    /// The stage for `run` and the run options of the worker pool beside it. Up to 2 threads
-    /// (and on a caller's pool, whose threads the batch engine already gives to other files)
-    /// decoding is inline, so `--threads` counts every thread the run keeps busy: with one, a
-    /// decode thread would be a second core beside the one worker asked for; with two, the
-    /// band producer decodes and runs the kernel while the other worker compresses. Measured
-    /// (`scripts/bench-decode-stage.sh`, 4096 x 4096 16-bit PNG and TIFF -> 8-bit PNG, clamp,
-    /// 2 cores under a load of about 5, medians of 9 interleaved runs): 2 threads, PNG 0.33 s
-    /// inline against 0.37 s with a decode thread beside one worker and 0.36 s beside two
-    /// (three threads); TIFF 0.37 s against 0.42 s and 0.39 s; inline also takes the least CPU
-    /// time (no queue). From 3 threads on (not measurable on this machine), a decode thread of
-    /// its own beside `threads - 1` workers, so inflate overlaps a kernel that has workers to
-    /// spare.
+    /// The stage for `run` and the run options of the worker pool beside it, so that `--threads`
+    /// counts every thread the run keeps busy. With one thread (and on a caller's pool, whose
+    /// threads the batch engine already gives to other files) decoding is inline: a decode
+    /// thread would be a second core beside the one worker asked for. From two on, a decode
+    /// thread of its own beside `threads - 1` workers, so inflating overlaps the kernel and
+    /// compression. Measured (`scripts/bench-decode-stage.sh`, 4096 x 4096 16-bit noise ->
+    /// 8-bit PNG, clamp, 2 cores with the machine's other work paused, medians of 7 interleaved
+    /// runs) with `--threads 2`: PNG input 0.20 s with a decode thread beside one worker, 0.26 s
+    /// inline, 0.21 s beside two workers (three threads); TIFF input 0.25, 0.25 and 0.23 s.
+    /// (Before the banded PNG writer filtered on the workers, under a load of about 5, inline
+    /// had measured best: 0.33 against 0.37 s.)
     pub fn plan(run: &RunOptions, asked: Option<DecodeStage>) -> (DecodeStage, RunOptions) {
         let threads = if run.threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
             run.threads
         };
-        let stage = asked.unwrap_or(if threads <= 2 || run.in_caller_pool {
+        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool {
             DecodeStage::Inline
         } else {
             DecodeStage::Thread
@@ -392,7 +391,7 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| target.band_rows(width, height));
-                let needed = stream_bytes(width, band_rows, &kernel, target)
+                let needed = stream_bytes((width, height), band_rows, &kernel, target)
                     .saturating_add(rows.decode_bytes());
                 let what = format!(
                     "streaming this {width} x {height} {} height map",
@@ -433,15 +432,18 @@ pub fn height2normal_tuned(
         }
     }
     // What the whole-image path allocates besides the heights, a texel: none for the banded
-    // PNG writer; else the output's samples and the encoder's copy of them (and, for
-    // OpenEXR, its compressed blocks); and the dequantiser's pyramid when it may run.
+    // PNG writer (density 1, a row-local filter chosen up front); else the output's samples
+    // and the encoder's copy of them (and, for OpenEXR, its compressed blocks); and the
+    // dequantiser's pyramid or the gradient planes when they are used ([`working_bytes`]).
     let sample_bytes = match storage {
         Storage::Float => 4,
         Storage::Unorm(Bits::Eight) => 1,
         Storage::Unorm(Bits::Sixteen) => 2,
     };
+    let banded_png =
+        png_bits.is_some() && options.density == 1.0 && options.needs_whole_map().is_none();
     let output_bytes = match storage {
-        _ if png_bits.is_some() => 0,
+        _ if banded_png => 0,
         Storage::Float => 3 * 3 * sample_bytes,
         Storage::Unorm(_) => 2 * 3 * sample_bytes,
     };
@@ -626,6 +628,10 @@ fn working_bytes(options: &Height2NormalOptions) -> u64 {
         Dequantize::Off => 0,
         Dequantize::Auto | Dequantize::On => 20,
     };
+    // Density other than 1 samples two f32 gradient planes of the whole map (measured: 4096 x
+    // 4096 to 8-bit PNG at density 2 peaks at 15.6 bytes a texel in all, against the 18
+    // counted with the heights and the output's two copies).
+    let density = if options.density != 1.0 { 8 } else { 0 };
     // `auto` with `max-error` measures the whole map's spectrum (f64 complex) and may then
     // pick spectral: the larger of the two, which never coexist.
     let spectral = if matches!(options.filter, FilterChoice::Named(f) if f.is_spectral()) {
@@ -639,7 +645,8 @@ fn working_bytes(options: &Height2NormalOptions) -> u64 {
         0
     };
     let spectral = spectral.max(spectrum);
-    dequantize + spectral
+    // The spectral filter's planes include its gradient.
+    dequantize + spectral.max(density)
 }
 
 /// Computes the 8-bit RGB normal map of `heights` and writes it to the PNG file `path`
@@ -699,16 +706,17 @@ pub fn write_normal_png(
 /// PNG's row buffers, a TIFF's strip or row of tiles, an OpenEXR block) are
 /// [`io::HeightRows::decode_bytes`].
 fn stream_bytes(
-    width: usize,
+    (width, height): (usize, usize),
     band_rows: usize,
     kernel: &NormalOptions,
     target: StreamTarget,
 ) -> u64 {
     let r = kernel.filter.stencil().row_radius() as u64;
-    let (w, band) = (width as u64, band_rows as u64);
-    // The window, and the rows queued by the decode stage.
-    let queued = DECODE_QUEUE_BANDS as u64 * band;
-    let window = (band + 4 * r + 1 + queued)
+    let (w, h, band) = (width as u64, height as u64, band_rows as u64);
+    // The window (its rows and the kept first rows: each at most the map), and the rows queued
+    // by the decode stage.
+    let queued = (DECODE_QUEUE_BANDS as u64 * band).min(h);
+    let window = ((band + 4 * r + 1).min(2 * h) + queued)
         .saturating_mul(w)
         .saturating_mul(4);
     let output = match target {

@@ -1322,3 +1322,39 @@ fn every_decode_stage_writes_the_same_bytes() {
         }
     }
 }
+
+/// The whole-image path of a PNG output at density 2 counts what it holds against
+/// `--max-memory`: the heights, the two f32 gradient planes and the output's two copies (18 bytes
+/// a texel at 8 bits), not the heights alone as when the banded writer ran every PNG output.
+#[test]
+fn density_two_counts_its_gradient_planes_and_output() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    // 768 x 768: 2.25 MiB of heights, 10.1 MiB counted in all.
+    write_heights(&input, 768, 768, 1, 16);
+    let out = dir.path().join("n.png");
+    let args = |limit: &'static str| {
+        [
+            "height2normal",
+            s(&input),
+            "-o",
+            s(&out),
+            "--density",
+            "2",
+            "--max-memory",
+            limit,
+        ]
+        .map(str::to_owned)
+    };
+    let refused = run(&args("5M").each_ref().map(String::as_str));
+    assert_eq!(refused.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&refused.stderr);
+    assert!(text.contains("--max-memory"), "{text}");
+    assert!(!out.exists());
+    let kept = run(&args("12M").each_ref().map(String::as_str));
+    assert!(
+        kept.status.success(),
+        "{}",
+        String::from_utf8_lossy(&kept.stderr)
+    );
+}
