@@ -11,7 +11,9 @@
 use std::time::Duration;
 
 use bumpbake::codec::encode_rgb8;
-use bumpbake::heights::dequantize::{dequantize, dequantize_tuned, Prior, Tuning};
+use bumpbake::heights::dequantize::{
+    dequantize, dequantize_reference, dequantize_tuned, Prior, Tuning,
+};
 use bumpbake::procedural::{texel_uv, Bricks, Bumps, Noise, NormalScale, Sample, Sine};
 use bumpbake::{
     height_to_normals, Convention, EdgeMode, Filter, Grid, HeightMap, NormalOptions, Pattern, Vec3,
@@ -332,9 +334,24 @@ fn speed() {
     let deq = median_time(5, || {
         std::hint::black_box(dequantize(&r.heights, EdgeMode::Wrap));
     });
+    // The first solver, one full pass over the map per iteration: the same bits (checked here
+    // at full size too), for the before / after.
+    let first = median_time(3, || {
+        std::hint::black_box(dequantize_reference(
+            &r.heights,
+            EdgeMode::Wrap,
+            &Tuning::default(),
+        ));
+    });
+    let same = dequantize(&r.heights, EdgeMode::Wrap)
+        .data()
+        .iter()
+        .zip(dequantize_reference(&r.heights, EdgeMode::Wrap, &Tuning::default()).data())
+        .all(|(a, b)| a.to_bits() == b.to_bits());
+    assert!(same, "the banded solver must give the first solver's bits");
     let ratio = |t: Duration| format!("{:.2}", t.as_secs_f64() / kernel.as_secs_f64());
     let mut table = Table::new(
-        &format!("dequantize: time at {n} x {n} (8-bit noise), in memory, median of 5"),
+        &format!("dequantize: time at {n} x {n} (8-bit noise), in memory, median of 5 (first solver: of 3)"),
         &["step", "ms", "ratio to the kernel"],
     );
     table.row(vec![
@@ -342,7 +359,16 @@ fn speed() {
         ms(kernel),
         ratio(kernel),
     ]);
-    table.row(vec!["dequantize".into(), ms(deq), ratio(deq)]);
+    table.row(vec![
+        "dequantize, first solver (a pass an iteration)".into(),
+        ms(first),
+        ratio(first),
+    ]);
+    table.row(vec![
+        "dequantize (banded, the same bits)".into(),
+        ms(deq),
+        ratio(deq),
+    ]);
     table.row(vec![
         "dequantize + kernel".into(),
         ms(deq + kernel),

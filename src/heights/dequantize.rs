@@ -172,6 +172,21 @@ pub fn dequantize(heights: &HeightMap, edge: EdgeMode) -> HeightMap {
 /// [`dequantize`] with explicit knobs.
 #[doc(hidden)]
 pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
+    pyramid(heights, edge, tuning, solve)
+}
+
+/// [`dequantize_tuned`] with the first solver ([`solve_reference`]: one full pass over the map
+/// per iteration), which gives the same bits: for the bench's before/after.
+#[doc(hidden)]
+pub fn dequantize_reference(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
+    pyramid(heights, edge, tuning, solve_reference)
+}
+
+/// A solver of one level: `iterations` steps on a `w` x `h` field inside its bounds.
+type Solver = fn(&mut [f32], usize, usize, Bounds<'_>, EdgeMode, &Tuning, usize);
+
+/// The coarse-to-fine pyramid around `solver`.
+fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver) -> HeightMap {
     let (width, height) = (heights.width(), heights.height());
     // Level 0's bounds come from the heights on the fly (`interval`); coarser levels hold theirs.
     let mut coarse: Vec<Level> = Vec::new();
@@ -208,7 +223,7 @@ pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) ->
     for k in (0..coarse.len()).rev() {
         let c = &coarse[k];
         let bounds = Bounds::Held(&c.lo, &c.hi);
-        solve(
+        solver(
             &mut x,
             c.width,
             c.height,
@@ -226,7 +241,7 @@ pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) ->
         };
         x = prolong(&x, c.width, c.height, fw, fh, fine_bounds, edge);
     }
-    solve(
+    solver(
         &mut x,
         width,
         height,
@@ -266,6 +281,29 @@ impl Bounds<'_> {
             Bounds::Codes(c) => code_interval(c[i]),
             Bounds::Heights(h) => interval(h[i]),
             Bounds::Held(lo, hi) => (lo[i], hi[i]),
+        }
+    }
+
+    /// The bounds of the row of texels starting at `base`, into `lo` and `hi` (the values of
+    /// [`Bounds::at`]).
+    fn fill_row(&self, base: usize, lo: &mut [f32], hi: &mut [f32]) {
+        let w = lo.len();
+        let out = lo.iter_mut().zip(hi.iter_mut());
+        match self {
+            Bounds::Codes(c) => {
+                for ((a, b), &q) in out.zip(&c[base..base + w]) {
+                    (*a, *b) = code_interval(q);
+                }
+            }
+            Bounds::Heights(hs) => {
+                for ((a, b), &v) in out.zip(&hs[base..base + w]) {
+                    (*a, *b) = interval(v);
+                }
+            }
+            Bounds::Held(l, h) => {
+                lo.copy_from_slice(&l[base..base + w]);
+                hi.copy_from_slice(&h[base..base + w]);
+            }
         }
     }
 
@@ -391,12 +429,469 @@ fn prolong(
     out
 }
 
-/// `iterations` projected gradient steps on the `w` x `h` field `x` (inside `bounds` on entry).
+/// The step of [`solve`] and [`solve_reference`]: `tuning.step` times the largest stable step.
+fn step_size(tuning: &Tuning) -> f32 {
+    match tuning.prior {
+        // Gradient -Laplacian(x); its largest eigenvalue is 8.
+        Prior::Membrane => tuning.step * 2.0 / 8.0,
+        // Gradient Laplacian(Laplacian(x)), 13 taps; its largest eigenvalue is 64.
+        Prior::ThinPlate => tuning.step * 2.0 / 64.0,
+    }
+}
+
+/// The momentum of step `k` (FISTA's `k / (k + 3)`), 0 without momentum.
+fn momentum(tuning: &Tuning, k: usize) -> f32 {
+    if tuning.momentum {
+        k as f32 / (k as f32 + 3.0)
+    } else {
+        0.0
+    }
+}
+
+/// Rows of a band of [`solve`] (the last band takes what is left): the unit of parallel work.
+/// Fixed, so the bands depend on the map's size only (the bits depend on nothing but the map).
+const BAND_ROWS: usize = 128;
+
+/// Iterations a band advances per visit in [`solve`]: the depth of its wavefront. Its working
+/// set is about `(8 + 4) DEPTH` rows of the level (below 1 MiB at 4096 wide, inside a core's L2).
+const DEPTH: usize = 8;
+
+/// `iterations` projected gradient steps on the `w` x `h` field `x` (inside `bounds` on entry):
+/// the same arithmetic as [`solve_reference`], in an order that keeps the data in cache.
+///
+/// Every texel of iterate `k + 1` is a pure function of iterate `k` (the pair `x`, `y` within
+/// 2 rows and 2 columns), so iterates may be computed in any order and give the same bits as
+/// long as each texel's expression is the same. The map is cut into bands of [`BAND_ROWS`]
+/// rows; each visit advances a band by [`DEPTH`] iterations (temporal blocking) as a wavefront
+/// running down the band: when row `v` of iterate `t` is done, row `v - 2` of iterate `t + 1`
+/// has all it needs. Iterate `t` of a band is computed on its rows widened by `2 (DEPTH - t)`
+/// rows either side (through the edge mode: redundant work on the neighbours' rows, a few per
+/// cent), so the band needs only iterate 0 of the rows around it, snapshotted before the bands
+/// overwrite their rows in place. Each iterate lives in a ring of 5 rows (`y`, what the stencil
+/// reads) and 3 rows (`x`), so a visit reads and writes the band's rows once per [`DEPTH`]
+/// iterations instead of once per iteration. The rows' inner loops are straight slices (vector
+/// code, compiled for AVX2 or AVX-512 when the processor has them: the same IEEE operations in
+/// the same order, never fused, so the same bits), the edge mode only on the 2 texels at either
+/// end.
+fn solve(
+    x: &mut [f32],
+    w: usize,
+    h: usize,
+    bounds: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+    iterations: usize,
+) {
+    if iterations == 0 || w == 0 || h == 0 {
+        return;
+    }
+    let isa = Isa::detect();
+    let tau = step_size(tuning);
+    let mut y = x.to_vec();
+    let band_rows = BAND_ROWS.min(h);
+    let bands = h.div_ceil(band_rows);
+    // Each band's snapshot of iterate 0 of the rows around it (x then y, row by row).
+    let mut halos: Vec<Vec<f32>> = vec![Vec::new(); bands];
+    let mut k0 = 0;
+    while k0 < iterations {
+        let depth = DEPTH.min(iterations - k0);
+        let (xs, ys): (&[f32], &[f32]) = (x, &y);
+        halos.par_iter_mut().enumerate().for_each(|(b, halo)| {
+            let win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, depth, edge);
+            halo.clear();
+            for v in (win.a..win.r0).chain(win.r1..win.b) {
+                let r = win.row(v) * w;
+                halo.extend_from_slice(&xs[r..r + w]);
+                halo.extend_from_slice(&ys[r..r + w]);
+            }
+        });
+        let step = Step {
+            w,
+            h,
+            edge,
+            bounds,
+            tuning,
+            tau,
+            k0,
+            depth,
+            isa,
+        };
+        x.par_chunks_mut(band_rows * w)
+            .zip(y.par_chunks_mut(band_rows * w))
+            .zip(&halos)
+            .enumerate()
+            .for_each_init(
+                || Rings::new(w, depth),
+                |rings, (b, ((xb, yb), halo))| {
+                    let win =
+                        Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
+                    step.advance_band(&win, xb, yb, halo, rings);
+                },
+            );
+        k0 += depth;
+    }
+}
+
+/// The rows a band reads for one visit: virtual rows `a..b` around its own rows `r0..r1`.
+/// Under `wrap` virtual rows run past the map (row `-1` is row `h - 1`: the stencil at a
+/// virtual row reads the virtual rows next to it, which wrap the same way); under the other
+/// modes they stop at the map's border, where the stencil reads rows through the edge mode,
+/// all within 2 rows of the texel and so inside the window.
+struct Window {
+    a: isize,
+    r0: isize,
+    r1: isize,
+    b: isize,
+    h: usize,
+    depth: usize,
+    edge: EdgeMode,
+}
+
+impl Window {
+    fn new(r0: usize, r1: usize, h: usize, depth: usize, edge: EdgeMode) -> Window {
+        let mut win = Window {
+            a: 0,
+            r0: r0 as isize,
+            r1: r1 as isize,
+            b: 0,
+            h,
+            depth,
+            edge,
+        };
+        (win.a, win.b) = win.range(0);
+        win
+    }
+
+    /// The virtual rows of iterate `t` (0: the visit's input) that the band's rows of iterate
+    /// `depth` depend on: `2 (depth - t)` rows either side, clipped at the border but under `wrap`.
+    fn range(&self, t: usize) -> (isize, isize) {
+        let reach = 2 * (self.depth - t) as isize;
+        let (lo, hi) = (self.r0 - reach, self.r1 + reach);
+        match self.edge {
+            EdgeMode::Wrap => (lo, hi),
+            _ => (lo.max(0), hi.min(self.h as isize)),
+        }
+    }
+
+    /// The map row of virtual row `v`.
+    fn row(&self, v: isize) -> usize {
+        self.edge.resolve(v, self.h)
+    }
+
+    /// The virtual row the stencil reads `d` rows from virtual row `v` (|d| <= 2).
+    fn neighbour(&self, v: isize, d: isize) -> isize {
+        match self.edge {
+            EdgeMode::Wrap => v + d,
+            _ => self.edge.resolve(v + d, self.h) as isize,
+        }
+    }
+
+    /// Where virtual row `v` (outside the band's own rows) sits in the band's halo.
+    fn halo_index(&self, v: isize) -> usize {
+        if v < self.r0 {
+            (v - self.a) as usize
+        } else {
+            (self.r0 - self.a + v - self.r1) as usize
+        }
+    }
+}
+
+/// A band's working rows for one visit: per iterate 1..=depth a ring of 5 `y` rows and 3 `x`
+/// rows, and a ring of `2 depth` rows of bounds (`lo`, `hi`).
+struct Rings {
+    w: usize,
+    y: Vec<f32>,
+    x: Vec<f32>,
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+}
+
+const Y_RING: usize = 5;
+const X_RING: usize = 3;
+
+impl Rings {
+    fn new(w: usize, depth: usize) -> Rings {
+        Rings {
+            w,
+            y: vec![0.0; depth * Y_RING * w],
+            x: vec![0.0; depth * X_RING * w],
+            lo: vec![0.0; 2 * depth * w],
+            hi: vec![0.0; 2 * depth * w],
+        }
+    }
+}
+
+/// What every band of one visit shares.
+struct Step<'a> {
+    w: usize,
+    h: usize,
+    edge: EdgeMode,
+    bounds: Bounds<'a>,
+    tuning: &'a Tuning,
+    tau: f32,
+    /// The iteration count before the visit.
+    k0: usize,
+    depth: usize,
+    isa: Isa,
+}
+
+impl Step<'_> {
+    /// Advances the band's rows `xb`, `yb` (rows `win.r0..win.r1`) by `depth` iterations in
+    /// place; `halo` holds iterate 0 of the window's other rows.
+    ///
+    /// At step `s` of the wavefront, iterate `t` computes virtual row `s - 2 t`: it reads rows up
+    /// to `s - 2 t + 2` of iterate `t - 1`, computed earlier in the same step. A ring slot of
+    /// iterate `t` (row `v` in slot `(v - a) mod 5`) is overwritten at step `v + 5 + 2 t`, after
+    /// its last reader (iterate `t + 1`, row `v + 2`, at step `v + 4 + 2 t`); an `x` row is read
+    /// once, at step `v + 2 t + 2`, before its slot's reuse at `v + 3 + 2 t`. A row of the band
+    /// goes back at step `v + max(2 depth, 4)`: iterate `depth` is still in its rings then, and
+    /// iterate 0 of the row (read by iterate 1 up to step `v + 4`) is no longer needed.
+    fn advance_band(
+        &self,
+        win: &Window,
+        xb: &mut [f32],
+        yb: &mut [f32],
+        halo: &[f32],
+        rings: &mut Rings,
+    ) {
+        let (w, depth) = (self.w, self.depth);
+        debug_assert_eq!(rings.w, w);
+        let y_ring = Y_RING * w;
+        let x_ring = X_RING * w;
+        let n_bounds = 2 * depth;
+        let slot = |v: isize, n: usize| (v - win.a) as usize % n;
+        let back = 2 * depth.max(2);
+        let ranges: Vec<(isize, isize)> = (0..=depth).map(|t| win.range(t)).collect();
+        let last = win.r1 - 1 + back as isize;
+        for s in win.a..=last {
+            for t in 1..=depth {
+                let v = s - 2 * t as isize;
+                let (lo_t, hi_t) = ranges[t];
+                if v < lo_t || v >= hi_t {
+                    continue;
+                }
+                let b = slot(v, n_bounds) * w;
+                if t == 1 {
+                    self.bounds.fill_row(
+                        win.row(v) * w,
+                        &mut rings.lo[b..b + w],
+                        &mut rings.hi[b..b + w],
+                    );
+                }
+                let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
+                let (prev_x, cur_x) = rings.x.split_at_mut((t - 1) * x_ring);
+                let (ys, xo) = if t == 1 {
+                    // Iterate 0: the band's own rows, or the halo.
+                    let y_row = |r: isize| -> &[f32] {
+                        if (win.r0..win.r1).contains(&r) {
+                            let i = (r - win.r0) as usize * w;
+                            &yb[i..i + w]
+                        } else {
+                            let i = (2 * win.halo_index(r) + 1) * w;
+                            &halo[i..i + w]
+                        }
+                    };
+                    let x_row: &[f32] = if (win.r0..win.r1).contains(&v) {
+                        let i = (v - win.r0) as usize * w;
+                        &xb[i..i + w]
+                    } else {
+                        let i = 2 * win.halo_index(v) * w;
+                        &halo[i..i + w]
+                    };
+                    let ys: [&[f32]; 5] =
+                        std::array::from_fn(|j| y_row(win.neighbour(v, j as isize - 2)));
+                    (ys, x_row)
+                } else {
+                    let py = &prev_y[(t - 2) * y_ring..];
+                    let px = &prev_x[(t - 2) * x_ring..];
+                    let ys: [&[f32]; 5] = std::array::from_fn(|j| {
+                        let i = slot(win.neighbour(v, j as isize - 2), Y_RING) * w;
+                        &py[i..i + w]
+                    });
+                    let i = slot(v, X_RING) * w;
+                    (ys, &px[i..i + w])
+                };
+                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
+                let row = Row {
+                    rows: ys,
+                    x_old: xo,
+                    lo: &rings.lo[b..b + w],
+                    hi: &rings.hi[b..b + w],
+                    tau: self.tau,
+                    beta: momentum(self.tuning, self.k0 + t - 1),
+                    edge: self.edge,
+                };
+                row.advance(
+                    self.isa,
+                    self.tuning.prior,
+                    &mut cur_x[ix..ix + w],
+                    &mut cur_y[iy..iy + w],
+                );
+            }
+            let v = s - back as isize;
+            if (win.r0..win.r1).contains(&v) {
+                let i = (v - win.r0) as usize * w;
+                let (ly, lx) = ((depth - 1) * y_ring, (depth - 1) * x_ring);
+                let (iy, ix) = (ly + slot(v, Y_RING) * w, lx + slot(v, X_RING) * w);
+                xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
+                yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+            }
+        }
+        let _ = self.h;
+    }
+}
+
+/// The instruction set the rows are compiled for, detected once per solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Base,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Base
+    }
+}
+
+/// One row of one iterate: the 5 rows of `y` around it (`rows[2]` its own), its `x`, its
+/// bounds, the step and the momentum.
+struct Row<'a> {
+    rows: [&'a [f32]; 5],
+    x_old: &'a [f32],
+    lo: &'a [f32],
+    hi: &'a [f32],
+    tau: f32,
+    beta: f32,
+    edge: EdgeMode,
+}
+
+impl Row<'_> {
+    /// `x_new <- clamp(y - tau gradient(y), lo, hi)`, `y_new <- x_new + beta (x_new - x_old)`.
+    #[inline]
+    fn advance(&self, isa: Isa, prior: Prior, x_new: &mut [f32], y_new: &mut [f32]) {
+        match (prior, isa) {
+            (Prior::Membrane, _) => self.membrane(x_new, y_new),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::detect` found AVX-512F on this processor.
+            (Prior::ThinPlate, Isa::Avx512) => unsafe { self.thin_plate_avx512(x_new, y_new) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::detect` found AVX2 on this processor.
+            (Prior::ThinPlate, Isa::Avx2) => unsafe { self.thin_plate_avx2(x_new, y_new) },
+            (Prior::ThinPlate, Isa::Base) => self.thin_plate(x_new, y_new),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn thin_plate_avx512(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        self.thin_plate(x_new, y_new)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn thin_plate_avx2(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        self.thin_plate(x_new, y_new)
+    }
+
+    /// The update of one texel from its gradient `g`: `clamp` written out as `f32::clamp` is
+    /// (two compares), so the same bits, without its check that the bounds are ordered.
+    #[inline(always)]
+    fn update(&self, g: f32, here: f32, old: f32, lo: f32, hi: f32) -> (f32, f32) {
+        let mut v = here - self.tau * g;
+        if v < lo {
+            v = lo;
+        }
+        if v > hi {
+            v = hi;
+        }
+        (v, v + self.beta * (v - old))
+    }
+
+    /// The thin-plate row: the gradient `Laplacian(Laplacian(y))` of [`thin_plate_gradient_row`]
+    /// (its vertical taps, then its horizontal ones added, each sum in the same order) fused
+    /// with the update.
+    #[inline(always)]
+    fn thin_plate(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        let w = x_new.len();
+        let [uu, up, mid, down, dd] = self.rows;
+        let (uu, up, mid, down, dd) = (&uu[..w], &up[..w], &mid[..w], &down[..w], &dd[..w]);
+        let (x_old, lo, hi, y_new) = (
+            &self.x_old[..w],
+            &self.lo[..w],
+            &self.hi[..w],
+            &mut y_new[..w],
+        );
+        let vertical = |i: usize| 20.0 * mid[i] - 8.0 * (up[i] + down[i]) + (uu[i] + dd[i]);
+        if w >= 5 {
+            let n = w - 4;
+            let (m0, m1, m2, m3, m4) = (
+                &mid[..n],
+                &mid[1..n + 1],
+                &mid[2..n + 2],
+                &mid[3..n + 3],
+                &mid[4..n + 4],
+            );
+            let (u1, u2, u3) = (&up[1..n + 1], &up[2..n + 2], &up[3..n + 3]);
+            let (d1, d2, d3) = (&down[1..n + 1], &down[2..n + 2], &down[3..n + 3]);
+            let (uu2, dd2) = (&uu[2..n + 2], &dd[2..n + 2]);
+            let (xo, l, hh) = (&x_old[2..n + 2], &lo[2..n + 2], &hi[2..n + 2]);
+            let (xn, yn) = (&mut x_new[2..n + 2], &mut y_new[2..n + 2]);
+            for j in 0..n {
+                let v = 20.0 * m2[j] - 8.0 * (u2[j] + d2[j]) + (uu2[j] + dd2[j]);
+                let g = v
+                    + (-8.0 * (m1[j] + m3[j])
+                        + (m0[j] + m4[j])
+                        + 2.0 * ((u1[j] + u3[j]) + (d1[j] + d3[j])));
+                (xn[j], yn[j]) = self.update(g, m2[j], xo[j], l[j], hh[j]);
+            }
+        }
+        let edge = self.edge;
+        for i in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
+            let at = |d: isize| edge.resolve(i as isize + d, w);
+            let (l1, r1, l2, r2) = (at(-1), at(1), at(-2), at(2));
+            let g = vertical(i)
+                + (-8.0 * (mid[l1] + mid[r1])
+                    + (mid[l2] + mid[r2])
+                    + 2.0 * ((up[l1] + up[r1]) + (down[l1] + down[r1])));
+            (x_new[i], y_new[i]) = self.update(g, mid[i], x_old[i], lo[i], hi[i]);
+        }
+    }
+
+    /// The membrane row: [`membrane_gradient_row`]'s expression, then the update.
+    fn membrane(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        let w = x_new.len();
+        let (up, mid, down) = (self.rows[1], self.rows[2], self.rows[3]);
+        for i in 0..w {
+            let (l, r) = (
+                mid[self.edge.resolve(i as isize - 1, w)],
+                mid[self.edge.resolve(i as isize + 1, w)],
+            );
+            let g = 4.0 * mid[i] - ((up[i] + down[i]) + (l + r));
+            (x_new[i], y_new[i]) = self.update(g, mid[i], self.x_old[i], self.lo[i], self.hi[i]);
+        }
+    }
+}
+
+/// [`solve`] as it was first written, one full pass over the map per iteration: the reference
+/// the banded solver must match bit for bit (tests, and the bench's before/after).
 ///
 /// With momentum (FISTA) the step is taken from `y_k = x_k + k / (k + 3) (x_k - x_{k-1})`; the
 /// new iterate and the next `y` are written in one pass, so a step reads `y` and `x` and writes
 /// both once.
-fn solve(
+fn solve_reference(
     x: &mut [f32],
     w: usize,
     h: usize,
@@ -495,5 +990,167 @@ fn thin_plate_gradient_row(rows: &[&[f32]; 5], edge: EdgeMode, out: &mut [f32]) 
     };
     for i in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
         out[i] += border(i);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hash of `(i, salt)`, for codes with no structure the banding could hide behind.
+    fn hash(i: usize, salt: u32) -> u32 {
+        let mut h = (i as u32).wrapping_mul(0x9e37_79b1) ^ salt.wrapping_mul(0x85eb_ca77);
+        h ^= h >> 15;
+        h = h.wrapping_mul(0x2c1b_3c6d);
+        h ^ (h >> 12)
+    }
+
+    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Codes mixing a smooth ramp (wide terraces, where the solver moves texels the most) with
+    /// noise on some rows and a step, so clamps bind and release everywhere.
+    fn codes(w: usize, h: usize, salt: u32) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                match hash(y, salt) % 3 {
+                    0 => hash(i, salt) as u8,
+                    1 => ((x * 7 + y * 3) % 256) as u8,
+                    _ => (if x > w / 2 { 200 } else { 20 }) + (y % 5) as u8,
+                }
+            })
+            .collect()
+    }
+
+    /// `solve` against `solve_reference` from the middles of the intervals, in f32 bits.
+    fn check_solve(w: usize, h: usize, iterations: usize, tuning: &Tuning, threads: &[usize]) {
+        let q = codes(w, h, (w * 31 + h) as u32);
+        let heights: Vec<f32> = q.iter().map(|&c| f32::from(c) / LEVELS).collect();
+        let (lo, hi): (Vec<f32>, Vec<f32>) = q.iter().map(|&c| code_interval(c)).unzip();
+        // Held bounds that are not intervals of codes (a coarse level's means).
+        let (lo2, hi2): (Vec<f32>, Vec<f32>) = lo
+            .iter()
+            .zip(&hi)
+            .enumerate()
+            .map(|(i, (&a, &b))| {
+                let s = (hash(i, 5) % 7) as f32 / 255.0;
+                (a - s, b + s)
+            })
+            .unzip();
+        let all_bounds = [
+            Bounds::Codes(&q),
+            Bounds::Heights(&heights),
+            Bounds::Held(&lo2, &hi2),
+        ];
+        for bounds in all_bounds {
+            let start: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (a, b) = bounds.at(i);
+                    let t = (hash(i, 9) % 1000) as f32 / 999.0;
+                    a + t * (b - a)
+                })
+                .collect();
+            for edge in EdgeMode::ALL {
+                let mut expect = start.clone();
+                solve_reference(&mut expect, w, h, bounds, edge, tuning, iterations);
+                for &n in threads {
+                    let mut got = start.clone();
+                    in_pool(n, || {
+                        solve(&mut got, w, h, bounds, edge, tuning, iterations)
+                    });
+                    assert!(
+                        bits(&got) == bits(&expect),
+                        "{w} x {h}, {iterations} iterations, {edge}, {n} threads, {tuning:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_on_small_and_odd_maps() {
+        let tuning = Tuning::default();
+        for (w, h) in [
+            (1, 1),
+            (1, 9),
+            (9, 1),
+            (2, 2),
+            (3, 4),
+            (4, 3),
+            (5, 5),
+            (6, 2),
+            (13, 7),
+            (37, 23),
+        ] {
+            check_solve(w, h, 40, &tuning, &[1, 2, 7]);
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_across_bands() {
+        // Several bands, a last band shorter than the halo (130 = 128 + 2), iteration counts
+        // that leave a partial visit (1, 3, 17) or a visit of depth 1.
+        let tuning = Tuning::default();
+        for (w, h, iterations) in [
+            (7, 300, 40),
+            (6, 130, 17),
+            (11, 257, 9),
+            (5, 129, 1),
+            (3, 140, 3),
+        ] {
+            check_solve(w, h, iterations, &tuning, &[1, 2, 7]);
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_for_every_tuning() {
+        for tuning in [
+            Tuning {
+                momentum: false,
+                ..Tuning::default()
+            },
+            Tuning {
+                prior: Prior::Membrane,
+                ..Tuning::default()
+            },
+            Tuning {
+                step: 0.9,
+                ..Tuning::default()
+            },
+        ] {
+            for (w, h) in [(1, 1), (4, 3), (9, 140), (23, 17)] {
+                check_solve(w, h, 21, &tuning, &[1, 2]);
+            }
+        }
+    }
+
+    #[test]
+    fn dequantize_gives_the_reference_bits() {
+        // The whole pyramid: odd sizes whose coarse levels count their last texels twice.
+        for (w, h) in [(1, 1), (3, 1), (1, 20), (45, 33), (150, 9)] {
+            let q = codes(w, h, 3);
+            let heights: Vec<f32> = q.iter().map(|&c| f32::from(c) / LEVELS).collect();
+            let map = Grid::from_vec(w, h, heights).unwrap();
+            for edge in EdgeMode::ALL {
+                let expect = dequantize_reference(&map, edge, &Tuning::default());
+                for n in [1, 2, 7] {
+                    let got = in_pool(n, || dequantize(&map, edge));
+                    assert!(
+                        bits(got.data()) == bits(expect.data()),
+                        "{w} x {h}, {edge}, {n} threads"
+                    );
+                }
+            }
+        }
     }
 }
