@@ -335,19 +335,25 @@ fn speed() {
         std::hint::black_box(dequantize(&r.heights, EdgeMode::Wrap));
     });
     // The first solver, one full pass over the map per iteration: the same bits (checked here
-    // at full size too), for the before / after.
-    let first = median_time(3, || {
-        std::hint::black_box(dequantize_reference(
-            &r.heights,
-            EdgeMode::Wrap,
-            &Tuning::default(),
-        ));
-    });
-    let same = dequantize(&r.heights, EdgeMode::Wrap)
-        .data()
-        .iter()
-        .zip(dequantize_reference(&r.heights, EdgeMode::Wrap, &Tuning::default()).data())
-        .all(|(a, b)| a.to_bits() == b.to_bits());
+    // at full size too), for the before / after; BUMPBAKE_DEQ_FIRST=0 skips it.
+    let with_first = std::env::var("BUMPBAKE_DEQ_FIRST").as_deref() != Ok("0");
+    let first = if with_first {
+        median_time(3, || {
+            std::hint::black_box(dequantize_reference(
+                &r.heights,
+                EdgeMode::Wrap,
+                &Tuning::default(),
+            ));
+        })
+    } else {
+        Duration::ZERO
+    };
+    let same = !with_first
+        || dequantize(&r.heights, EdgeMode::Wrap)
+            .data()
+            .iter()
+            .zip(dequantize_reference(&r.heights, EdgeMode::Wrap, &Tuning::default()).data())
+            .all(|(a, b)| a.to_bits() == b.to_bits());
     assert!(same, "the banded solver must give the first solver's bits");
     let ratio = |t: Duration| format!("{:.2}", t.as_secs_f64() / kernel.as_secs_f64());
     let mut table = Table::new(

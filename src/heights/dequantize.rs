@@ -453,7 +453,9 @@ fn momentum(tuning: &Tuning, k: usize) -> f32 {
 const BAND_ROWS: usize = 128;
 
 /// Iterations a band advances per visit in [`solve`]: the depth of its wavefront. Its working
-/// set is about `(8 + 4) DEPTH` rows of the level (below 1 MiB at 4096 wide, inside a core's L2).
+/// set is about `(8 + 4) DEPTH` rows of the level (1.5 MiB at 4096 wide, inside a core's L2 of
+/// 2 MiB here). Measured at 4096 x 4096, depths 4 to 16 take the same time within noise: the
+/// visit's traffic to memory is no longer what limits it, the stencil's reads from L2 are.
 const DEPTH: usize = 8;
 
 /// `iterations` projected gradient steps on the `w` x `h` field `x` (inside `bounds` on entry):
@@ -643,9 +645,10 @@ impl Step<'_> {
     /// to `s - 2 t + 2` of iterate `t - 1`, computed earlier in the same step. A ring slot of
     /// iterate `t` (row `v` in slot `(v - a) mod 5`) is overwritten at step `v + 5 + 2 t`, after
     /// its last reader (iterate `t + 1`, row `v + 2`, at step `v + 4 + 2 t`); an `x` row is read
-    /// once, at step `v + 2 t + 2`, before its slot's reuse at `v + 3 + 2 t`. A row of the band
-    /// goes back at step `v + max(2 depth, 4)`: iterate `depth` is still in its rings then, and
-    /// iterate 0 of the row (read by iterate 1 up to step `v + 4`) is no longer needed.
+    /// once, at step `v + 2 t + 2`, before its slot's reuse at `v + 3 + 2 t`. Iterate 0 of a row
+    /// of the band is read by iterate 1 up to step `v + 4`, so iterate `depth` (at step
+    /// `v + 2 depth`, after iterate 1 in that step) overwrites it in place when `depth >= 2`; a
+    /// visit of depth 1 keeps its iterate in the rings and copies the row back at step `v + 4`.
     fn advance_band(
         &self,
         win: &Window,
@@ -678,9 +681,21 @@ impl Step<'_> {
                         &mut rings.hi[b..b + w],
                     );
                 }
+                let beta = momentum(self.tuning, self.k0 + t - 1);
+                let (lo, hi) = (&rings.lo[b..b + w], &rings.hi[b..b + w]);
                 let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
                 let (prev_x, cur_x) = rings.x.split_at_mut((t - 1) * x_ring);
-                let (ys, xo) = if t == 1 {
+                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
+                let row = |rows, x_old| Row {
+                    rows,
+                    x_old,
+                    lo,
+                    hi,
+                    tau: self.tau,
+                    beta,
+                    edge: self.edge,
+                };
+                if t == 1 {
                     // Iterate 0: the band's own rows, or the halo.
                     let y_row = |r: isize| -> &[f32] {
                         if (win.r0..win.r1).contains(&r) {
@@ -700,39 +715,47 @@ impl Step<'_> {
                     };
                     let ys: [&[f32]; 5] =
                         std::array::from_fn(|j| y_row(win.neighbour(v, j as isize - 2)));
-                    (ys, x_row)
+                    row(ys, x_row).advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut cur_x[ix..ix + w],
+                        &mut cur_y[iy..iy + w],
+                    );
+                    continue;
+                }
+                let py = &prev_y[(t - 2) * y_ring..];
+                let px = &prev_x[(t - 2) * x_ring..];
+                let ys: [&[f32]; 5] = std::array::from_fn(|j| {
+                    let i = slot(win.neighbour(v, j as isize - 2), Y_RING) * w;
+                    &py[i..i + w]
+                });
+                let i = slot(v, X_RING) * w;
+                let row = row(ys, &px[i..i + w]);
+                if t == depth {
+                    // The last iterate goes straight to the band's row (its rows of iterate 0
+                    // were last read at step v + 4 <= v + 2 depth, earlier in this step).
+                    let o = (v - win.r0) as usize * w;
+                    row.advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut xb[o..o + w],
+                        &mut yb[o..o + w],
+                    );
                 } else {
-                    let py = &prev_y[(t - 2) * y_ring..];
-                    let px = &prev_x[(t - 2) * x_ring..];
-                    let ys: [&[f32]; 5] = std::array::from_fn(|j| {
-                        let i = slot(win.neighbour(v, j as isize - 2), Y_RING) * w;
-                        &py[i..i + w]
-                    });
-                    let i = slot(v, X_RING) * w;
-                    (ys, &px[i..i + w])
-                };
-                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
-                let row = Row {
-                    rows: ys,
-                    x_old: xo,
-                    lo: &rings.lo[b..b + w],
-                    hi: &rings.hi[b..b + w],
-                    tau: self.tau,
-                    beta: momentum(self.tuning, self.k0 + t - 1),
-                    edge: self.edge,
-                };
-                row.advance(
-                    self.isa,
-                    self.tuning.prior,
-                    &mut cur_x[ix..ix + w],
-                    &mut cur_y[iy..iy + w],
-                );
+                    row.advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut cur_x[ix..ix + w],
+                        &mut cur_y[iy..iy + w],
+                    );
+                }
             }
+            // A visit of depth 1 goes through the rings: its row `v` of iterate 0 is read up to
+            // step `v + 4`.
             let v = s - back as isize;
-            if (win.r0..win.r1).contains(&v) {
+            if depth == 1 && (win.r0..win.r1).contains(&v) {
                 let i = (v - win.r0) as usize * w;
-                let (ly, lx) = ((depth - 1) * y_ring, (depth - 1) * x_ring);
-                let (iy, ix) = (ly + slot(v, Y_RING) * w, lx + slot(v, X_RING) * w);
+                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
                 xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
                 yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
             }
@@ -1107,6 +1130,11 @@ mod tests {
             (11, 257, 9),
             (5, 129, 1),
             (3, 140, 3),
+            // Wide rows (vector loops with a tail), a band of 2 rows.
+            (300, 5, 40),
+            (258, 3, 11),
+            (520, 2, 2),
+            (260, 131, 9),
         ] {
             check_solve(w, h, iterations, &tuning, &[1, 2, 7]);
         }
