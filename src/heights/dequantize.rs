@@ -159,8 +159,22 @@ impl Default for Tuning {
 /// `q = round(255 h)` and `[(q - 0.5) / 255, (q + 0.5) / 255]`, computed in f32 like this.
 #[inline]
 pub fn interval(h: f32) -> (f32, f32) {
-    let q = (h * LEVELS).round();
+    let q = round_half_away(h * LEVELS);
     ((q - 0.5) / LEVELS, (q + 0.5) / LEVELS)
+}
+
+/// `v.round()` (halfway cases away from zero), bit for bit, in operations that vectorise
+/// (`f32::round` is a libm call the loops cannot inline): `v - trunc(v)` is exact (the
+/// fractional part of a float is a float), so comparing it with 0.5 decides as `round` does,
+/// and `t + 1` is exact below 2^24 (above 2^23 every float is an integer and `t = v`).
+#[inline(always)]
+fn round_half_away(v: f32) -> f32 {
+    let t = v.trunc();
+    if (v - t).abs() >= 0.5 {
+        t + 1.0f32.copysign(v)
+    } else {
+        t
+    }
 }
 
 /// A smooth height field inside the quantisation intervals of `heights` (8-bit codes as
@@ -203,7 +217,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
         .data()
         .par_iter()
         .map(|&h| {
-            let q = (h * LEVELS).round();
+            let q = round_half_away(h * LEVELS);
             (0.0..=LEVELS).contains(&q).then_some(q as u8)
         })
         .collect();
@@ -1097,6 +1111,46 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn round_half_away_is_f32_round_bit_for_bit() {
+        let check = |v: f32| {
+            let (a, b) = (round_half_away(v), v.round());
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{v:e} ({:#x}): {a} against {b}",
+                v.to_bits()
+            );
+        };
+        // Every 4099th bit pattern (all signs, exponents, NaN and infinities among them) ...
+        for bits in (0..=u32::MAX).step_by(4099) {
+            check(f32::from_bits(bits));
+        }
+        // ... and every float within 64 ulps of each halfway point and integer up to 300,
+        // where the codes live.
+        for k in -600i32..=600 {
+            let centre = k as f32 * 0.5;
+            let mut v = centre;
+            for _ in 0..64 {
+                v = f32::from_bits(v.to_bits().wrapping_sub(1));
+            }
+            for _ in 0..129 {
+                check(v);
+                v = f32::from_bits(v.to_bits().wrapping_add(1));
+            }
+        }
+        for v in [
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            8388607.5,
+            -8388607.5,
+        ] {
+            check(v);
         }
     }
 
