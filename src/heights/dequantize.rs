@@ -19,6 +19,10 @@
 //! texel a pure function of the previous iterate, so the result does not depend on the thread
 //! count; the iteration counts are fixed, so the time is bounded; the final clamp puts every
 //! estimate inside its interval exactly (the interval computed in f32 as `(q -+ 0.5) / 255`).
+//! The iterations run band by band, several per visit of a band while its rows are in the core's
+//! cache (temporal blocking), with the same arithmetic texel by texel, so the same bits as one
+//! pass over the map per iteration (`docs/numerics.md`, "Dequantisation", "Speed without
+//! changing a bit").
 
 use std::fmt;
 use std::str::FromStr;
@@ -36,7 +40,7 @@ pub enum Dequantize {
     /// inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 8 times the run and the whole map in memory (README, "8-bit heights:
+    /// about 5 times the run and the whole map in memory (README, "8-bit heights:
     /// dequantisation"), too much to impose on every 8-bit map of a batch; `auto` is one flag
     /// away for maps whose terraces show.
     #[default]
