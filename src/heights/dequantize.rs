@@ -692,7 +692,7 @@ impl Step<'_> {
                     continue;
                 }
                 let b = slot(v, n_bounds) * w;
-                if t == 1 {
+                if t == 1 && !matches!(self.bounds, Bounds::Codes(_)) {
                     self.bounds.fill_row(
                         win.row(v) * w,
                         &mut rings.lo[b..b + w],
@@ -700,15 +700,22 @@ impl Step<'_> {
                     );
                 }
                 let beta = momentum(self.tuning, self.k0 + t - 1);
-                let (lo, hi) = (&rings.lo[b..b + w], &rings.hi[b..b + w]);
+                // Codes are read as they are (a byte, not 8 from the rings: the loop waits on
+                // its reads, not on the divisions of `code_interval`).
+                let bounds = match self.bounds {
+                    Bounds::Codes(c) => {
+                        let i = win.row(v) * w;
+                        RowBounds::Codes(&c[i..i + w])
+                    }
+                    _ => RowBounds::Held(&rings.lo[b..b + w], &rings.hi[b..b + w]),
+                };
                 let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
                 let (prev_x, cur_x) = rings.x.split_at_mut((t - 1) * x_ring);
                 let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
                 let row = |rows, x_old| Row {
                     rows,
                     x_old,
-                    lo,
-                    hi,
+                    bounds,
                     tau: self.tau,
                     beta,
                     edge: self.edge,
@@ -812,8 +819,7 @@ impl Isa {
 struct Row<'a> {
     rows: [&'a [f32]; 5],
     x_old: &'a [f32],
-    lo: &'a [f32],
-    hi: &'a [f32],
+    bounds: RowBounds<'a>,
     tau: f32,
     beta: f32,
     edge: EdgeMode,
@@ -861,20 +867,24 @@ impl Row<'_> {
         (v, v + self.beta * (v - old))
     }
 
+    /// The thin-plate row, one loop per kind of bounds.
+    #[inline(always)]
+    fn thin_plate(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        match self.bounds {
+            RowBounds::Held(lo, hi) => self.thin_plate_with((lo, hi), x_new, y_new),
+            RowBounds::Codes(q) => self.thin_plate_with(q, x_new, y_new),
+        }
+    }
+
     /// The thin-plate row: the gradient `Laplacian(Laplacian(y))` of [`thin_plate_gradient_row`]
     /// (its vertical taps, then its horizontal ones added, each sum in the same order) fused
     /// with the update.
     #[inline(always)]
-    fn thin_plate(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+    fn thin_plate_with<B: RowBound>(&self, bounds: B, x_new: &mut [f32], y_new: &mut [f32]) {
         let w = x_new.len();
         let [uu, up, mid, down, dd] = self.rows;
         let (uu, up, mid, down, dd) = (&uu[..w], &up[..w], &mid[..w], &down[..w], &dd[..w]);
-        let (x_old, lo, hi, y_new) = (
-            &self.x_old[..w],
-            &self.lo[..w],
-            &self.hi[..w],
-            &mut y_new[..w],
-        );
+        let (x_old, bounds, y_new) = (&self.x_old[..w], bounds.slice(0, w), &mut y_new[..w]);
         let vertical = |i: usize| 20.0 * mid[i] - 8.0 * (up[i] + down[i]) + (uu[i] + dd[i]);
         if w >= 5 {
             let n = w - 4;
@@ -888,7 +898,7 @@ impl Row<'_> {
             let (u1, u2, u3) = (&up[1..n + 1], &up[2..n + 2], &up[3..n + 3]);
             let (d1, d2, d3) = (&down[1..n + 1], &down[2..n + 2], &down[3..n + 3]);
             let (uu2, dd2) = (&uu[2..n + 2], &dd[2..n + 2]);
-            let (xo, l, hh) = (&x_old[2..n + 2], &lo[2..n + 2], &hi[2..n + 2]);
+            let (xo, bs) = (&x_old[2..n + 2], bounds.slice(2, n + 2));
             let (xn, yn) = (&mut x_new[2..n + 2], &mut y_new[2..n + 2]);
             for j in 0..n {
                 let v = 20.0 * m2[j] - 8.0 * (u2[j] + d2[j]) + (uu2[j] + dd2[j]);
@@ -896,7 +906,8 @@ impl Row<'_> {
                     + (-8.0 * (m1[j] + m3[j])
                         + (m0[j] + m4[j])
                         + 2.0 * ((u1[j] + u3[j]) + (d1[j] + d3[j])));
-                (xn[j], yn[j]) = self.update(g, m2[j], xo[j], l[j], hh[j]);
+                let (l, hh) = bs.at(j);
+                (xn[j], yn[j]) = self.update(g, m2[j], xo[j], l, hh);
             }
         }
         let edge = self.edge;
@@ -907,7 +918,8 @@ impl Row<'_> {
                 + (-8.0 * (mid[l1] + mid[r1])
                     + (mid[l2] + mid[r2])
                     + 2.0 * ((up[l1] + up[r1]) + (down[l1] + down[r1])));
-            (x_new[i], y_new[i]) = self.update(g, mid[i], x_old[i], lo[i], hi[i]);
+            let (l, hh) = bounds.at(i);
+            (x_new[i], y_new[i]) = self.update(g, mid[i], x_old[i], l, hh);
         }
     }
 
@@ -921,8 +933,47 @@ impl Row<'_> {
                 mid[self.edge.resolve(i as isize + 1, w)],
             );
             let g = 4.0 * mid[i] - ((up[i] + down[i]) + (l + r));
-            (x_new[i], y_new[i]) = self.update(g, mid[i], self.x_old[i], self.lo[i], self.hi[i]);
+            let (lo, hi) = match self.bounds {
+                RowBounds::Held(lo, hi) => (lo, hi).at(i),
+                RowBounds::Codes(q) => q.at(i),
+            };
+            (x_new[i], y_new[i]) = self.update(g, mid[i], self.x_old[i], lo, hi);
         }
+    }
+}
+
+/// The bounds of one row of [`solve`]: held (`lo`, `hi`), or 8-bit codes.
+#[derive(Clone, Copy)]
+enum RowBounds<'a> {
+    Held(&'a [f32], &'a [f32]),
+    Codes(&'a [u8]),
+}
+
+/// A row's bounds as the loops read them: a sub-range, and the interval at an index.
+trait RowBound: Copy {
+    fn slice(self, start: usize, end: usize) -> Self;
+    fn at(self, i: usize) -> (f32, f32);
+}
+
+impl RowBound for (&[f32], &[f32]) {
+    #[inline(always)]
+    fn slice(self, start: usize, end: usize) -> Self {
+        (&self.0[start..end], &self.1[start..end])
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> (f32, f32) {
+        (self.0[i], self.1[i])
+    }
+}
+
+impl RowBound for &[u8] {
+    #[inline(always)]
+    fn slice(self, start: usize, end: usize) -> Self {
+        &self[start..end]
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> (f32, f32) {
+        code_interval(self[i])
     }
 }
 
