@@ -40,7 +40,7 @@ pub enum Dequantize {
     /// inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 5 times the run and the whole map in memory (README, "8-bit heights:
+    /// about 4 times the run and the whole map in memory (README, "8-bit heights:
     /// dequantisation"), too much to impose on every 8-bit map of a batch; `auto` is one flag
     /// away for maps whose terraces show.
     #[default]
