@@ -36,8 +36,8 @@ use crate::image::{Grid, HeightMap};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Dequantize {
     /// On for 8-bit inputs and for 16-bit inputs whose every code is a multiple of 257 (an 8-bit
-    /// map saved as 16-bit: `257 q` is `q / 255` exactly); off for other 16-bit and for float
-    /// inputs ([`Dequantize::decide`]).
+    /// map saved as 16-bit: `257 q` is `q / 255` exactly) or of 256 (saved by a shift:
+    /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
     /// about 4 times the run and the whole map in memory (README, "8-bit heights:
@@ -82,7 +82,7 @@ impl Dequantize {
             Dequantize::Auto if bits <= 8 => decision(true, "8-bit input"),
             Dequantize::Auto if bits == 16 && on_levels() => decision(
                 true,
-                "16-bit input whose codes are all multiples of 257 (8-bit levels)",
+                "16-bit input whose codes are all multiples of 257 or of 256 (8-bit levels)",
             ),
             Dequantize::Auto if bits == 16 => decision(false, "16-bit input off the 8-bit levels"),
             Dequantize::Auto => decision(false, "float input"),
@@ -90,12 +90,40 @@ impl Dequantize {
     }
 }
 
-/// Whether every height of a 16-bit map (`c / 65535`) has a code `c` that is a multiple of 257,
-/// i.e. the map holds 8-bit levels `q / 255` only: an 8-bit map widened to 16 bits.
+/// Whether every height of a 16-bit map (`c / 65535`) has a code `c` that is a multiple of 257
+/// or of 256, i.e. the map holds 8-bit levels only: an 8-bit map widened to 16 bits by
+/// replicating its byte (`257 q`, which is `q / 255` exactly) or by a shift (`256 q`, which
+/// [`dequantize`] reads back as the codes `q`; [`shifted_codes`]).
 pub fn on_8bit_levels(heights: &[f32]) -> bool {
     heights.iter().all(|&h| {
         let c = (h * 65535.0).round();
-        (0.0..=65535.0).contains(&c) && (c as u32).is_multiple_of(257)
+        (0.0..=65535.0).contains(&c)
+            && ((c as u32).is_multiple_of(257) || (c as u32).is_multiple_of(256))
+    })
+}
+
+/// The 8-bit codes `q` of a map widened to 16 bits by a shift: every height `c / 65535` with
+/// `c = 256 q` (so `c <= 65280`), not every `c` a multiple of 257 (a map whose codes are both,
+/// all 0, is an ordinary 8-bit one). `None` for any other map. Such a map's heights are
+/// `256 q / 65535`, 0.39 % below `q / 255`: differencing them as 8-bit codes `round(255 h)`
+/// would merge two levels near the middle, so the dequantiser takes `q = c / 256` instead and
+/// returns heights on the `q / 255` scale of the 8-bit map it came from.
+pub fn shifted_codes(heights: &[f32]) -> Option<Vec<u8>> {
+    let code = |h: f32| round_half_away(h * 65535.0);
+    let on_shift = heights.par_iter().all(|&h| {
+        let c = code(h);
+        (0.0..=65280.0).contains(&c) && (c as u32).is_multiple_of(256)
+    });
+    let on_257 = || {
+        heights
+            .par_iter()
+            .all(|&h| (code(h) as u32).is_multiple_of(257))
+    };
+    (on_shift && !on_257()).then(|| {
+        heights
+            .par_iter()
+            .map(|&h| (code(h) / 256.0) as u8)
+            .collect()
     })
 }
 
@@ -206,36 +234,40 @@ type Solver = fn(&mut [f32], usize, usize, Bounds<'_>, EdgeMode, &Tuning, usize)
 /// The coarse-to-fine pyramid around `solver`.
 fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver) -> HeightMap {
     let (width, height) = (heights.width(), heights.height());
-    // Level 0's bounds come from the heights on the fly (`interval`); coarser levels hold theirs.
+    // Level 0's bounds: its codes (`round(255 h)`, or those of a shift-widened map), or from the
+    // heights on the fly (`interval`, for heights outside 0..=1); coarser levels hold theirs.
+    let codes: Option<Vec<u8>> = shifted_codes(heights.data()).or_else(|| {
+        heights
+            .data()
+            .par_iter()
+            .map(|&h| {
+                let q = round_half_away(h * LEVELS);
+                (0.0..=LEVELS).contains(&q).then_some(q as u8)
+            })
+            .collect()
+    });
+    let fine = match &codes {
+        Some(c) => Bounds::Codes(c),
+        None => Bounds::Heights(heights.data()),
+    };
     let mut coarse: Vec<Level> = Vec::new();
     let (mut w, mut h) = (width, height);
     while coarse.len() < tuning.max_levels && w.max(h) > 8 {
         let next = match coarse.last() {
-            None => Level::restrict(w, h, |i| interval(heights.data()[i])),
+            None => Level::restrict(w, h, |i| fine.at(i)),
             Some(last) => Level::restrict(w, h, |i| (last.lo[i], last.hi[i])),
         };
         (w, h) = (next.width, next.height);
         coarse.push(next);
     }
-    let codes: Option<Vec<u8>> = heights
-        .data()
-        .par_iter()
-        .map(|&h| {
-            let q = round_half_away(h * LEVELS);
-            (0.0..=LEVELS).contains(&q).then_some(q as u8)
-        })
-        .collect();
-    let fine = match &codes {
-        Some(c) => Bounds::Codes(c),
-        None => Bounds::Heights(heights.data()),
-    };
     // Coarsest first, from the middle of the intervals.
     let mut x: Vec<f32> = match coarse.last() {
         Some(c) => c.lo.iter().zip(&c.hi).map(|(a, b)| 0.5 * (a + b)).collect(),
         None => heights
             .data()
             .iter()
-            .map(|&h| clamp_into(h, interval(h)))
+            .enumerate()
+            .map(|(i, &h)| clamp_into(h, fine.at(i)))
             .collect(),
     };
     for k in (0..coarse.len()).rev() {
@@ -1166,6 +1198,45 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_shift_widened_map_reads_back_as_its_8bit_codes() {
+        let q: Vec<u8> = (0..=255u8).chain([0, 128, 129, 255]).collect();
+        let sixteen = |c: &dyn Fn(u8) -> u32| -> Vec<f32> {
+            q.iter().map(|&v| c(v) as f32 / 65535.0).collect()
+        };
+        let shifted = sixteen(&|v| 256 * u32::from(v));
+        assert_eq!(shifted_codes(&shifted), Some(q.clone()));
+        assert!(on_8bit_levels(&shifted));
+        // Replicated bytes (257 q), 8-bit heights, all zeros: ordinary codes, not a shift.
+        assert_eq!(shifted_codes(&sixteen(&|v| 257 * u32::from(v))), None);
+        let eight: Vec<f32> = q.iter().map(|&v| f32::from(v) / 255.0).collect();
+        assert_eq!(shifted_codes(&eight), None);
+        assert_eq!(shifted_codes(&[0.0; 9]), None);
+        // One code off the shift's levels (65535 is 255 * 257, not a multiple of 256).
+        let mut off = shifted.clone();
+        off[3] = 1.0;
+        assert_eq!(shifted_codes(&off), None);
+        off[3] = 255.0 / 65535.0;
+        assert_eq!(shifted_codes(&off), None);
+        assert!(!on_8bit_levels(&off));
+        // Its reconstruction is the 8-bit map's, bit for bit (the same codes; maps above 8
+        // texels start from the coarsest level's intervals, not from the heights).
+        let (w, h) = (41, 23);
+        let codes = codes(w, h, 11);
+        let from = |f: &dyn Fn(u8) -> f32| {
+            Grid::from_vec(w, h, codes.iter().map(|&c| f(c)).collect()).unwrap()
+        };
+        let eight = from(&|c| f32::from(c) / 255.0);
+        let shifted = from(&|c| (256 * u32::from(c)) as f32 / 65535.0);
+        for edge in EdgeMode::ALL {
+            assert_eq!(
+                bits(dequantize(&shifted, edge).data()),
+                bits(dequantize(&eight, edge).data()),
+                "{edge}"
+            );
         }
     }
 

@@ -249,8 +249,8 @@ fn sixteen_bit_maps_are_untouched_under_auto() {
     }
 }
 
-/// An 8-bit map, the same map saved as 16-bit (codes 257 q), streamed or not: `auto`
-/// dequantises both, and both give the bytes of the 8-bit map, on every thread count.
+/// An 8-bit map, the same map saved as 16-bit (codes 257 q, or 256 q), streamed or not: `auto`
+/// dequantises all three, and all give the bytes of the 8-bit map, on every thread count.
 #[test]
 fn an_8bit_map_saved_as_16bit_is_dequantized_like_the_8bit_map() {
     let dir = temp_dir();
@@ -259,12 +259,20 @@ fn an_8bit_map_saved_as_16bit_is_dequantized_like_the_8bit_map() {
         .map(|i| (smooth(i % w, i / w) * 255.0).round() as u8)
         .collect();
     let (in8, in16) = (dir.path().join("h8.png"), dir.path().join("h16.png"));
+    let in16s = dir.path().join("h16s.png");
     write_png(&in8, w, h, Samples::U8(q.clone()));
     write_png(
         &in16,
         w,
         h,
         Samples::U16(q.iter().map(|&c| 257 * u16::from(c)).collect()),
+    );
+    // Widened by a shift instead (256 q): read back as the same codes.
+    write_png(
+        &in16s,
+        w,
+        h,
+        Samples::U16(q.iter().map(|&c| 256 * u16::from(c)).collect()),
     );
     for edge in [EdgeMode::Wrap, EdgeMode::Clamp] {
         let reference = dir.path().join("ref.png");
@@ -286,7 +294,7 @@ fn an_8bit_map_saved_as_16bit_is_dequantized_like_the_8bit_map() {
             "dequantizing changed nothing"
         );
         for n in [1, 2, 7] {
-            for input in [&in8, &in16] {
+            for input in [&in8, &in16, &in16s] {
                 let out = dir.path().join("out.png");
                 let report =
                     height2normal(input, &out, &options(Dequantize::Auto, edge), &threads(n))

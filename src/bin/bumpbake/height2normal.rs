@@ -64,7 +64,7 @@ pub struct Args {
     pub channel: HeightChannel,
     /// Recover a smooth surface from 8-bit heights before differencing, so terraces do not show
     /// as contour bands: auto (on for 8-bit inputs and for 16-bit inputs whose codes are all
-    /// multiples of 257, i.e. 8-bit maps saved as 16-bit; then filter auto is central4), off,
+    /// multiples of 257 or of 256, i.e. 8-bit maps saved as 16-bit; then filter auto is central4), off,
     /// or on. See docs/numerics.md, "Dequantisation".
     #[arg(long, default_value_t = defaults().dequantize)]
     pub dequantize: Dequantize,
