@@ -19,6 +19,10 @@
 //! texel a pure function of the previous iterate, so the result does not depend on the thread
 //! count; the iteration counts are fixed, so the time is bounded; the final clamp puts every
 //! estimate inside its interval exactly (the interval computed in f32 as `(q -+ 0.5) / 255`).
+//! The iterations run band by band, several per visit of a band while its rows are in the core's
+//! cache (temporal blocking), with the same arithmetic texel by texel, so the same bits as one
+//! pass over the map per iteration (`docs/numerics.md`, "Dequantisation", "Speed without
+//! changing a bit").
 
 use std::fmt;
 use std::str::FromStr;
@@ -32,11 +36,11 @@ use crate::image::{Grid, HeightMap};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Dequantize {
     /// On for 8-bit inputs and for 16-bit inputs whose every code is a multiple of 257 (an 8-bit
-    /// map saved as 16-bit: `257 q` is `q / 255` exactly); off for other 16-bit and for float
-    /// inputs ([`Dequantize::decide`]).
+    /// map saved as 16-bit: `257 q` is `q / 255` exactly) or of 256 (saved by a shift:
+    /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 8 times the run and the whole map in memory (README, "8-bit heights:
+    /// about 4 times the run and the whole map in memory (README, "8-bit heights:
     /// dequantisation"), too much to impose on every 8-bit map of a batch; `auto` is one flag
     /// away for maps whose terraces show.
     #[default]
@@ -78,7 +82,7 @@ impl Dequantize {
             Dequantize::Auto if bits <= 8 => decision(true, "8-bit input"),
             Dequantize::Auto if bits == 16 && on_levels() => decision(
                 true,
-                "16-bit input whose codes are all multiples of 257 (8-bit levels)",
+                "16-bit input whose codes are all multiples of 257 or of 256 (8-bit levels)",
             ),
             Dequantize::Auto if bits == 16 => decision(false, "16-bit input off the 8-bit levels"),
             Dequantize::Auto => decision(false, "float input"),
@@ -86,12 +90,40 @@ impl Dequantize {
     }
 }
 
-/// Whether every height of a 16-bit map (`c / 65535`) has a code `c` that is a multiple of 257,
-/// i.e. the map holds 8-bit levels `q / 255` only: an 8-bit map widened to 16 bits.
+/// Whether every height of a 16-bit map (`c / 65535`) has a code `c` that is a multiple of 257
+/// or of 256, i.e. the map holds 8-bit levels only: an 8-bit map widened to 16 bits by
+/// replicating its byte (`257 q`, which is `q / 255` exactly) or by a shift (`256 q`, which
+/// [`dequantize`] reads back as the codes `q`; [`shifted_codes`]).
 pub fn on_8bit_levels(heights: &[f32]) -> bool {
     heights.iter().all(|&h| {
         let c = (h * 65535.0).round();
-        (0.0..=65535.0).contains(&c) && (c as u32).is_multiple_of(257)
+        (0.0..=65535.0).contains(&c)
+            && ((c as u32).is_multiple_of(257) || (c as u32).is_multiple_of(256))
+    })
+}
+
+/// The 8-bit codes `q` of a map widened to 16 bits by a shift: every height `c / 65535` with
+/// `c = 256 q` (so `c <= 65280`), not every `c` a multiple of 257 (a map whose codes are both,
+/// all 0, is an ordinary 8-bit one). `None` for any other map. Such a map's heights are
+/// `256 q / 65535`, 0.39 % below `q / 255`: differencing them as 8-bit codes `round(255 h)`
+/// would merge two levels near the middle, so the dequantiser takes `q = c / 256` instead and
+/// returns heights on the `q / 255` scale of the 8-bit map it came from.
+pub fn shifted_codes(heights: &[f32]) -> Option<Vec<u8>> {
+    let code = |h: f32| round_half_away(h * 65535.0);
+    let on_shift = heights.par_iter().all(|&h| {
+        let c = code(h);
+        (0.0..=65280.0).contains(&c) && (c as u32).is_multiple_of(256)
+    });
+    let on_257 = || {
+        heights
+            .par_iter()
+            .all(|&h| (code(h) as u32).is_multiple_of(257))
+    };
+    (on_shift && !on_257()).then(|| {
+        heights
+            .par_iter()
+            .map(|&h| (code(h) / 256.0) as u8)
+            .collect()
     })
 }
 
@@ -159,8 +191,22 @@ impl Default for Tuning {
 /// `q = round(255 h)` and `[(q - 0.5) / 255, (q + 0.5) / 255]`, computed in f32 like this.
 #[inline]
 pub fn interval(h: f32) -> (f32, f32) {
-    let q = (h * LEVELS).round();
+    let q = round_half_away(h * LEVELS);
     ((q - 0.5) / LEVELS, (q + 0.5) / LEVELS)
+}
+
+/// `v.round()` (halfway cases away from zero), bit for bit, in operations that vectorise
+/// (`f32::round` is a libm call the loops cannot inline): `v - trunc(v)` is exact (the
+/// fractional part of a float is a float), so comparing it with 0.5 decides as `round` does,
+/// and `t + 1` is exact below 2^24 (above 2^23 every float is an integer and `t = v`).
+#[inline(always)]
+fn round_half_away(v: f32) -> f32 {
+    let t = v.trunc();
+    if (v - t).abs() >= 0.5 {
+        t + 1.0f32.copysign(v)
+    } else {
+        t
+    }
 }
 
 /// A smooth height field inside the quantisation intervals of `heights` (8-bit codes as
@@ -172,43 +218,62 @@ pub fn dequantize(heights: &HeightMap, edge: EdgeMode) -> HeightMap {
 /// [`dequantize`] with explicit knobs.
 #[doc(hidden)]
 pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
+    pyramid(heights, edge, tuning, solve)
+}
+
+/// [`dequantize_tuned`] with the first solver ([`solve_reference`]: one full pass over the map
+/// per iteration), which gives the same bits: for the bench's before/after.
+#[doc(hidden)]
+pub fn dequantize_reference(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
+    pyramid(heights, edge, tuning, solve_reference)
+}
+
+/// A solver of one level: `iterations` steps on a `w` x `h` field inside its bounds.
+type Solver = fn(&mut [f32], usize, usize, Bounds<'_>, EdgeMode, &Tuning, usize);
+
+/// The coarse-to-fine pyramid around `solver`.
+fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver) -> HeightMap {
     let (width, height) = (heights.width(), heights.height());
-    // Level 0's bounds come from the heights on the fly (`interval`); coarser levels hold theirs.
+    // Level 0's bounds: its codes (`round(255 h)`, or those of a shift-widened map), or from the
+    // heights on the fly (`interval`, for heights outside 0..=1); coarser levels hold theirs.
+    let codes: Option<Vec<u8>> = shifted_codes(heights.data()).or_else(|| {
+        heights
+            .data()
+            .par_iter()
+            .map(|&h| {
+                let q = round_half_away(h * LEVELS);
+                (0.0..=LEVELS).contains(&q).then_some(q as u8)
+            })
+            .collect()
+    });
+    let fine = match &codes {
+        Some(c) => Bounds::Codes(c),
+        None => Bounds::Heights(heights.data()),
+    };
     let mut coarse: Vec<Level> = Vec::new();
     let (mut w, mut h) = (width, height);
     while coarse.len() < tuning.max_levels && w.max(h) > 8 {
         let next = match coarse.last() {
-            None => Level::restrict(w, h, |i| interval(heights.data()[i])),
+            None => Level::restrict(w, h, |i| fine.at(i)),
             Some(last) => Level::restrict(w, h, |i| (last.lo[i], last.hi[i])),
         };
         (w, h) = (next.width, next.height);
         coarse.push(next);
     }
-    let codes: Option<Vec<u8>> = heights
-        .data()
-        .par_iter()
-        .map(|&h| {
-            let q = (h * LEVELS).round();
-            (0.0..=LEVELS).contains(&q).then_some(q as u8)
-        })
-        .collect();
-    let fine = match &codes {
-        Some(c) => Bounds::Codes(c),
-        None => Bounds::Heights(heights.data()),
-    };
     // Coarsest first, from the middle of the intervals.
     let mut x: Vec<f32> = match coarse.last() {
         Some(c) => c.lo.iter().zip(&c.hi).map(|(a, b)| 0.5 * (a + b)).collect(),
         None => heights
             .data()
             .iter()
-            .map(|&h| clamp_into(h, interval(h)))
+            .enumerate()
+            .map(|(i, &h)| clamp_into(h, fine.at(i)))
             .collect(),
     };
     for k in (0..coarse.len()).rev() {
         let c = &coarse[k];
         let bounds = Bounds::Held(&c.lo, &c.hi);
-        solve(
+        solver(
             &mut x,
             c.width,
             c.height,
@@ -226,7 +291,7 @@ pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) ->
         };
         x = prolong(&x, c.width, c.height, fw, fh, fine_bounds, edge);
     }
-    solve(
+    solver(
         &mut x,
         width,
         height,
@@ -266,6 +331,29 @@ impl Bounds<'_> {
             Bounds::Codes(c) => code_interval(c[i]),
             Bounds::Heights(h) => interval(h[i]),
             Bounds::Held(lo, hi) => (lo[i], hi[i]),
+        }
+    }
+
+    /// The bounds of the row of texels starting at `base`, into `lo` and `hi` (the values of
+    /// [`Bounds::at`]).
+    fn fill_row(&self, base: usize, lo: &mut [f32], hi: &mut [f32]) {
+        let w = lo.len();
+        let out = lo.iter_mut().zip(hi.iter_mut());
+        match self {
+            Bounds::Codes(c) => {
+                for ((a, b), &q) in out.zip(&c[base..base + w]) {
+                    (*a, *b) = code_interval(q);
+                }
+            }
+            Bounds::Heights(hs) => {
+                for ((a, b), &v) in out.zip(&hs[base..base + w]) {
+                    (*a, *b) = interval(v);
+                }
+            }
+            Bounds::Held(l, h) => {
+                lo.copy_from_slice(&l[base..base + w]);
+                hi.copy_from_slice(&h[base..base + w]);
+            }
         }
     }
 
@@ -391,12 +479,543 @@ fn prolong(
     out
 }
 
-/// `iterations` projected gradient steps on the `w` x `h` field `x` (inside `bounds` on entry).
+/// The step of [`solve`] and [`solve_reference`]: `tuning.step` times the largest stable step.
+fn step_size(tuning: &Tuning) -> f32 {
+    match tuning.prior {
+        // Gradient -Laplacian(x); its largest eigenvalue is 8.
+        Prior::Membrane => tuning.step * 2.0 / 8.0,
+        // Gradient Laplacian(Laplacian(x)), 13 taps; its largest eigenvalue is 64.
+        Prior::ThinPlate => tuning.step * 2.0 / 64.0,
+    }
+}
+
+/// The momentum of step `k` (FISTA's `k / (k + 3)`), 0 without momentum.
+fn momentum(tuning: &Tuning, k: usize) -> f32 {
+    if tuning.momentum {
+        k as f32 / (k as f32 + 3.0)
+    } else {
+        0.0
+    }
+}
+
+/// Rows of a band of [`solve`] (the last band takes what is left): the unit of parallel work.
+/// Fixed, so the bands depend on the map's size only (the bits depend on nothing but the map).
+const BAND_ROWS: usize = 128;
+
+/// Iterations a band advances per visit in [`solve`]: the depth of its wavefront. Its working
+/// set is about `(8 + 4) DEPTH` rows of the level (1.5 MiB at 4096 wide, inside a core's L2 of
+/// 2 MiB here). Measured at 4096 x 4096, depths 4 to 16 take the same time within noise: the
+/// visit's traffic to memory is no longer what limits it, the stencil's reads from L2 are.
+const DEPTH: usize = 8;
+
+/// `iterations` projected gradient steps on the `w` x `h` field `x` (inside `bounds` on entry):
+/// the same arithmetic as [`solve_reference`], in an order that keeps the data in cache.
+///
+/// Every texel of iterate `k + 1` is a pure function of iterate `k` (the pair `x`, `y` within
+/// 2 rows and 2 columns), so iterates may be computed in any order and give the same bits as
+/// long as each texel's expression is the same. The map is cut into bands of [`BAND_ROWS`]
+/// rows; each visit advances a band by [`DEPTH`] iterations (temporal blocking) as a wavefront
+/// running down the band: when row `v` of iterate `t` is done, row `v - 2` of iterate `t + 1`
+/// has all it needs. Iterate `t` of a band is computed on its rows widened by `2 (DEPTH - t)`
+/// rows either side (through the edge mode: redundant work on the neighbours' rows, a few per
+/// cent), so the band needs only iterate 0 of the rows around it, snapshotted before the bands
+/// overwrite their rows in place. Each iterate lives in a ring of 5 rows (`y`, what the stencil
+/// reads) and 3 rows (`x`), so a visit reads and writes the band's rows once per [`DEPTH`]
+/// iterations instead of once per iteration. The rows' inner loops are straight slices (vector
+/// code, compiled for AVX2 or AVX-512 when the processor has them: the same IEEE operations in
+/// the same order, never fused, so the same bits), the edge mode only on the 2 texels at either
+/// end.
+fn solve(
+    x: &mut [f32],
+    w: usize,
+    h: usize,
+    bounds: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+    iterations: usize,
+) {
+    if iterations == 0 || w == 0 || h == 0 {
+        return;
+    }
+    let isa = Isa::detect();
+    let tau = step_size(tuning);
+    let mut y = x.to_vec();
+    let band_rows = BAND_ROWS.min(h);
+    let bands = h.div_ceil(band_rows);
+    // Each band's snapshot of iterate 0 of the rows around it (x then y, row by row).
+    let mut halos: Vec<Vec<f32>> = vec![Vec::new(); bands];
+    let mut k0 = 0;
+    while k0 < iterations {
+        let depth = DEPTH.min(iterations - k0);
+        let (xs, ys): (&[f32], &[f32]) = (x, &y);
+        halos.par_iter_mut().enumerate().for_each(|(b, halo)| {
+            let win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, depth, edge);
+            halo.clear();
+            for v in (win.a..win.r0).chain(win.r1..win.b) {
+                let r = win.row(v) * w;
+                halo.extend_from_slice(&xs[r..r + w]);
+                halo.extend_from_slice(&ys[r..r + w]);
+            }
+        });
+        let step = Step {
+            w,
+            h,
+            edge,
+            bounds,
+            tuning,
+            tau,
+            k0,
+            depth,
+            isa,
+        };
+        x.par_chunks_mut(band_rows * w)
+            .zip(y.par_chunks_mut(band_rows * w))
+            .zip(&halos)
+            .enumerate()
+            .for_each_init(
+                || Rings::new(w, depth),
+                |rings, (b, ((xb, yb), halo))| {
+                    let win =
+                        Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
+                    step.advance_band(&win, xb, yb, halo, rings);
+                },
+            );
+        k0 += depth;
+    }
+}
+
+/// The rows a band reads for one visit: virtual rows `a..b` around its own rows `r0..r1`.
+/// Under `wrap` virtual rows run past the map (row `-1` is row `h - 1`: the stencil at a
+/// virtual row reads the virtual rows next to it, which wrap the same way); under the other
+/// modes they stop at the map's border, where the stencil reads rows through the edge mode,
+/// all within 2 rows of the texel and so inside the window.
+struct Window {
+    a: isize,
+    r0: isize,
+    r1: isize,
+    b: isize,
+    h: usize,
+    depth: usize,
+    edge: EdgeMode,
+}
+
+impl Window {
+    fn new(r0: usize, r1: usize, h: usize, depth: usize, edge: EdgeMode) -> Window {
+        let mut win = Window {
+            a: 0,
+            r0: r0 as isize,
+            r1: r1 as isize,
+            b: 0,
+            h,
+            depth,
+            edge,
+        };
+        (win.a, win.b) = win.range(0);
+        win
+    }
+
+    /// The virtual rows of iterate `t` (0: the visit's input) that the band's rows of iterate
+    /// `depth` depend on: `2 (depth - t)` rows either side, clipped at the border but under `wrap`.
+    fn range(&self, t: usize) -> (isize, isize) {
+        let reach = 2 * (self.depth - t) as isize;
+        let (lo, hi) = (self.r0 - reach, self.r1 + reach);
+        match self.edge {
+            EdgeMode::Wrap => (lo, hi),
+            _ => (lo.max(0), hi.min(self.h as isize)),
+        }
+    }
+
+    /// The map row of virtual row `v`.
+    fn row(&self, v: isize) -> usize {
+        self.edge.resolve(v, self.h)
+    }
+
+    /// The virtual row the stencil reads `d` rows from virtual row `v` (|d| <= 2).
+    fn neighbour(&self, v: isize, d: isize) -> isize {
+        match self.edge {
+            EdgeMode::Wrap => v + d,
+            _ => self.edge.resolve(v + d, self.h) as isize,
+        }
+    }
+
+    /// Where virtual row `v` (outside the band's own rows) sits in the band's halo.
+    fn halo_index(&self, v: isize) -> usize {
+        if v < self.r0 {
+            (v - self.a) as usize
+        } else {
+            (self.r0 - self.a + v - self.r1) as usize
+        }
+    }
+}
+
+/// A band's working rows for one visit: per iterate 1..=depth a ring of 5 `y` rows and 3 `x`
+/// rows, and a ring of `2 depth` rows of bounds (`lo`, `hi`).
+struct Rings {
+    w: usize,
+    y: Vec<f32>,
+    x: Vec<f32>,
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+}
+
+const Y_RING: usize = 5;
+const X_RING: usize = 3;
+
+impl Rings {
+    fn new(w: usize, depth: usize) -> Rings {
+        Rings {
+            w,
+            y: vec![0.0; depth * Y_RING * w],
+            x: vec![0.0; depth * X_RING * w],
+            lo: vec![0.0; 2 * depth * w],
+            hi: vec![0.0; 2 * depth * w],
+        }
+    }
+}
+
+/// What every band of one visit shares.
+struct Step<'a> {
+    w: usize,
+    h: usize,
+    edge: EdgeMode,
+    bounds: Bounds<'a>,
+    tuning: &'a Tuning,
+    tau: f32,
+    /// The iteration count before the visit.
+    k0: usize,
+    depth: usize,
+    isa: Isa,
+}
+
+impl Step<'_> {
+    /// Advances the band's rows `xb`, `yb` (rows `win.r0..win.r1`) by `depth` iterations in
+    /// place; `halo` holds iterate 0 of the window's other rows.
+    ///
+    /// At step `s` of the wavefront, iterate `t` computes virtual row `s - 2 t`: it reads rows up
+    /// to `s - 2 t + 2` of iterate `t - 1`, computed earlier in the same step. A ring slot of
+    /// iterate `t` (row `v` in slot `(v - a) mod 5`) is overwritten at step `v + 5 + 2 t`, after
+    /// its last reader (iterate `t + 1`, row `v + 2`, at step `v + 4 + 2 t`); an `x` row is read
+    /// once, at step `v + 2 t + 2`, before its slot's reuse at `v + 3 + 2 t`. Iterate 0 of a row
+    /// of the band is read by iterate 1 up to step `v + 4`, so iterate `depth` (at step
+    /// `v + 2 depth`, after iterate 1 in that step) overwrites it in place when `depth >= 2`; a
+    /// visit of depth 1 keeps its iterate in the rings and copies the row back at step `v + 4`.
+    fn advance_band(
+        &self,
+        win: &Window,
+        xb: &mut [f32],
+        yb: &mut [f32],
+        halo: &[f32],
+        rings: &mut Rings,
+    ) {
+        let (w, depth) = (self.w, self.depth);
+        debug_assert_eq!(rings.w, w);
+        let y_ring = Y_RING * w;
+        let x_ring = X_RING * w;
+        let n_bounds = 2 * depth;
+        let slot = |v: isize, n: usize| (v - win.a) as usize % n;
+        let back = 2 * depth.max(2);
+        let ranges: Vec<(isize, isize)> = (0..=depth).map(|t| win.range(t)).collect();
+        let last = win.r1 - 1 + back as isize;
+        for s in win.a..=last {
+            for t in 1..=depth {
+                let v = s - 2 * t as isize;
+                let (lo_t, hi_t) = ranges[t];
+                if v < lo_t || v >= hi_t {
+                    continue;
+                }
+                let b = slot(v, n_bounds) * w;
+                if t == 1 && !matches!(self.bounds, Bounds::Codes(_)) {
+                    self.bounds.fill_row(
+                        win.row(v) * w,
+                        &mut rings.lo[b..b + w],
+                        &mut rings.hi[b..b + w],
+                    );
+                }
+                let beta = momentum(self.tuning, self.k0 + t - 1);
+                // Codes are read as they are (a byte, not 8 from the rings: the loop waits on
+                // its reads, not on the divisions of `code_interval`).
+                let bounds = match self.bounds {
+                    Bounds::Codes(c) => {
+                        let i = win.row(v) * w;
+                        RowBounds::Codes(&c[i..i + w])
+                    }
+                    _ => RowBounds::Held(&rings.lo[b..b + w], &rings.hi[b..b + w]),
+                };
+                let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
+                let (prev_x, cur_x) = rings.x.split_at_mut((t - 1) * x_ring);
+                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
+                let row = |rows, x_old| Row {
+                    rows,
+                    x_old,
+                    bounds,
+                    tau: self.tau,
+                    beta,
+                    edge: self.edge,
+                };
+                if t == 1 {
+                    // Iterate 0: the band's own rows, or the halo.
+                    let y_row = |r: isize| -> &[f32] {
+                        if (win.r0..win.r1).contains(&r) {
+                            let i = (r - win.r0) as usize * w;
+                            &yb[i..i + w]
+                        } else {
+                            let i = (2 * win.halo_index(r) + 1) * w;
+                            &halo[i..i + w]
+                        }
+                    };
+                    let x_row: &[f32] = if (win.r0..win.r1).contains(&v) {
+                        let i = (v - win.r0) as usize * w;
+                        &xb[i..i + w]
+                    } else {
+                        let i = 2 * win.halo_index(v) * w;
+                        &halo[i..i + w]
+                    };
+                    let ys: [&[f32]; 5] =
+                        std::array::from_fn(|j| y_row(win.neighbour(v, j as isize - 2)));
+                    row(ys, x_row).advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut cur_x[ix..ix + w],
+                        &mut cur_y[iy..iy + w],
+                    );
+                    continue;
+                }
+                let py = &prev_y[(t - 2) * y_ring..];
+                let px = &prev_x[(t - 2) * x_ring..];
+                let ys: [&[f32]; 5] = std::array::from_fn(|j| {
+                    let i = slot(win.neighbour(v, j as isize - 2), Y_RING) * w;
+                    &py[i..i + w]
+                });
+                let i = slot(v, X_RING) * w;
+                let row = row(ys, &px[i..i + w]);
+                if t == depth {
+                    // The last iterate goes straight to the band's row (its rows of iterate 0
+                    // were last read at step v + 4 <= v + 2 depth, earlier in this step).
+                    let o = (v - win.r0) as usize * w;
+                    row.advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut xb[o..o + w],
+                        &mut yb[o..o + w],
+                    );
+                } else {
+                    row.advance(
+                        self.isa,
+                        self.tuning.prior,
+                        &mut cur_x[ix..ix + w],
+                        &mut cur_y[iy..iy + w],
+                    );
+                }
+            }
+            // A visit of depth 1 goes through the rings: its row `v` of iterate 0 is read up to
+            // step `v + 4`.
+            let v = s - back as isize;
+            if depth == 1 && (win.r0..win.r1).contains(&v) {
+                let i = (v - win.r0) as usize * w;
+                let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
+                xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
+                yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+            }
+        }
+        let _ = self.h;
+    }
+}
+
+/// The instruction set the rows are compiled for, detected once per solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Base,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Base
+    }
+}
+
+/// One row of one iterate: the 5 rows of `y` around it (`rows[2]` its own), its `x`, its
+/// bounds, the step and the momentum.
+struct Row<'a> {
+    rows: [&'a [f32]; 5],
+    x_old: &'a [f32],
+    bounds: RowBounds<'a>,
+    tau: f32,
+    beta: f32,
+    edge: EdgeMode,
+}
+
+impl Row<'_> {
+    /// `x_new <- clamp(y - tau gradient(y), lo, hi)`, `y_new <- x_new + beta (x_new - x_old)`.
+    #[inline]
+    fn advance(&self, isa: Isa, prior: Prior, x_new: &mut [f32], y_new: &mut [f32]) {
+        match (prior, isa) {
+            (Prior::Membrane, _) => self.membrane(x_new, y_new),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::detect` found AVX-512F on this processor.
+            (Prior::ThinPlate, Isa::Avx512) => unsafe { self.thin_plate_avx512(x_new, y_new) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::detect` found AVX2 on this processor.
+            (Prior::ThinPlate, Isa::Avx2) => unsafe { self.thin_plate_avx2(x_new, y_new) },
+            (Prior::ThinPlate, Isa::Base) => self.thin_plate(x_new, y_new),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn thin_plate_avx512(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        self.thin_plate(x_new, y_new)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn thin_plate_avx2(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        self.thin_plate(x_new, y_new)
+    }
+
+    /// The update of one texel from its gradient `g`: `clamp` written out as `f32::clamp` is
+    /// (two compares), so the same bits, without its check that the bounds are ordered.
+    #[inline(always)]
+    fn update(&self, g: f32, here: f32, old: f32, lo: f32, hi: f32) -> (f32, f32) {
+        let mut v = here - self.tau * g;
+        if v < lo {
+            v = lo;
+        }
+        if v > hi {
+            v = hi;
+        }
+        (v, v + self.beta * (v - old))
+    }
+
+    /// The thin-plate row, one loop per kind of bounds.
+    #[inline(always)]
+    fn thin_plate(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        match self.bounds {
+            RowBounds::Held(lo, hi) => self.thin_plate_with((lo, hi), x_new, y_new),
+            RowBounds::Codes(q) => self.thin_plate_with(q, x_new, y_new),
+        }
+    }
+
+    /// The thin-plate row: the gradient `Laplacian(Laplacian(y))` of [`thin_plate_gradient_row`]
+    /// (its vertical taps, then its horizontal ones added, each sum in the same order) fused
+    /// with the update.
+    #[inline(always)]
+    fn thin_plate_with<B: RowBound>(&self, bounds: B, x_new: &mut [f32], y_new: &mut [f32]) {
+        let w = x_new.len();
+        let [uu, up, mid, down, dd] = self.rows;
+        let (uu, up, mid, down, dd) = (&uu[..w], &up[..w], &mid[..w], &down[..w], &dd[..w]);
+        let (x_old, bounds, y_new) = (&self.x_old[..w], bounds.slice(0, w), &mut y_new[..w]);
+        let vertical = |i: usize| 20.0 * mid[i] - 8.0 * (up[i] + down[i]) + (uu[i] + dd[i]);
+        if w >= 5 {
+            let n = w - 4;
+            let (m0, m1, m2, m3, m4) = (
+                &mid[..n],
+                &mid[1..n + 1],
+                &mid[2..n + 2],
+                &mid[3..n + 3],
+                &mid[4..n + 4],
+            );
+            let (u1, u2, u3) = (&up[1..n + 1], &up[2..n + 2], &up[3..n + 3]);
+            let (d1, d2, d3) = (&down[1..n + 1], &down[2..n + 2], &down[3..n + 3]);
+            let (uu2, dd2) = (&uu[2..n + 2], &dd[2..n + 2]);
+            let (xo, bs) = (&x_old[2..n + 2], bounds.slice(2, n + 2));
+            let (xn, yn) = (&mut x_new[2..n + 2], &mut y_new[2..n + 2]);
+            for j in 0..n {
+                let v = 20.0 * m2[j] - 8.0 * (u2[j] + d2[j]) + (uu2[j] + dd2[j]);
+                let g = v
+                    + (-8.0 * (m1[j] + m3[j])
+                        + (m0[j] + m4[j])
+                        + 2.0 * ((u1[j] + u3[j]) + (d1[j] + d3[j])));
+                let (l, hh) = bs.at(j);
+                (xn[j], yn[j]) = self.update(g, m2[j], xo[j], l, hh);
+            }
+        }
+        let edge = self.edge;
+        for i in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
+            let at = |d: isize| edge.resolve(i as isize + d, w);
+            let (l1, r1, l2, r2) = (at(-1), at(1), at(-2), at(2));
+            let g = vertical(i)
+                + (-8.0 * (mid[l1] + mid[r1])
+                    + (mid[l2] + mid[r2])
+                    + 2.0 * ((up[l1] + up[r1]) + (down[l1] + down[r1])));
+            let (l, hh) = bounds.at(i);
+            (x_new[i], y_new[i]) = self.update(g, mid[i], x_old[i], l, hh);
+        }
+    }
+
+    /// The membrane row: [`membrane_gradient_row`]'s expression, then the update.
+    fn membrane(&self, x_new: &mut [f32], y_new: &mut [f32]) {
+        let w = x_new.len();
+        let (up, mid, down) = (self.rows[1], self.rows[2], self.rows[3]);
+        for i in 0..w {
+            let (l, r) = (
+                mid[self.edge.resolve(i as isize - 1, w)],
+                mid[self.edge.resolve(i as isize + 1, w)],
+            );
+            let g = 4.0 * mid[i] - ((up[i] + down[i]) + (l + r));
+            let (lo, hi) = match self.bounds {
+                RowBounds::Held(lo, hi) => (lo, hi).at(i),
+                RowBounds::Codes(q) => q.at(i),
+            };
+            (x_new[i], y_new[i]) = self.update(g, mid[i], self.x_old[i], lo, hi);
+        }
+    }
+}
+
+/// The bounds of one row of [`solve`]: held (`lo`, `hi`), or 8-bit codes.
+#[derive(Clone, Copy)]
+enum RowBounds<'a> {
+    Held(&'a [f32], &'a [f32]),
+    Codes(&'a [u8]),
+}
+
+/// A row's bounds as the loops read them: a sub-range, and the interval at an index.
+trait RowBound: Copy {
+    fn slice(self, start: usize, end: usize) -> Self;
+    fn at(self, i: usize) -> (f32, f32);
+}
+
+impl RowBound for (&[f32], &[f32]) {
+    #[inline(always)]
+    fn slice(self, start: usize, end: usize) -> Self {
+        (&self.0[start..end], &self.1[start..end])
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> (f32, f32) {
+        (self.0[i], self.1[i])
+    }
+}
+
+impl RowBound for &[u8] {
+    #[inline(always)]
+    fn slice(self, start: usize, end: usize) -> Self {
+        &self[start..end]
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> (f32, f32) {
+        code_interval(self[i])
+    }
+}
+
+/// [`solve`] as it was first written, one full pass over the map per iteration: the reference
+/// the banded solver must match bit for bit (tests, and the bench's before/after).
 ///
 /// With momentum (FISTA) the step is taken from `y_k = x_k + k / (k + 3) (x_k - x_{k-1})`; the
 /// new iterate and the next `y` are written in one pass, so a step reads `y` and `x` and writes
 /// both once.
-fn solve(
+fn solve_reference(
     x: &mut [f32],
     w: usize,
     h: usize,
@@ -495,5 +1114,251 @@ fn thin_plate_gradient_row(rows: &[&[f32]; 5], edge: EdgeMode, out: &mut [f32]) 
     };
     for i in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
         out[i] += border(i);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hash of `(i, salt)`, for codes with no structure the banding could hide behind.
+    fn hash(i: usize, salt: u32) -> u32 {
+        let mut h = (i as u32).wrapping_mul(0x9e37_79b1) ^ salt.wrapping_mul(0x85eb_ca77);
+        h ^= h >> 15;
+        h = h.wrapping_mul(0x2c1b_3c6d);
+        h ^ (h >> 12)
+    }
+
+    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Codes mixing a smooth ramp (wide terraces, where the solver moves texels the most) with
+    /// noise on some rows and a step, so clamps bind and release everywhere.
+    fn codes(w: usize, h: usize, salt: u32) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                match hash(y, salt) % 3 {
+                    0 => hash(i, salt) as u8,
+                    1 => ((x * 7 + y * 3) % 256) as u8,
+                    _ => (if x > w / 2 { 200 } else { 20 }) + (y % 5) as u8,
+                }
+            })
+            .collect()
+    }
+
+    /// `solve` against `solve_reference` from the middles of the intervals, in f32 bits.
+    fn check_solve(w: usize, h: usize, iterations: usize, tuning: &Tuning, threads: &[usize]) {
+        let q = codes(w, h, (w * 31 + h) as u32);
+        let heights: Vec<f32> = q.iter().map(|&c| f32::from(c) / LEVELS).collect();
+        let (lo, hi): (Vec<f32>, Vec<f32>) = q.iter().map(|&c| code_interval(c)).unzip();
+        // Held bounds that are not intervals of codes (a coarse level's means).
+        let (lo2, hi2): (Vec<f32>, Vec<f32>) = lo
+            .iter()
+            .zip(&hi)
+            .enumerate()
+            .map(|(i, (&a, &b))| {
+                let s = (hash(i, 5) % 7) as f32 / 255.0;
+                (a - s, b + s)
+            })
+            .unzip();
+        let all_bounds = [
+            Bounds::Codes(&q),
+            Bounds::Heights(&heights),
+            Bounds::Held(&lo2, &hi2),
+        ];
+        for bounds in all_bounds {
+            let start: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (a, b) = bounds.at(i);
+                    let t = (hash(i, 9) % 1000) as f32 / 999.0;
+                    a + t * (b - a)
+                })
+                .collect();
+            for edge in EdgeMode::ALL {
+                let mut expect = start.clone();
+                solve_reference(&mut expect, w, h, bounds, edge, tuning, iterations);
+                for &n in threads {
+                    let mut got = start.clone();
+                    in_pool(n, || {
+                        solve(&mut got, w, h, bounds, edge, tuning, iterations)
+                    });
+                    assert!(
+                        bits(&got) == bits(&expect),
+                        "{w} x {h}, {iterations} iterations, {edge}, {n} threads, {tuning:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_shift_widened_map_reads_back_as_its_8bit_codes() {
+        let q: Vec<u8> = (0..=255u8).chain([0, 128, 129, 255]).collect();
+        let sixteen = |c: &dyn Fn(u8) -> u32| -> Vec<f32> {
+            q.iter().map(|&v| c(v) as f32 / 65535.0).collect()
+        };
+        let shifted = sixteen(&|v| 256 * u32::from(v));
+        assert_eq!(shifted_codes(&shifted), Some(q.clone()));
+        assert!(on_8bit_levels(&shifted));
+        // Replicated bytes (257 q), 8-bit heights, all zeros: ordinary codes, not a shift.
+        assert_eq!(shifted_codes(&sixteen(&|v| 257 * u32::from(v))), None);
+        let eight: Vec<f32> = q.iter().map(|&v| f32::from(v) / 255.0).collect();
+        assert_eq!(shifted_codes(&eight), None);
+        assert_eq!(shifted_codes(&[0.0; 9]), None);
+        // One code off the shift's levels (65535 is 255 * 257, not a multiple of 256).
+        let mut off = shifted.clone();
+        off[3] = 1.0;
+        assert_eq!(shifted_codes(&off), None);
+        off[3] = 255.0 / 65535.0;
+        assert_eq!(shifted_codes(&off), None);
+        assert!(!on_8bit_levels(&off));
+        // Its reconstruction is the 8-bit map's, bit for bit (the same codes; maps above 8
+        // texels start from the coarsest level's intervals, not from the heights).
+        let (w, h) = (41, 23);
+        let codes = codes(w, h, 11);
+        let from = |f: &dyn Fn(u8) -> f32| {
+            Grid::from_vec(w, h, codes.iter().map(|&c| f(c)).collect()).unwrap()
+        };
+        let eight = from(&|c| f32::from(c) / 255.0);
+        let shifted = from(&|c| (256 * u32::from(c)) as f32 / 65535.0);
+        for edge in EdgeMode::ALL {
+            assert_eq!(
+                bits(dequantize(&shifted, edge).data()),
+                bits(dequantize(&eight, edge).data()),
+                "{edge}"
+            );
+        }
+    }
+
+    #[test]
+    fn round_half_away_is_f32_round_bit_for_bit() {
+        let check = |v: f32| {
+            let (a, b) = (round_half_away(v), v.round());
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{v:e} ({:#x}): {a} against {b}",
+                v.to_bits()
+            );
+        };
+        // Every 4099th bit pattern (all signs, exponents, NaN and infinities among them) ...
+        for bits in (0..=u32::MAX).step_by(4099) {
+            check(f32::from_bits(bits));
+        }
+        // ... and every float within 64 ulps of each halfway point and integer up to 300,
+        // where the codes live.
+        for k in -600i32..=600 {
+            let centre = k as f32 * 0.5;
+            let mut v = centre;
+            for _ in 0..64 {
+                v = f32::from_bits(v.to_bits().wrapping_sub(1));
+            }
+            for _ in 0..129 {
+                check(v);
+                v = f32::from_bits(v.to_bits().wrapping_add(1));
+            }
+        }
+        for v in [
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            8388607.5,
+            -8388607.5,
+        ] {
+            check(v);
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_on_small_and_odd_maps() {
+        let tuning = Tuning::default();
+        for (w, h) in [
+            (1, 1),
+            (1, 9),
+            (9, 1),
+            (2, 2),
+            (3, 4),
+            (4, 3),
+            (5, 5),
+            (6, 2),
+            (13, 7),
+            (37, 23),
+        ] {
+            check_solve(w, h, 40, &tuning, &[1, 2, 7]);
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_across_bands() {
+        // Several bands, a last band shorter than the halo (130 = 128 + 2), iteration counts
+        // that leave a partial visit (1, 3, 17) or a visit of depth 1.
+        let tuning = Tuning::default();
+        for (w, h, iterations) in [
+            (7, 300, 40),
+            (6, 130, 17),
+            (11, 257, 9),
+            (5, 129, 1),
+            (3, 140, 3),
+            // Wide rows (vector loops with a tail), a band of 2 rows.
+            (300, 5, 40),
+            (258, 3, 11),
+            (520, 2, 2),
+            (260, 131, 9),
+        ] {
+            check_solve(w, h, iterations, &tuning, &[1, 2, 7]);
+        }
+    }
+
+    #[test]
+    fn the_banded_solver_gives_the_reference_bits_for_every_tuning() {
+        for tuning in [
+            Tuning {
+                momentum: false,
+                ..Tuning::default()
+            },
+            Tuning {
+                prior: Prior::Membrane,
+                ..Tuning::default()
+            },
+            Tuning {
+                step: 0.9,
+                ..Tuning::default()
+            },
+        ] {
+            for (w, h) in [(1, 1), (4, 3), (9, 140), (23, 17)] {
+                check_solve(w, h, 21, &tuning, &[1, 2]);
+            }
+        }
+    }
+
+    #[test]
+    fn dequantize_gives_the_reference_bits() {
+        // The whole pyramid: odd sizes whose coarse levels count their last texels twice.
+        for (w, h) in [(1, 1), (3, 1), (1, 20), (45, 33), (150, 9)] {
+            let q = codes(w, h, 3);
+            let heights: Vec<f32> = q.iter().map(|&c| f32::from(c) / LEVELS).collect();
+            let map = Grid::from_vec(w, h, heights).unwrap();
+            for edge in EdgeMode::ALL {
+                let expect = dequantize_reference(&map, edge, &Tuning::default());
+                for n in [1, 2, 7] {
+                    let got = in_pool(n, || dequantize(&map, edge));
+                    assert!(
+                        bits(got.data()) == bits(expect.data()),
+                        "{w} x {h}, {edge}, {n} threads"
+                    );
+                }
+            }
+        }
     }
 }
