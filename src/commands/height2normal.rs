@@ -374,8 +374,8 @@ pub fn height2normal_tuned(
             let source = rows.info().clone();
             // Dequantising needs the whole map (its coarse-to-fine pyramid spans it). Under
             // `auto` a 16-bit map streams and its codes are checked on the way; if every one
-            // turns out to be a multiple of 257, the streamed output is dropped before it is
-            // kept and the map is read whole below.
+            // turns out to be on the 8-bit levels (multiples of 257 or 256), the streamed output
+            // is dropped before it is kept and the map is read whole below.
             let may_dequantize = match options.dequantize {
                 Dequantize::Off => false,
                 Dequantize::On => true,
@@ -426,7 +426,7 @@ pub fn height2normal_tuned(
                     });
                 }
                 not_streamed = Some(
-                    "dequantize needs the whole map: the 16-bit codes are all multiples of 257",
+                    "dequantize needs the whole map: the 16-bit codes are all on the 8-bit levels (multiples of 257 or 256)",
                 );
             }
         }
@@ -869,7 +869,7 @@ fn stream(
                 if *on_levels {
                     // Every code is on the 8-bit levels: not the output `auto` wants.
                     return Err(crate::error::Error::InvalidOption(
-                        "the 16-bit codes are all multiples of 257".into(),
+                        "the 16-bit codes are all on the 8-bit levels".into(),
                     ));
                 }
             }
