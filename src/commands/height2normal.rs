@@ -257,24 +257,32 @@ pub enum DecodeStage {
 }
 
 impl DecodeStage {
-    /// The stage for `run` and the run options of the worker pool beside it, so that `--threads`
-    /// counts every thread the run keeps busy. With one thread (and on a caller's pool, whose
-    /// threads the batch engine already gives to other files) decoding is inline: a decode
-    /// thread would be a second core beside the one worker asked for. From two on, a decode
-    /// thread of its own beside `threads - 1` workers, so inflating overlaps the kernel and
-    /// compression. Measured (`scripts/bench-decode-stage.sh`, 4096 x 4096 16-bit noise ->
-    /// 8-bit PNG, clamp, 2 cores with the machine's other work paused, medians of 7 interleaved
-    /// runs) with `--threads 2`: PNG input 0.20 s with a decode thread beside one worker, 0.26 s
-    /// inline, 0.21 s beside two workers (three threads); TIFF input 0.25, 0.25 and 0.23 s.
-    /// (Before the banded PNG writer filtered on the workers, under a load of about 5, inline
-    /// had measured best: 0.33 against 0.37 s.)
-    pub fn plan(run: &RunOptions, asked: Option<DecodeStage>) -> (DecodeStage, RunOptions) {
+    /// The stage for `run` and an input of `source_bits` bits a sample, and the run options of
+    /// the worker pool beside it, so that `--threads` counts every thread the run keeps busy.
+    /// With one thread (and on a caller's pool, whose threads the batch engine already gives to
+    /// other files) decoding is inline: a decode thread would be a second core beside the one
+    /// worker asked for. From two on, 16-bit and float inputs get a decode thread of its own
+    /// beside `threads - 1` workers, so inflating overlaps the kernel and compression; 8-bit
+    /// inputs, whose inflating is cheap beside the kernel and the writer, decode inline and keep
+    /// every thread a worker. Measured (`scripts/bench-decode-stage.sh` and
+    /// `examples/decode_stage.rs`, 4096 x 4096 -> 8-bit PNG, clamp, `--threads 2`, 2 cores with
+    /// the machine's other work paused, medians of 7 to 9 interleaved runs; inline / decode
+    /// thread beside one worker / beside two workers, three threads): 16-bit noise PNG 0.26 /
+    /// 0.20 / 0.21 s; 16-bit sine PNG 0.24 / 0.23 / 0.23 s; 8-bit sine PNG 0.18 / 0.22 /
+    /// 0.20 s; 16-bit TIFF 0.25 / 0.25 / 0.23 s. (Before the banded PNG writer filtered on the
+    /// workers, under a load of about 5, inline had measured best on 16-bit too: 0.33 against
+    /// 0.37 s.)
+    pub fn plan(
+        run: &RunOptions,
+        asked: Option<DecodeStage>,
+        source_bits: u32,
+    ) -> (DecodeStage, RunOptions) {
         let threads = if run.threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
             run.threads
         };
-        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool {
+        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool || source_bits <= 8 {
             DecodeStage::Inline
         } else {
             DecodeStage::Thread
@@ -398,7 +406,7 @@ pub fn height2normal_tuned(
                     source.format.name().to_uppercase()
                 );
                 run.limits.check_memory(input, needed.into(), what)?;
-                let (decode, pool) = DecodeStage::plan(run, tuning.decode);
+                let (decode, pool) = DecodeStage::plan(run, tuning.decode, source.bits);
                 let streamed = pool.install(|| {
                     stream(
                         rows,
