@@ -352,12 +352,7 @@ pub fn height2normal_tuned(
     io::check_output_set(&[("output", output)], &[input])?;
     let format = OutputFormat::from_path(output)?;
     let png = format == OutputFormat::Png;
-    // Every layout a PNG holds (8/16-bit, rgb and rg) streams, and float OpenEXR; PNG stores
-    // no floats.
-    let png_bits = match storage {
-        Storage::Unorm(bits) if png => Some(bits),
-        _ => None,
-    };
+    // Every layout a PNG or TIFF holds (8/16-bit, rgb and rg) streams, and float OpenEXR.
     let target = match (storage, format) {
         (Storage::Unorm(bits), OutputFormat::Png) => Some(StreamTarget::Png(bits, channels)),
         (Storage::Unorm(bits), OutputFormat::Tiff) => Some(StreamTarget::Tiff(bits, channels)),
@@ -434,7 +429,7 @@ pub fn height2normal_tuned(
                     });
                 }
                 not_streamed = Some(
-                    "dequantize needs the whole map: the 16-bit codes are all on the 8-bit levels (multiples of 257 or 256)",
+                    "dequantize needs the whole map: the 16-bit codes are on the 8-bit levels",
                 );
             }
         }
@@ -448,8 +443,9 @@ pub fn height2normal_tuned(
         Storage::Unorm(Bits::Eight) => 1,
         Storage::Unorm(Bits::Sixteen) => 2,
     };
-    let banded_png =
-        png_bits.is_some() && options.density == 1.0 && options.needs_whole_map().is_none();
+    let banded_png = matches!(target, Some(StreamTarget::Png(..)))
+        && options.density == 1.0
+        && options.needs_whole_map().is_none();
     let output_bytes = match storage {
         _ if banded_png => 0,
         Storage::Float => 3 * 3 * sample_bytes,

@@ -212,29 +212,36 @@ pub struct PngHeightRows {
     info: SourceInfo,
 }
 
+/// Opens `path` for reading when it is a regular file, with its length; `None` for pipes and
+/// devices, which the streamed readers leave to [`crate::io::read_image`] (it reads them through
+/// its bound: nothing may be read from them before).
+pub(super) fn open_regular(path: &Path) -> Result<Option<(Arc<fs::File>, u64)>> {
+    let file = fs::File::open(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    Ok(file
+        .metadata()
+        .ok()
+        .filter(|m| m.is_file())
+        .map(|m| m.len())
+        .map(|length| (Arc::new(file), length)))
+}
+
 impl PngHeightRows {
     /// Opens `path` for streaming; `None` when it is not a non-interlaced PNG in a regular file
     /// (pipes and devices go to [`crate::io::read_image`], which reads them through its bound:
     /// nothing may be read from them here). The size and file length are checked against
     /// `limits` as [`crate::io::read_image`] checks them, so both paths refuse the same files.
     pub fn open(path: &Path, channel: HeightChannel, limits: &Limits) -> Result<Option<Self>> {
-        let io_err = |source| Error::Io {
-            path: path.to_owned(),
-            source,
-        };
-        let file = fs::File::open(path).map_err(io_err)?;
-        let Some(length) = file
-            .metadata()
-            .ok()
-            .filter(|m| m.is_file())
-            .map(|m| m.len())
-        else {
-            return Ok(None);
-        };
-        Self::from_shared(Arc::new(file), length, path, channel, limits)
+        match open_regular(path)? {
+            Some((file, length)) => Self::from_shared(file, length, path, channel, limits),
+            None => Ok(None),
+        }
     }
 
-    fn from_shared(
+    /// [`PngHeightRows::open`] on a file already open (`length` bytes long).
+    pub(super) fn from_shared(
         file: Arc<fs::File>,
         length: u64,
         path: &Path,

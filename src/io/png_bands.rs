@@ -88,7 +88,9 @@ pub fn write_png_rgb_bands(
         }
     };
     let (width, height) = (layout.width, layout.height);
-    if width == 0 || height == 0 || width > u32::MAX as usize || height > u32::MAX as usize {
+    // PNG's sizes and chunk lengths are at most 2^31 - 1 (PNG specification, 5.3 and 11.2.2).
+    let most = i32::MAX as usize;
+    if width == 0 || height == 0 || width > most || height > most {
         return Err(Error::InvalidOption(format!(
             "internal: a {width} x {height} PNG"
         )));
@@ -107,7 +109,7 @@ pub fn write_png_rgb_bands(
     // The reserved chunk: the zlib header and the stored blocks of the first rows.
     let top_data = top * (1 + row_bytes);
     let top_chunk = 2 + top_data + 5 * top_data.div_ceil(STORED_BLOCK);
-    if top > 0 && u32::try_from(top_chunk).is_err() {
+    if top > 0 && top_chunk > most {
         return Err(Error::InvalidOption(format!(
             "a {width}-texel-wide map's first rows do not fit one PNG chunk"
         )));
@@ -548,8 +550,11 @@ mod tests {
         assert_eq!(paeth_predictor(20, 10, 10), 20);
         // a = b = c: a first.
         assert_eq!(paeth_predictor(7, 7, 7), 7);
-        // a = 0, b = 0, c = 255 -> p = -255: nearest is c? |p - a| = 255, |p - b| = 255,
-        // |p - c| = 510: a.
-        assert_eq!(paeth_predictor(0, 0, 255), 0);
+        // a = 0, b = 10, c = 255 -> p = -245: |p - a| = 245, |p - b| = 255, |p - c| = 500: a.
+        assert_eq!(paeth_predictor(0, 10, 255), 0);
+        // a = 10, b = 0, c = 255: |p - a| = 255, |p - b| = 245: b.
+        assert_eq!(paeth_predictor(10, 0, 255), 0);
+        // a = 100, b = 200, c = 150 -> p = 150 = c: |p - a| = 50 = |p - b|, |p - c| = 0: c.
+        assert_eq!(paeth_predictor(100, 200, 150), 150);
     }
 }

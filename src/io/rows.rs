@@ -55,16 +55,9 @@ impl HeightRows {
             path: path.to_owned(),
             source,
         };
-        let file = fs::File::open(path).map_err(io_err)?;
-        let Some(length) = file
-            .metadata()
-            .ok()
-            .filter(|m| m.is_file())
-            .map(|m| m.len())
-        else {
+        let Some((file, length)) = super::height::open_regular(path)? else {
             return Ok(Err(NOT_STREAMED_FORMAT));
         };
-        let file = Arc::new(file);
         let mut head = [0u8; 8];
         let n = SharedFile {
             file: Arc::clone(&file),
@@ -74,10 +67,11 @@ impl HeightRows {
         .map_err(io_err)?;
         let head = &head[..n];
         if head.starts_with(b"\x89PNG\r\n\x1a\n") {
-            drop(file);
-            return Ok(PngHeightRows::open(path, channel, limits)?
-                .map(|p| HeightRows::Png(Box::new(p)))
-                .ok_or("interlaced PNG inputs are read whole (their passes span the map)"));
+            return Ok(
+                PngHeightRows::from_shared(file, length, path, channel, limits)?
+                    .map(|p| HeightRows::Png(Box::new(p)))
+                    .ok_or("interlaced PNG inputs are read whole (their passes span the map)"),
+            );
         }
         if head.starts_with(b"II*\0")
             || head.starts_with(b"MM\0*")
