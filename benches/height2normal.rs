@@ -322,6 +322,7 @@ fn end_to_end(heights: &HeightMap) {
     ] {
         let write = io::WriteOptions {
             png_compression: level,
+            ..io::WriteOptions::default()
         };
         let t = median_time(3, || {
             io::write_image_with(&normals, &output, &write).unwrap()

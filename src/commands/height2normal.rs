@@ -272,17 +272,24 @@ impl DecodeStage {
     /// 0.20 s; 16-bit TIFF 0.25 / 0.25 / 0.23 s. (Before the banded PNG writer filtered on the
     /// workers, under a load of about 5, inline had measured best on 16-bit too: 0.33 against
     /// 0.37 s.)
+    ///
+    /// `encoder_bound` (a ZIP-compressed OpenEXR output, whose deflating of 12 bytes a texel
+    /// costs several times the decode) decodes inline too, so that every thread compresses:
+    /// measured the same way to `.exr`, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine 0.25 /
+    /// 0.32 / 0.30 s.
     pub fn plan(
         run: &RunOptions,
         asked: Option<DecodeStage>,
         source_bits: u32,
+        encoder_bound: bool,
     ) -> (DecodeStage, RunOptions) {
         let threads = if run.threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
             run.threads
         };
-        let stage = asked.unwrap_or(if threads <= 1 || run.in_caller_pool || source_bits <= 8 {
+        let inline = threads <= 1 || run.in_caller_pool || source_bits <= 8 || encoder_bound;
+        let stage = asked.unwrap_or(if inline {
             DecodeStage::Inline
         } else {
             DecodeStage::Thread
@@ -401,7 +408,10 @@ pub fn height2normal_tuned(
                     source.format.name().to_uppercase()
                 );
                 run.limits.check_memory(input, needed.into(), what)?;
-                let (decode, pool) = DecodeStage::plan(run, tuning.decode, source.bits);
+                let encoder_bound = matches!(target, StreamTarget::Exr(_))
+                    && run.write.exr_compression == io::ExrCompression::Zip;
+                let (decode, pool) =
+                    DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
                 let streamed = pool.install(|| {
                     stream(
                         rows,
@@ -470,10 +480,21 @@ pub fn height2normal_tuned(
             let stored = channel_count(channels);
             run.install(|| {
                 check_finite_heights(&heights)?;
-                io::write_exr_bands(output, (width, height, stored), |lines, out| {
-                    crate::heights::normal_rows_f32(&heights, &kernel, channels, lines.start, out);
-                    Ok(())
-                })
+                io::write_exr_bands(
+                    output,
+                    (width, height, stored),
+                    run.write.exr_compression,
+                    |lines, out| {
+                        crate::heights::normal_rows_f32(
+                            &heights,
+                            &kernel,
+                            channels,
+                            lines.start,
+                            out,
+                        );
+                        Ok(())
+                    },
+                )
             })?;
             (32, stored)
         }
@@ -704,9 +725,9 @@ pub fn write_normal_png(
 /// The most bytes the streamed path holds for a `width`-texel map in bands of `band_rows`: the
 /// [`RowWindow`] (a band and the stencil's reach above and below it, the kept first rows, at
 /// most `2 r + 1`, and the rows the decode stage queues: at most `band_rows (1 + queue) + 4 r + 1`
-/// rows of f32, r <= 3), the writer's two raw and two filtered bands (3 or 6 bytes a texel,
-/// [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
-/// filtered) and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
+/// rows of f32, r <= 3), the writer's: for PNG two raw and two filtered bands (3 or 6 bytes a
+/// texel, [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
+/// filtered), for OpenEXR 7 bands of f32 samples (see below), and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
 /// PNG's row buffers, a TIFF's strip or row of tiles, an OpenEXR block) are
 /// [`io::HeightRows::decode_bytes`].
 fn stream_bytes(
@@ -733,9 +754,11 @@ fn stream_bytes(
             let row_bytes = w.saturating_mul(png_bytes_per_texel(bits) as u64);
             (2 << 20) + 2 * row_bytes
         }
-        // The band's samples and their compressed blocks (at most as large: a block that does
-        // not shrink is stored raw).
-        StreamTarget::Exr(channels) => (2 * band)
+        // Two groups of samples (one filled while the other is compressed) and two of
+        // compressed blocks (one compressed while the other is written; a block is at most as
+        // large as its samples: one that does not shrink is stored raw), and three buffers of a
+        // 16-line block for each block compressed at once (at most a group's 8): 7 bands.
+        StreamTarget::Exr(channels) => (7 * band)
             .saturating_mul(w)
             .saturating_mul(4 * channel_count(channels) as u64),
     };
@@ -907,12 +930,17 @@ fn stream(
             }
             StreamTarget::Exr(channels) => {
                 let stored = channel_count(channels);
-                io::write_exr_bands(output, (width, height, stored), |lines, out| {
-                    let start = lines.start;
-                    with_rows(lines, &mut |window| {
-                        window_normal_rows_f32(window, kernel, channels, start, out)
-                    })
-                })
+                io::write_exr_bands(
+                    output,
+                    (width, height, stored),
+                    write.exr_compression,
+                    |lines, out| {
+                        let start = lines.start;
+                        with_rows(lines, &mut |window| {
+                            window_normal_rows_f32(window, kernel, channels, start, out)
+                        })
+                    },
+                )
             }
         };
         let (_, _, on_levels) = state.into_inner().unwrap_or_else(|e| e.into_inner());

@@ -226,19 +226,77 @@ fn read_exr_channels(
 /// Scan lines per ZIP block: OpenEXR's ZIP compression (`ZIP16` in the `exr` crate) packs 16.
 const ZIP_LINES: usize = 16;
 
-/// The deflate level of ZIP blocks (miniz_oxide's 0 to 10). Measured on 4096 x 4096 float
-/// normal maps, 2 cores: level 1 writes a detailed map in 2.2 s (113 MB) and a smooth one in
-/// 1.9 s (30 MB); level 4 (the `exr` crate's own, and OpenEXR's default) 9.1 s (99 MB) and 3.7 s
-/// (23 MB). A bake step wants the four times faster write for 15 to 30 % more bytes.
-const ZIP_LEVEL: u8 = 1;
+/// The deflate settings of ZIP blocks: zlib-rs at level 1 (its "quick" strategy), a 32 KiB
+/// window. Measured single-threaded on the 256 ZIP blocks (201 MB) of 4096 x 4096 float normal
+/// maps (a throwaway program over the blocks this writer makes; README, "OpenEXR output"):
+/// miniz_oxide level 1 0.33 s / 29.6 MB on a smooth map and 0.73 s / 112.7 MB on a detailed
+/// one; zlib-rs level 1 0.17 s / 32.1 MB and 0.67 s / 119.8 MB; zlib-rs level 2 0.27 s / 25.4
+/// MB and 1.23 s / 103.1 MB; zlib-rs run-length or Huffman-only 0.87 to 1.0 s and 155 to 160
+/// MB on both. A bake step wants the fastest write: level 1, for 6 to 8 % more bytes than
+/// miniz_oxide. zlib-rs's choices depend on the data only (its vector code compares bytes and
+/// slides the hash table, with the same results as the scalar code), so the bytes are the same
+/// on every machine.
+fn zip_config() -> zlib_rs::DeflateConfig {
+    zlib_rs::DeflateConfig {
+        level: 1,
+        method: zlib_rs::Method::Deflated,
+        window_bits: 15,
+        mem_level: 8,
+        strategy: zlib_rs::Strategy::Default,
+    }
+}
 
 /// ZIP blocks filled, then compressed in parallel, at a time: 8 blocks of 128 lines bound the
-/// memory a write holds (128 x width x channels x 8 bytes: samples and their compressed bytes)
-/// whatever the image's height, and give two cores several blocks each.
+/// memory a write holds (128 x width x channels x 8 bytes: samples and their compressed bytes,
+/// twice: the group being compressed and the next being filled) whatever the image's height,
+/// and give two cores several blocks each.
 const BLOCKS_PER_GROUP: usize = 8;
 
 /// Lines the banded OpenEXR writer asks its producer for at a time: eight blocks of 16 lines.
 pub const EXR_BAND_LINES: usize = ZIP_LINES * BLOCKS_PER_GROUP;
+
+/// The working bytes of one ZIP block, reused from block to block ([`ScratchPool`]) so that a
+/// write allocates them once per thread instead of once per block.
+#[derive(Default)]
+struct ZipScratch {
+    /// The block's bytes split into two halves (see [`zip_block`]).
+    split: Vec<u8>,
+    /// Those bytes as differences, what is deflated.
+    deltas: Vec<u8>,
+    /// Room for the zlib stream: as many bytes as the samples (a longer stream is not kept).
+    zipped: Vec<u8>,
+}
+
+/// The [`ZipScratch`]es of the blocks being compressed: a task takes one (or makes one) and
+/// gives it back, so there are as many as blocks were ever compressed at once (the threads).
+#[derive(Default)]
+struct ScratchPool(std::sync::Mutex<Vec<ZipScratch>>);
+
+impl ScratchPool {
+    fn with<T>(&self, f: impl FnOnce(&mut ZipScratch) -> T) -> T {
+        let lock = || self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let mut scratch = lock().pop().unwrap_or_default();
+        let out = f(&mut scratch);
+        lock().push(scratch);
+        out
+    }
+}
+
+/// The bytes of uncompressed OpenEXR scan lines of f32 samples ("the pixel data" of the file
+/// format: each line's channels in the header's order, each channel's samples little-endian):
+/// what an uncompressed block holds, and a ZIP block that deflate does not make smaller.
+fn raw_lines(samples: &[f32], width: usize, order: &[usize]) -> Vec<u8> {
+    let channels = order.len();
+    let mut raw = Vec::with_capacity(samples.len() * 4);
+    for line in samples.chunks_exact((width * channels).max(1)) {
+        for &c in order {
+            for texel in line.chunks_exact(channels) {
+                raw.extend_from_slice(&texel[c].to_le_bytes());
+            }
+        }
+    }
+    raw
+}
 
 /// One OpenEXR ZIP block of f32 samples, as the OpenEXR file format specifies it ("ZIP
 /// compression"): the block's lines, each line's channels in the header's (alphabetical) order,
@@ -249,46 +307,78 @@ pub const EXR_BAND_LINES: usize = ZIP_LINES * BLOCKS_PER_GROUP;
 ///
 /// `samples` holds `lines` lines of `width` texels of `order.len()` interleaved channels;
 /// `order[k]` is the interleaved channel stored k-th.
-fn zip_block(samples: &[f32], width: usize, order: &[usize]) -> Vec<u8> {
+///
+/// A sample's 4 bytes start at an even offset `4 j` of the raw stream, so its bytes 0 and 2 are
+/// the even-indexed bytes `2 j` and `2 j + 1` of the first half, and bytes 1 and 3 the same
+/// places of the second: each sample writes one little-endian u16 into each half (a loop that
+/// vectorises), and the differences are taken in a second pass into their own buffer.
+fn zip_block(
+    samples: &[f32],
+    width: usize,
+    order: &[usize],
+    scratch: &mut ZipScratch,
+) -> Result<Vec<u8>> {
     let channels = order.len();
-    let mut raw = Vec::with_capacity(samples.len() * 4);
+    let len = samples.len() * 4;
+    let half = len / 2;
+    let ZipScratch {
+        split,
+        deltas,
+        zipped,
+    } = scratch;
+    split.resize(len, 0);
+    let (evens, odds) = split.split_at_mut(half);
+    let mut at = 0;
     for line in samples.chunks_exact((width * channels).max(1)) {
         for &c in order {
-            for texel in line.chunks_exact(channels) {
-                raw.extend_from_slice(&texel[c].to_le_bytes());
+            let even = evens[at..at + 2 * width].chunks_exact_mut(2);
+            let odd = odds[at..at + 2 * width].chunks_exact_mut(2);
+            for ((texel, e), o) in line.chunks_exact(channels).zip(even).zip(odd) {
+                let v = texel[c].to_bits();
+                e.copy_from_slice(&((v & 0xff) as u16 | ((v >> 8) & 0xff00) as u16).to_le_bytes());
+                o.copy_from_slice(
+                    &(((v >> 8) & 0xff) as u16 | ((v >> 16) & 0xff00) as u16).to_le_bytes(),
+                );
             }
+            at += 2 * width;
         }
     }
-    let half = raw.len().div_ceil(2);
-    let mut split = vec![0u8; raw.len()];
-    for (i, &b) in raw.iter().enumerate() {
-        split[if i % 2 == 0 { i / 2 } else { half + i / 2 }] = b;
+    deltas.resize(len, 0);
+    if let Some((first, rest)) = deltas.split_first_mut() {
+        *first = split[0];
+        for (d, pair) in rest.iter_mut().zip(split.windows(2)) {
+            *d = pair[1].wrapping_sub(pair[0]).wrapping_add(128);
+        }
     }
-    let mut previous = split.first().copied().unwrap_or(0);
-    for b in split.iter_mut().skip(1) {
-        let here = *b;
-        *b = here.wrapping_sub(previous).wrapping_add(128);
-        previous = here;
-    }
-    let zipped = miniz_oxide::deflate::compress_to_vec_zlib(&split, ZIP_LEVEL);
-    if zipped.len() < raw.len() {
-        zipped
-    } else {
-        raw
+    // A buffer of the samples' size: a stream that does not fit is not smaller, and zlib-rs
+    // says so (BufError) instead of writing past it.
+    zipped.resize(len, 0);
+    let (stream, code) = zlib_rs::compress_slice(zipped, deltas, zip_config());
+    match code {
+        zlib_rs::ReturnCode::Ok if stream.len() < len => Ok(stream.to_vec()),
+        zlib_rs::ReturnCode::Ok | zlib_rs::ReturnCode::BufError => {
+            Ok(raw_lines(samples, width, order))
+        }
+        _ => Err(crate::error::Error::InvalidOption(format!(
+            "internal: zlib-rs failed to compress an OpenEXR block ({code:?})"
+        ))),
     }
 }
 
 /// Writes a `width` x `height` OpenEXR image of `channels` (1 to 4) f32 channels, 16-line ZIP
-/// blocks in increasing line order, into `out`: `fill(lines, samples)` writes the interleaved
-/// samples of `lines` (whole blocks, top to bottom, each range once), then those blocks are
-/// compressed on the rayon pool ([`BLOCKS_PER_GROUP`] at a time) and written in order through the
-/// `exr` crate's chunk writer (header, offset table). Each block is compressed alone, so the
-/// bytes are the same for every thread count; memory is O(width) whatever the height.
-pub(super) fn write_exr_lines<W: Write + std::io::Seek>(
+/// blocks (or uncompressed single lines, `compression`) in increasing line order, into `out`: `fill(lines, samples)` writes the interleaved
+/// samples of `lines` (whole blocks, top to bottom, each range once, in order), and the blocks
+/// are compressed on the rayon pool ([`BLOCKS_PER_GROUP`] at a time) and written in order through
+/// the `exr` crate's chunk writer (header, offset table). Three steps overlap (rayon's `join`):
+/// group g's blocks are compressed while group g + 1 is filled and group g - 1's are written.
+/// Each block is compressed alone, so the bytes are the same for every thread count; memory is
+/// O(width) whatever the height.
+pub(super) fn write_exr_lines<W: Write + std::io::Seek + Send>(
     (width, height, channels): (usize, usize, usize),
+    compression: super::ExrCompression,
     path: &Path,
     out: &mut W,
-    mut fill: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<()>,
+    fill: impl Fn(std::ops::Range<usize>, &mut [f32]) -> Result<()> + Sync,
 ) -> Result<()> {
     use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
     use exr::block::writer::ChunksWriter;
@@ -310,9 +400,13 @@ pub(super) fn write_exr_lines<W: Write + std::io::Seek>(
         .iter()
         .map(|&c| ChannelDescription::new(names[c], SampleType::F32, true))
         .collect();
+    let (block_lines, stored) = match compression {
+        super::ExrCompression::Zip => (ZIP_LINES, Compression::ZIP16),
+        super::ExrCompression::None => (1, Compression::Uncompressed),
+    };
     let header = Header::new("".into(), (width, height), descriptions)
         .with_encoding(
-            Compression::ZIP16,
+            stored,
             exr::meta::BlockDescription::ScanLines,
             LineOrder::Increasing,
         )
@@ -324,31 +418,82 @@ pub(super) fn write_exr_lines<W: Write + std::io::Seek>(
     let mut failure: Option<crate::error::Error> = None;
     let line_len = width * channels;
     let group_lines = EXR_BAND_LINES;
-    let mut samples = vec![0.0f32; group_lines.min(height.max(1)) * line_len];
+    let groups = height.div_ceil(group_lines);
+    let lines_of = |g: usize| g * group_lines..((g + 1) * group_lines).min(height);
+    let group_len = group_lines.min(height.max(1)) * line_len;
+    let (mut samples, mut samples_next) = (vec![0.0f32; group_len], vec![0.0f32; group_len]);
+    let blocks_per_group = group_lines / block_lines;
+    let scratch = ScratchPool::default();
     let headers: exr::meta::Headers = std::iter::once(header).collect();
     exr::block::write(out, headers, true, |_meta, writer| {
-        for (g, start) in (0..height).step_by(group_lines).enumerate() {
-            let lines = start..(start + group_lines).min(height);
-            let buf = &mut samples[..lines.len() * line_len];
-            if let Err(e) = fill(lines.clone(), buf) {
-                failure = Some(e);
-                return Err(exr::error::Error::Aborted);
-            }
-            let blocks: Vec<Vec<u8>> = buf
-                .par_chunks(ZIP_LINES * line_len)
-                .map(|block| zip_block(block, width, &order))
-                .collect();
-            for (k, compressed) in blocks.into_iter().enumerate() {
-                let index = g * BLOCKS_PER_GROUP + k;
-                let chunk = Chunk {
-                    layer_index: 0,
-                    compressed_block: CompressedBlock::ScanLine(CompressedScanLineBlock {
-                        y_coordinate: (index * ZIP_LINES) as i32,
-                        compressed_pixels_le: compressed,
-                    }),
-                };
-                writer.write_chunk(index, chunk)?;
-            }
+        // Group g - 1's compressed blocks, written while group g is compressed.
+        let mut compressed: Vec<Vec<u8>> = Vec::new();
+        let mut write =
+            |g: usize, blocks: Vec<Vec<u8>>| -> std::result::Result<(), exr::error::Error> {
+                for (k, block) in blocks.into_iter().enumerate() {
+                    let index = g * blocks_per_group + k;
+                    let chunk = Chunk {
+                        layer_index: 0,
+                        compressed_block: CompressedBlock::ScanLine(CompressedScanLineBlock {
+                            y_coordinate: (index * block_lines) as i32,
+                            compressed_pixels_le: block,
+                        }),
+                    };
+                    writer.write_chunk(index, chunk)?;
+                }
+                Ok(())
+            };
+        let mut fail = |e| {
+            failure = Some(e);
+            exr::error::Error::Aborted
+        };
+        if groups > 0 {
+            let lines = lines_of(0);
+            fill(lines.clone(), &mut samples[..lines.len() * line_len]).map_err(&mut fail)?;
+        }
+        for g in 0..groups {
+            let lines = lines_of(g);
+            let buf = &samples[..lines.len() * line_len];
+            let previous = std::mem::take(&mut compressed);
+            // The writer on one thread (its time is mostly the system's copying into the
+            // file), the compression and the next group's kernel on the others.
+            let (written, (zipped, filled)) = rayon::join(
+                || match g {
+                    0 => Ok(()),
+                    _ => write(g - 1, previous),
+                },
+                || {
+                    rayon::join(
+                        || {
+                            let blocks = buf.par_chunks(block_lines * line_len);
+                            match compression {
+                                super::ExrCompression::Zip => blocks
+                                    .map(|block| {
+                                        scratch.with(|s| zip_block(block, width, &order, s))
+                                    })
+                                    .collect::<Result<Vec<Vec<u8>>>>(),
+                                super::ExrCompression::None => {
+                                    Ok(blocks.map(|line| raw_lines(line, width, &order)).collect())
+                                }
+                            }
+                        },
+                        || match g + 1 < groups {
+                            true => {
+                                let next = lines_of(g + 1);
+                                fill(next.clone(), &mut samples_next[..next.len() * line_len])
+                            }
+                            false => Ok(()),
+                        },
+                    )
+                },
+            );
+            written?;
+            filled.map_err(&mut fail)?;
+            compressed = zipped.map_err(&mut fail)?;
+            std::mem::swap(&mut samples, &mut samples_next);
+        }
+        if groups > 0 {
+            write(groups - 1, compressed)?;
         }
         Ok(())
     })
@@ -357,14 +502,16 @@ pub(super) fn write_exr_lines<W: Write + std::io::Seek>(
 
 /// Writes `image` as OpenEXR f32 (integer samples as their unit values), through
 /// [`write_exr_lines`].
-pub(super) fn encode_exr<W: Write + std::io::Seek>(
+pub(super) fn encode_exr<W: Write + std::io::Seek + Send>(
     image: &OutputImage,
     path: &Path,
+    compression: super::ExrCompression,
     out: &mut W,
 ) -> Result<()> {
     let line_len = image.width * image.channels;
     write_exr_lines(
         (image.width, image.height, image.channels),
+        compression,
         path,
         out,
         |lines, buf| {

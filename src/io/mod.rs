@@ -394,11 +394,45 @@ impl std::str::FromStr for PngCompression {
     }
 }
 
+/// How OpenEXR outputs are compressed: ZIP (deflate over blocks of 16 scan lines, what OpenEXR
+/// calls ZIP) or none. Float samples' low bytes are close to random, so ZIP keeps 15 to 60 % of
+/// them at a cost several times the rest of the run (README, "OpenEXR output").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ExrCompression {
+    /// ZIP blocks of 16 scan lines, deflated at zlib-rs's fastest level, in parallel.
+    #[default]
+    Zip,
+    /// Uncompressed scan lines: the quickest to write and to read, the largest files.
+    None,
+}
+
+impl std::fmt::Display for ExrCompression {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ExrCompression::Zip => "zip",
+            ExrCompression::None => "none",
+        })
+    }
+}
+
+impl std::str::FromStr for ExrCompression {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "zip" => Ok(ExrCompression::Zip),
+            "none" => Ok(ExrCompression::None),
+            _ => Err(format!("unknown OpenEXR compression '{s}' (zip or none)")),
+        }
+    }
+}
+
 /// Options of the writers. `Default` gives the documented defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct WriteOptions {
     /// PNG compression. Default [`PngCompression::Fast`].
     pub png_compression: PngCompression,
+    /// OpenEXR compression. Default [`ExrCompression::Zip`].
+    pub exr_compression: ExrCompression,
 }
 
 /// Encodes `image` in the format of `path`'s extension into memory.
@@ -432,13 +466,15 @@ pub fn write_image_with(image: &OutputImage, path: &Path, options: &WriteOptions
 
 /// Writes a `width` x `height` OpenEXR image of `channels` f32 channels (Y, R G, R G B or
 /// R G B A) to `path` atomically, its lines produced by `fill(lines, samples)` (interleaved,
-/// top to bottom, a few blocks of 16 lines at a time) and compressed in parallel as they come:
+/// top to bottom, [`EXR_BAND_LINES`] at a time), ZIP compressed in parallel as they come or
+/// stored as they are (`compression`):
 /// memory O(width) whatever the height, and the bytes [`write_image`] writes for the same
 /// samples, for every thread count.
 pub fn write_exr_bands(
     path: &Path,
     (width, height, channels): (usize, usize, usize),
-    fill: impl FnMut(std::ops::Range<usize>, &mut [f32]) -> Result<()>,
+    compression: ExrCompression,
+    fill: impl Fn(std::ops::Range<usize>, &mut [f32]) -> Result<()> + Sync,
 ) -> Result<()> {
     if OutputFormat::from_path(path)? != OutputFormat::Exr || !(1..=4).contains(&channels) {
         return Err(Error::UnsupportedOutput {
@@ -446,11 +482,11 @@ pub fn write_exr_bands(
         });
     }
     write_atomically(path, |file| {
-        exr::write_exr_lines((width, height, channels), path, file, fill)
+        exr::write_exr_lines((width, height, channels), compression, path, file, fill)
     })
 }
 
-fn encode_into<W: Write + std::io::Seek>(
+fn encode_into<W: Write + std::io::Seek + Send>(
     image: &OutputImage,
     format: OutputFormat,
     path: &Path,
@@ -470,7 +506,7 @@ fn encode_into<W: Write + std::io::Seek>(
     match format {
         OutputFormat::Png => png::encode_png(image, path, options.png_compression, out),
         OutputFormat::Tiff => other::encode_tiff(image, path, out),
-        OutputFormat::Exr => exr::encode_exr(image, path, out),
+        OutputFormat::Exr => exr::encode_exr(image, path, options.exr_compression, out),
     }
 }
 

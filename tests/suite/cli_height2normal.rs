@@ -302,6 +302,74 @@ fn exr_output_is_byte_identical_across_runs_and_thread_counts() {
     }
 }
 
+/// `--exr-compression none` stores the same f32 normals as the default ZIP, uncompressed (the
+/// header says so, and the file holds 12 bytes a texel plus its container), on the streamed path
+/// (density 1, 16-bit input: a decode thread) for every thread count, byte for byte; an unknown
+/// choice is a usage error naming the choices.
+#[test]
+fn exr_compression_none_stores_the_zip_outputs_samples_uncompressed() {
+    use exr::prelude::*;
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    ImageBuffer::from_fn(300, 270, |x, y| Luma([((x * 37 + y * 101) % 65536) as u16]))
+        .save(&input)
+        .unwrap();
+    let write = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["height2normal", s(&input), "-o", s(&out), "--edge", "clamp"];
+        args.extend_from_slice(extra);
+        let json = run_ok(&[&args[..], &["--json"]].concat());
+        assert!(json.contains("\"streamed\":true"), "{json}");
+        out
+    };
+    let zip = write("zip.exr", &[]);
+    let none: Vec<Vec<u8>> = ["1", "2", "7"]
+        .iter()
+        .map(|t| {
+            let out = write(
+                &format!("none{t}.exr"),
+                &["--exr-compression", "none", "--threads", t],
+            );
+            fs::read(out).unwrap()
+        })
+        .collect();
+    assert!(
+        none.iter().all(|b| b == &none[0]),
+        "bytes differ by thread count"
+    );
+    assert!(none[0].len() >= 300 * 270 * 12, "{} bytes", none[0].len());
+    let pixels = |path: &Path, want: Compression| {
+        let image = read_all_flat_layers_from_file(path).unwrap();
+        let layer = &image.layer_data[0];
+        assert_eq!(layer.encoding.compression, want, "{}", path.display());
+        layer
+            .channel_data
+            .list
+            .iter()
+            .map(|c| match &c.sample_data {
+                FlatSamples::F32(v) => v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>(),
+                _ => panic!("not f32"),
+            })
+            .collect::<Vec<_>>()
+    };
+    let none_path = dir.path().join("none2.exr");
+    assert_eq!(
+        pixels(&zip, Compression::ZIP16),
+        pixels(&none_path, Compression::Uncompressed)
+    );
+    let bad = run(&[
+        "height2normal",
+        s(&input),
+        "-o",
+        s(&none_path),
+        "--exr-compression",
+        "lz4",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("zip") && err.contains("none"), "{err}");
+}
+
 #[cfg(unix)]
 #[test]
 fn outputs_are_readable_by_others_and_keep_the_replaced_files_mode() {

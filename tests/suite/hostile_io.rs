@@ -1081,18 +1081,23 @@ fn the_whole_image_budget_is_the_decode_plus_the_file_as_documented() {
     );
 }
 
-/// The OpenEXR writer (its own ZIP blocks, compressed in parallel, in the `exr` crate's
-/// container): every channel count, sizes whose height is not a multiple of the 16-line block nor
-/// of the 128-line group, smooth values (compressed blocks) and hashed bit patterns that deflate
-/// cannot shrink (blocks stored raw): the `exr` crate's own reader gives back every f32 bit for
-/// bit, and the header says ZIP, 16 lines, increasing order.
+/// The OpenEXR writer (its own ZIP blocks, compressed in parallel, or uncompressed lines, in
+/// the `exr` crate's container): every channel count, sizes whose height is not a multiple of
+/// the 16-line block nor of the 128-line group (and one of four groups, which the writer
+/// pipelines: one written while the next is compressed and the one after filled), smooth
+/// values (compressed blocks) and hashed bit patterns that deflate cannot shrink (blocks stored
+/// raw): the `exr` crate's own reader gives back every f32 bit for bit, and the header says the
+/// compression asked for and increasing line order.
 #[test]
 fn exr_writer_round_trips_every_bit_through_an_independent_reader() {
+    use bumpbake::io::{ExrCompression, WriteOptions};
     use exr::prelude::*;
     let dir = temp_dir();
     let mut rng = Rng(0x5eed);
-    for channels in 1..=4usize {
-        for (w, h) in [(1, 1), (13, 7), (37, 150)] {
+    for (channels, compression) in
+        (1..=4usize).flat_map(|c| [(c, ExrCompression::Zip), (c, ExrCompression::None)])
+    {
+        for (w, h) in [(1, 1), (13, 7), (37, 150), (5, 500)] {
             for noisy in [false, true] {
                 let n = w * h * channels;
                 let values: Vec<f32> = (0..n)
@@ -1110,18 +1115,28 @@ fn exr_writer_round_trips_every_bit_through_an_independent_reader() {
                         }
                     })
                     .collect();
-                let path = dir.path().join(format!("t{channels}-{w}x{h}-{noisy}.exr"));
+                let path = dir
+                    .path()
+                    .join(format!("t{channels}-{w}x{h}-{noisy}-{compression}.exr"));
                 let image = bumpbake::OutputImage {
                     width: w,
                     height: h,
                     channels,
                     samples: Samples::F32(values.clone()),
                 };
-                bumpbake::io::write_image(&image, &path).unwrap();
+                let write = WriteOptions {
+                    exr_compression: compression,
+                    ..WriteOptions::default()
+                };
+                bumpbake::io::write_image_with(&image, &path, &write).unwrap();
                 let read = read_all_flat_layers_from_file(&path).unwrap();
                 let layer = &read.layer_data[0];
                 assert_eq!(layer.size, Vec2(w, h));
-                assert_eq!(layer.encoding.compression, Compression::ZIP16);
+                let stored = match compression {
+                    ExrCompression::Zip => Compression::ZIP16,
+                    ExrCompression::None => Compression::Uncompressed,
+                };
+                assert_eq!(layer.encoding.compression, stored);
                 assert_eq!(layer.encoding.line_order, LineOrder::Increasing);
                 let names: &[&str] = match channels {
                     1 => &["Y"],

@@ -688,6 +688,7 @@ fn banded_png_files_pass_a_strict_reader() {
                         let out = dir.path().join("n.png");
                         let write = WriteOptions {
                             png_compression: compression,
+                            ..WriteOptions::default()
                         };
                         write_normal_png(&heights, &kernel, bits, Channels::Rgb, &out, &write)
                             .expect("write");

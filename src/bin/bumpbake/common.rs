@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use bumpbake::commands::{NormalLayout, RunOptions, TextureOptions, TextureReport};
 use bumpbake::gpu::Quality;
-use bumpbake::io::{ByteSize, GpuFormat, Limits, PngCompression, WriteOptions};
+use bumpbake::io::{ByteSize, ExrCompression, GpuFormat, Limits, PngCompression, WriteOptions};
 use bumpbake::{Bits, Channels, EdgeMode};
 use clap::Args;
 
@@ -32,6 +32,10 @@ pub struct RunArgs {
     /// slowest). See the README's Performance section for the measured trade.
     #[arg(long, default_value_t = RunOptions::default().write.png_compression)]
     pub png_compression: PngCompression,
+    /// OpenEXR compression of outputs: zip (deflated blocks of 16 lines) or none (quickest,
+    /// largest). See the README's "OpenEXR output" for the measured trade.
+    #[arg(long, default_value_t = RunOptions::default().write.exr_compression)]
+    pub exr_compression: ExrCompression,
 }
 
 impl RunArgs {
@@ -46,6 +50,7 @@ impl RunArgs {
             },
             write: WriteOptions {
                 png_compression: self.png_compression,
+                exr_compression: self.exr_compression,
             },
             in_caller_pool: false,
         }
