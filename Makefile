@@ -1,7 +1,7 @@
 # bumpbake: build, test, benchmark, lint. `make test` is the command CI and the README use.
 CARGO ?= cargo
 
-.PHONY: build test bench bench-gpu bench-dequantize dequantize-demo bench-streaming large-maps bench-normal2height lint demo fixtures peers fuzz shards tradeoff bench-spectral bench-peers bench-exr real-normal-maps
+.PHONY: build test bench bench-gpu bench-dequantize dequantize-demo bench-streaming large-maps bench-normal2height lint demo fixtures peers fuzz shards tradeoff bench-spectral bench-peers bench-exr bench-normal-heights real-normal-maps
 
 build:
 	$(CARGO) build --release
@@ -71,6 +71,12 @@ demo: build
 # use, so it needs the network once). Not part of `make test`.
 peers:
 	scripts/peers.sh
+
+# bumpbake against normal-heights on the peer's own case (4096 x 4096 8-bit heights, Sobel, clamp),
+# smooth and noisy maps, 7 interleaved rounds (scripts/bench-normal-heights.sh). Not part of
+# `make test`.
+bench-normal-heights: build
+	scripts/bench-normal-heights.sh
 
 # bumpbake against every installed peer (normal-heights, GEGL, NVTT) on the same 4096 x 4096
 # exact field: wall time, peak memory, angle error at one strength, and each peer's conventions
