@@ -465,7 +465,7 @@ pub(super) fn write_exr_lines<W: Write + std::io::Seek + Send>(
                 || {
                     rayon::join(
                         || {
-                            let blocks = buf.par_chunks(block_lines * line_len);
+                            let blocks = buf.par_chunks((block_lines * line_len).max(1));
                             match compression {
                                 super::ExrCompression::Zip => blocks
                                     .map(|block| {
