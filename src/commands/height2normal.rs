@@ -283,11 +283,7 @@ impl DecodeStage {
         source_bits: u32,
         encoder_bound: bool,
     ) -> (DecodeStage, RunOptions) {
-        let threads = if run.threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            run.threads
-        };
+        let threads = run.workers();
         let inline = threads <= 1 || run.in_caller_pool || source_bits <= 8 || encoder_bound;
         let stage = asked.unwrap_or(if inline {
             DecodeStage::Inline
@@ -401,17 +397,18 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| target.band_rows(width, height));
-                let needed = stream_bytes((width, height), band_rows, &kernel, target)
+                let encoder_bound = matches!(target, StreamTarget::Exr(_))
+                    && run.write.exr_compression == io::ExrCompression::Zip;
+                let (decode, pool) =
+                    DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
+                let shape = (width, height, pool.workers());
+                let needed = stream_bytes(shape, band_rows, &kernel, target)
                     .saturating_add(rows.decode_bytes());
                 let what = format!(
                     "streaming this {width} x {height} {} height map",
                     source.format.name().to_uppercase()
                 );
                 run.limits.check_memory(input, needed.into(), what)?;
-                let encoder_bound = matches!(target, StreamTarget::Exr(_))
-                    && run.write.exr_compression == io::ExrCompression::Zip;
-                let (decode, pool) =
-                    DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
                 let streamed = pool.install(|| {
                     stream(
                         rows,
@@ -727,11 +724,11 @@ pub fn write_normal_png(
 /// most `2 r + 1`, and the rows the decode stage queues: at most `band_rows (1 + queue) + 4 r + 1`
 /// rows of f32, r <= 3), the writer's: for PNG two raw and two filtered bands (3 or 6 bytes a
 /// texel, [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
-/// filtered), for OpenEXR 7 bands of f32 samples (see below), and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
+/// filtered), for OpenEXR 4 bands of f32 samples and a few blocks a worker (see below), and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
 /// PNG's row buffers, a TIFF's strip or row of tiles, an OpenEXR block) are
 /// [`io::HeightRows::decode_bytes`].
 fn stream_bytes(
-    (width, height): (usize, usize),
+    (width, height, workers): (usize, usize, usize),
     band_rows: usize,
     kernel: &NormalOptions,
     target: StreamTarget,
@@ -756,11 +753,23 @@ fn stream_bytes(
         }
         // Two groups of samples (one filled while the other is compressed) and two of
         // compressed blocks (one compressed while the other is written; a block is at most as
-        // large as its samples: one that does not shrink is stored raw), and three buffers of a
-        // 16-line block for each block compressed at once (at most a group's 8): 7 bands.
-        StreamTarget::Exr(channels) => (7 * band)
-            .saturating_mul(w)
-            .saturating_mul(4 * channel_count(channels) as u64),
+        // large as its samples: one that does not shrink is stored raw), and per worker 12
+        // blocks of 16 lines and 1 MiB: the three buffers of a block being compressed, its
+        // stream, zlib-rs's state, and what the allocator keeps of the blocks a thread freed
+        // (glibc keeps freed blocks in per-thread arenas: with a fixed mmap threshold the peak
+        // stays at 29 to 50 MiB for 1 to 32 threads). Measured, peak RSS against threads: 16-bit
+        // 4096 x 4096 noise, ZIP 37 / 44 / 78 / 103 / 114 MiB at 1 / 2 / 8 / 16 / 32 threads,
+        // uncompressed 29 / 33 / 61 / 67 at 1 / 2 / 8 / 16; 8192 x 8192, ZIP, 85 to 231 MiB
+        // from 4 to 64 threads: at most 6.8 MiB more a thread at 4096 texels a line and 8.5 at
+        // 8192, which 12 blocks and 1 MiB (10.4 and 19.9 MiB) bound. Counting 8 blocks in all,
+        // as the writer holds them, undercounted from 4 threads on.
+        StreamTarget::Exr(channels) => {
+            let line = w.saturating_mul(4 * channel_count(channels) as u64);
+            let per_worker = (12 * 16 * line).saturating_add(1 << 20);
+            (4 * band)
+                .saturating_mul(line)
+                .saturating_add((workers as u64).saturating_mul(per_worker))
+        }
     };
     window.saturating_add(output).saturating_add(4 << 20)
 }

@@ -130,6 +130,16 @@ impl RunOptions {
         Ok(())
     }
 
+    /// The worker threads [`RunOptions::install`] runs on: `threads`, one per core for 0, or the
+    /// caller's pool's (when called from inside it).
+    pub fn workers(&self) -> usize {
+        match (self.in_caller_pool, self.threads) {
+            (true, _) => rayon::current_num_threads(),
+            (false, 0) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            (false, n) => n,
+        }
+    }
+
     /// Runs `work` on a pool of [`RunOptions::threads`] workers, or on the caller's pool with
     /// [`RunOptions::in_caller_pool`].
     pub fn install<T: Send>(&self, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {

@@ -352,6 +352,59 @@ fn a_16384_wide_map_streams_with_the_default_limits_in_little_memory() {
     assert!(std::fs::read(&reference).unwrap() == std::fs::read(&output).unwrap());
 }
 
+/// The streamed OpenEXR estimate grows with the worker threads at least as fast as the run's
+/// peak does: a ZIP write holds a few blocks a worker (and the allocator keeps what each thread
+/// freed), so counting a fixed number of blocks, as the first banded writer's estimate did, let
+/// a run at 8 threads go 15 MiB past the limit it had accepted (a hostile probe's finding). Each
+/// run is given exactly the bytes it says it needs, and must pass.
+#[test]
+fn the_streamed_openexr_estimate_grows_with_the_threads_as_the_peak_does() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    write_heights(&input, 1024, 1024, 1, 16);
+    let output = dir.path().join("n.exr");
+    let base = [
+        "height2normal",
+        s(&input),
+        "-o",
+        s(&output),
+        "--edge",
+        "clamp",
+    ];
+    let needed = |threads: &str| -> u64 {
+        let refused = run(&[&base[..], &["--threads", threads, "--max-memory", "1"]].concat());
+        assert_eq!(refused.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&refused.stderr);
+        let digits = err
+            .split("would need ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .unwrap_or_else(|| panic!("no figure in: {err}"));
+        digits.parse().unwrap()
+    };
+    let peak = |threads: &str, limit: u64| -> f64 {
+        let limit = limit.to_string();
+        let args = [
+            &base[..],
+            &["--threads", threads, "--max-memory", &limit, "--json"],
+        ]
+        .concat();
+        let ran = run(&args);
+        let err = String::from_utf8_lossy(&ran.stderr);
+        assert!(ran.status.success(), "--threads {threads}: {err}");
+        let report: serde_json::Value = serde_json::from_slice(&ran.stdout).unwrap();
+        assert_eq!(report["streamed"], true, "{report}");
+        report["peak_rss_mib"].as_f64().unwrap()
+    };
+    let (one, eight) = (needed("1"), needed("8"));
+    let grown = peak("8", eight) - peak("1", one);
+    let counted = (eight - one) as f64 / (1 << 20) as f64;
+    assert!(
+        grown <= counted,
+        "1 -> 8 threads: the peak grew {grown:.1} MiB, the estimate {counted:.1} MiB"
+    );
+}
+
 /// The banded PNG writer behind both paths stores the pixels of the codec's own whole-image
 /// encoder ([`encode_normal_image`] written by `io::write_image`) in every layout PNG holds: the
 /// 16-bit and rg bands are the codec's codes, not a re-derivation of them.
