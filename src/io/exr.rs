@@ -41,27 +41,63 @@ fn check_parts(meta: &exr::meta::MetaData, path: &Path, limits: &Limits) -> Resu
             format!("OpenEXR parts hold {total} pixels in all, above the limit of {} (raise `max-pixels`)", limits.max_pixels),
         ));
     }
-    // Every part counts at 4 bytes a pixel, as if one f32 channel of it were read: the reader
-    // parses all of them, so a small first part must not hide a vast second one.
-    let what = format!("the {total} pixels of this OpenEXR file's parts (4 bytes each)");
-    limits.check_memory(path, u128::from(total) * 4, what)?;
+    // With several parts, every part counts at 4 bytes a pixel, as if one f32 channel of it
+    // were read: the reader parses all of them, so a small first part must not hide a vast
+    // second one. One part is checked whole by [`decoded_layer`]'s figures instead, before the
+    // file is read (a floor here would name a smaller need than the decoder's own check).
+    if meta.headers.len() > 1 {
+        let what = format!("the {total} pixels of this OpenEXR file's parts (4 bytes each)");
+        limits.check_memory(path, u128::from(total) * 4, what)?;
+    }
     Ok(())
+}
+
+/// What [`decode_exr`] will hold for the layer it reads of the file `meta` describes, beside the
+/// file's bytes: its size, 8 bytes a chosen sample (the reader's channel buffers, then the
+/// interleaved samples), and one block of all the layer's channels. `None` when no layer can be
+/// read (the decoder says why).
+fn decoded_layer(meta: &exr::meta::MetaData, path: &Path) -> Option<super::Decoded> {
+    let header = meta.headers.iter().find(|h| !h.deep)?;
+    let picked = pick_channels(header, path).ok()?;
+    let (width, height) = (header.layer_size.0, header.layer_size.1);
+    let block_pixels = match header.blocks {
+        // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
+        // bytes by the declared tile's size, so a forged tile of 2^28 x 64 pixels on a 5 x 4
+        // layer would let one chunk claim gigabytes. Real files' tiles (64 x 64, 256 x 256) pass.
+        exr::meta::BlockDescription::Tiles(tiles) => {
+            (tiles.tile_size.0 as u64).saturating_mul(tiles.tile_size.1 as u64)
+        }
+        exr::meta::BlockDescription::ScanLines => {
+            header.compression.scan_lines_per_block().min(height) as u64 * width as u64
+        }
+    };
+    Some(super::Decoded {
+        size: (width as u64, height as u64),
+        bytes_per_pixel: picked.len() as u64 * 8,
+        other_bytes: block_pixels.saturating_mul(channel_bytes(header)),
+        name: "OpenEXR layer",
+    })
 }
 
 /// The most bytes the pixels of the OpenEXR file whose first bytes are `prefix` can take
 /// (`io::read_image`): for each part, its pixels times 64 bytes of chunk headers and offsets
 /// plus 4 times the bytes of all its channels (levels and raw blocks). The sizes are checked
 /// against the limits first. `None` when the headers do not lie within `prefix`.
-pub(super) fn exr_file_bytes(prefix: &[u8], path: &Path, limits: &Limits) -> Result<Option<u64>> {
+pub(super) fn exr_file_bytes(
+    prefix: &[u8],
+    path: &Path,
+    limits: &Limits,
+) -> Result<Option<(u64, Option<super::Decoded>)>> {
     let Ok(meta) = exr::meta::MetaData::read_from_buffered(Cursor::new(prefix), false) else {
         return Ok(None);
     };
     check_parts(&meta, path, limits)?;
-    Ok(Some(meta.headers.iter().fold(0u64, |sum, header| {
+    let bytes = meta.headers.iter().fold(0u64, |sum, header| {
         let pixels = header.layer_size.0 as u64 * header.layer_size.1 as u64;
         let per_pixel = channel_bytes(header).saturating_mul(4).saturating_add(64);
         sum.saturating_add(pixels.saturating_mul(per_pixel))
-    })))
+    });
+    Ok(Some((bytes, decoded_layer(&meta, path))))
 }
 
 /// Decodes the first layer without deep data: its Y, R G B (A) or R G channels (names matched
@@ -89,22 +125,15 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
         .ok_or_else(|| unsupported(path, "OpenEXR file holds only deep data; not supported"))?;
     let (width, height) = (header.layer_size.0, header.layer_size.1);
     let picked = pick_channels(header, path)?;
-    let block_pixels = match header.blocks {
-        // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
-        // bytes by the declared tile's size, so a forged tile of 2^28 x 64 pixels on a 5 x 4
-        // layer would let one chunk claim gigabytes. Real files' tiles (64 x 64, 256 x 256) pass.
-        exr::meta::BlockDescription::Tiles(tiles) => {
-            (tiles.tile_size.0 as u64).saturating_mul(tiles.tile_size.1 as u64)
-        }
-        exr::meta::BlockDescription::ScanLines => {
-            header.compression.scan_lines_per_block().min(height) as u64 * width as u64
-        }
-    };
-    let block_bytes = block_pixels.saturating_mul(channel_bytes(header));
-    let size = (width as u64, height as u64);
-    let per_pixel = picked.len() as u64 * 8;
-    let other_bytes = (bytes.len() as u64).saturating_add(block_bytes);
-    limits.check_whole(path, size, per_pixel, other_bytes, "OpenEXR layer")?;
+    let layer = decoded_layer(&meta, path).ok_or_else(|| unsupported(path, "no layer to read"))?;
+    let other_bytes = (bytes.len() as u64).saturating_add(layer.other_bytes);
+    limits.check_whole(
+        path,
+        layer.size,
+        layer.bytes_per_pixel,
+        other_bytes,
+        layer.name,
+    )?;
     let names: Vec<Text> = picked.iter().map(|c| c.name.clone()).collect();
     let channels = names.len();
     let samples = read_exr_channels(bytes, &names, (width, height), path)?;

@@ -108,8 +108,15 @@ pub(crate) fn read_bounded(path: &Path, limits: &Limits) -> Result<Vec<u8>> {
         .filter(|m| m.is_file())
         .map(|m| m.len());
     bound.check(length.unwrap_or(0), path)?;
-    if let (Some(length), Some((size, bytes_per_pixel, name))) = (length, bound.decoded) {
-        limits.check_whole(path, size, bytes_per_pixel, length, name)?;
+    if let (Some(length), Some(decoded)) = (length, &bound.decoded) {
+        let other_bytes = length.saturating_add(decoded.other_bytes);
+        limits.check_whole(
+            path,
+            decoded.size,
+            decoded.bytes_per_pixel,
+            other_bytes,
+            decoded.name,
+        )?;
     }
     let most = bound.bytes.saturating_add(1);
     if let Some(length) = length {
@@ -132,10 +139,22 @@ pub(crate) struct FileBound {
     pub bytes: u64,
     /// What it allows for, as [`Error::FileTooLarge`] words it.
     pub basis: String,
-    /// The size in the header, the most bytes a pixel its decoded samples take and the format's
-    /// name, when the header says: what [`read_image`] checks against `max-memory` with the
-    /// file's length before reading it.
-    pub decoded: Option<((u64, u64), u64, &'static str)>,
+    /// What decoding the file will hold, when the header says: what [`read_image`] checks
+    /// against `max-memory` with the file's length before reading it.
+    pub decoded: Option<Decoded>,
+}
+
+/// What decoding a file will hold beside the file's own bytes ([`FileBound::decoded`]): the
+/// same figures the decoder checks, so that the first refusal names the whole requirement.
+pub(crate) struct Decoded {
+    /// Width and height from the header.
+    pub size: (u64, u64),
+    /// The most bytes a pixel its decoded samples take.
+    pub bytes_per_pixel: u64,
+    /// Bytes the decoder holds besides (an OpenEXR block of all channels).
+    pub other_bytes: u64,
+    /// What is decoded, as the refusal words it ("PNG", "OpenEXR layer").
+    pub name: &'static str,
 }
 
 impl FileBound {
@@ -167,7 +186,12 @@ pub(crate) fn file_bound(
                 .saturating_mul(FILE_BYTES_PER_PIXEL)
                 .saturating_add(FILE_METADATA_BYTES),
             basis: format!("a {width} x {height} {name}"),
-            decoded: Some(((width, height), bytes_per_pixel, name)),
+            decoded: Some(Decoded {
+                size: (width, height),
+                bytes_per_pixel,
+                other_bytes: 0,
+                name,
+            }),
         })
     };
     let widen = |(w, h): (u32, u32)| (u64::from(w), u64::from(h));
@@ -195,11 +219,11 @@ pub(crate) fn file_bound(
             }
         }
         Some(Format::Exr) => {
-            if let Some(pixel_bytes) = exr::exr_file_bytes(prefix, path, limits)? {
+            if let Some((pixel_bytes, decoded)) = exr::exr_file_bytes(prefix, path, limits)? {
                 return Ok(FileBound {
                     bytes: pixel_bytes.saturating_add(FILE_METADATA_BYTES),
                     basis: "the OpenEXR parts its headers describe".into(),
-                    decoded: None,
+                    decoded,
                 });
             }
         }
@@ -216,11 +240,12 @@ pub(crate) fn file_bound(
                     ),
                     // Decoded to at most four 16-bit samples a texel (level 0; the chain adds a
                     // third, within the file's own bound above).
-                    decoded: Some((
-                        (header.width, header.height),
-                        8,
-                        if f == Format::Dds { "DDS" } else { "KTX2" },
-                    )),
+                    decoded: Some(Decoded {
+                        size: (header.width, header.height),
+                        bytes_per_pixel: 8,
+                        other_bytes: 0,
+                        name: if f == Format::Dds { "DDS" } else { "KTX2" },
+                    }),
                 });
             }
         }

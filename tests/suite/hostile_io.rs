@@ -1168,3 +1168,36 @@ fn exr_writer_round_trips_every_bit_through_an_independent_reader() {
         }
     }
 }
+
+/// A refused OpenEXR input names the whole need the first time: reading a one-part file checks
+/// the decoder's own figures (the layer's chosen channels, one block, the file's bytes) before
+/// the file is read, so a run given exactly that passes and one byte less is refused with the
+/// same figure. (A 4-bytes-a-pixel floor checked first used to name a smaller need, and a run
+/// given it was then refused with another figure: a hostile probe's finding.)
+#[test]
+fn an_openexr_refusal_names_the_need_that_then_passes() {
+    let dir = temp_dir();
+    let input = dir.path().join("n.exr");
+    crate::util::run_ok(&["procedural", "sine", "--size", "96", "-o", s(&input)]);
+    let out = dir.path().join("d.exr");
+    let decode = |limit: &str| {
+        crate::util::run(&["decode", s(&input), "-o", s(&out), "--max-memory", limit])
+    };
+    let need = |output: &std::process::Output| -> u64 {
+        let err = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(1), "{err}");
+        err.split("would need ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no figure in: {err}"))
+    };
+    let first = need(&decode("1"));
+    assert_eq!(need(&decode(&(first - 1).to_string())), first);
+    let passed = decode(&first.to_string());
+    assert!(
+        passed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&passed.stderr)
+    );
+}
