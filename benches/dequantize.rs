@@ -8,18 +8,18 @@
 //! have a second difference above 0.2 along either axis (slope kinks, and the curvature jumps at
 //! the ends of the bricks' bevels).
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use bumpbake::codec::encode_rgb8;
 use bumpbake::heights::dequantize::{
-    dequantize, dequantize_reference, dequantize_tuned, Prior, Tuning,
+    dequantize, dequantize_reference, dequantize_tuned, Prior, Prolong, Start, Tuning,
 };
 use bumpbake::procedural::{texel_uv, Bricks, Bumps, Noise, NormalScale, Sample, Sine};
 use bumpbake::{
     height_to_normals, Convention, EdgeMode, Filter, Grid, HeightMap, NormalOptions, Pattern, Vec3,
 };
 
-use crate::harness::{median_time, ms, Table};
+use crate::harness::{ms, Table};
 
 const STRENGTH: f64 = 30.0;
 
@@ -233,33 +233,63 @@ fn methods() -> Vec<Method> {
     let spec = std::env::var("BUMPBAKE_DEQ_METHODS").unwrap_or_default();
     if spec.is_empty() {
         out.push(Method {
+            name: "dequantize v1 (pyramid 40:40) + central4".into(),
+            tuning: Some(Tuning::pyramid()),
+            filter: Filter::Central4,
+        });
+        out.push(Method {
             name: "dequantize (default) + central4".into(),
             tuning: Some(Tuning::default()),
             filter: Filter::Central4,
         });
         return out;
     }
-    // prior:fine:coarse:levels:step:filter,...
+    // prior:iterations:levels:step:filter[:cubic],... with iterations fine/level 1/level 2/the
+    // rest (a shorter list repeats its last count), or the old prior:fine:coarse:levels:...
     for item in spec.split(',') {
-        let f: Vec<&str> = item.split(':').collect();
+        let mut f: Vec<&str> = item.split(':').collect();
         let momentum = f[0].ends_with('f');
         let prior = if f[0].starts_with('m') {
             Prior::Membrane
         } else {
             Prior::ThinPlate
         };
+        let mut counts: Vec<usize> = f[1].split('/').map(|c| c.parse().unwrap()).collect();
+        if !f[1].contains('/') && f.len() >= 6 && f[5].parse::<Filter>().is_ok() {
+            counts.push(f[2].parse().unwrap());
+            f.remove(2);
+        }
+        let iterations = std::array::from_fn(|k| counts[k.min(counts.len() - 1)]);
+        // contoursM: the contour start smoothed over 2 M + 1 texels (BUMPBAKE_DEQ_REJECT: how far
+        // outside its interval a smoothed texel may land); without it, the pyramid.
+        let extra = f.get(5).copied().unwrap_or("");
+        let (start, smooth) = match extra.strip_prefix("contours") {
+            Some(m) => (Start::Contours, m.parse().unwrap_or(0)),
+            None => (Start::Pyramid, 0),
+        };
+        let prolong = if f.get(5) == Some(&"cubic") {
+            Prolong::Cubic
+        } else {
+            Prolong::Linear
+        };
         let tuning = Tuning {
             prior,
-            fine_iterations: f[1].parse().unwrap(),
-            coarse_iterations: f[2].parse().unwrap(),
-            max_levels: f[3].parse().unwrap(),
-            step: f[4].parse().unwrap(),
+            iterations,
+            max_levels: f[2].parse().unwrap(),
+            step: f[3].parse().unwrap(),
             momentum,
+            prolong,
+            start,
+            smooth,
+            reject: std::env::var("BUMPBAKE_DEQ_REJECT")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(Tuning::default().reject),
         };
         out.push(Method {
             name: item.to_string(),
             tuning: Some(tuning),
-            filter: f[5].parse().unwrap(),
+            filter: f[4].parse().unwrap(),
         });
     }
     out
@@ -313,6 +343,18 @@ pub fn run() {
     }
 }
 
+/// `f` timed once per round, after one warm-up call.
+fn time_once(f: &mut dyn FnMut()) -> Duration {
+    let start = Instant::now();
+    f();
+    start.elapsed()
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
 fn speed() {
     let n = 4096;
     let r = reference(
@@ -328,36 +370,50 @@ fn speed() {
         strength: STRENGTH as f32,
         ..NormalOptions::default()
     };
-    let kernel = median_time(5, || {
+    let mut kernel = || {
         std::hint::black_box(height_to_normals(&r.heights, &options, encode_rgb8).unwrap());
-    });
-    let deq = median_time(5, || {
-        std::hint::black_box(dequantize(&r.heights, EdgeMode::Wrap));
-    });
-    // The first solver, one full pass over the map per iteration: the same bits (checked here
-    // at full size too), for the before / after; BUMPBAKE_DEQ_FIRST=0 skips it.
-    let with_first = std::env::var("BUMPBAKE_DEQ_FIRST").as_deref() != Ok("0");
-    let first = if with_first {
-        median_time(3, || {
-            std::hint::black_box(dequantize_reference(
-                &r.heights,
-                EdgeMode::Wrap,
-                &Tuning::default(),
-            ));
-        })
-    } else {
-        Duration::ZERO
     };
-    let same = !with_first
-        || dequantize(&r.heights, EdgeMode::Wrap)
+    let mut v1 = || {
+        std::hint::black_box(dequantize_tuned(
+            &r.heights,
+            EdgeMode::Wrap,
+            &Tuning::pyramid(),
+        ));
+    };
+    let mut v2 = || {
+        std::hint::black_box(dequantize(&r.heights, EdgeMode::Wrap));
+    };
+    // Interleaved rounds (kernel, method 1, method 2), so a change of load hits all three.
+    let rounds: usize = std::env::var("BUMPBAKE_DEQ_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(7);
+    let mut fs: [&mut dyn FnMut(); 3] = [&mut kernel, &mut v1, &mut v2];
+    let mut times: [Vec<Duration>; 3] = Default::default();
+    for f in fs.iter_mut() {
+        f();
+    }
+    for _ in 0..rounds {
+        for (f, t) in fs.iter_mut().zip(times.iter_mut()) {
+            t.push(time_once(*f));
+        }
+    }
+    let [kernel, v1, v2] = times.map(median);
+    // The first solver, one full pass over the map per iteration, with the new method: the same
+    // bits as the banded one (checked here at full size); BUMPBAKE_DEQ_FIRST=0 skips it.
+    if std::env::var("BUMPBAKE_DEQ_FIRST").as_deref() != Ok("0") {
+        let same = dequantize(&r.heights, EdgeMode::Wrap)
             .data()
             .iter()
             .zip(dequantize_reference(&r.heights, EdgeMode::Wrap, &Tuning::default()).data())
             .all(|(a, b)| a.to_bits() == b.to_bits());
-    assert!(same, "the banded solver must give the first solver's bits");
+        assert!(same, "the banded solver must give the first solver's bits");
+    }
     let ratio = |t: Duration| format!("{:.2}", t.as_secs_f64() / kernel.as_secs_f64());
     let mut table = Table::new(
-        &format!("dequantize: time at {n} x {n} (8-bit noise), in memory, median of 5 (first solver: of 3)"),
+        &format!(
+            "dequantize: time at {n} x {n} (8-bit noise), in memory, medians of {rounds} interleaved rounds"
+        ),
         &["step", "ms", "ratio to the kernel"],
     );
     table.row(vec![
@@ -366,19 +422,19 @@ fn speed() {
         ratio(kernel),
     ]);
     table.row(vec![
-        "dequantize, first solver (a pass an iteration)".into(),
-        ms(first),
-        ratio(first),
+        "dequantize v1 (pyramid, 40 iterations a level)".into(),
+        ms(v1),
+        ratio(v1),
     ]);
     table.row(vec![
-        "dequantize (banded, the same bits)".into(),
-        ms(deq),
-        ratio(deq),
+        "dequantize (contour start, 6 iterations)".into(),
+        ms(v2),
+        ratio(v2),
     ]);
     table.row(vec![
         "dequantize + kernel".into(),
-        ms(deq + kernel),
-        ratio(deq + kernel),
+        ms(v2 + kernel),
+        ratio(v2 + kernel),
     ]);
     table.print();
 }

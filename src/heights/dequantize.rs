@@ -12,8 +12,18 @@
 //! of bit-depth enhancement (Wan, Cheung, Florencio, Zhang and Au, "Image bit-depth enhancement
 //! via maximum-a-posteriori estimation of graph AC component"), and the plate-bending
 //! (biharmonic) prior is that of "Image De-Quantization Using Plate Bending Model" (Algorithms
-//! 11(8), 110, 2018). It starts coarse to fine so that terraces many texels wide dissolve in a
-//! fixed number of iterations (`docs/numerics.md`, "Dequantisation").
+//! 11(8), 110, 2018).
+//!
+//! Gradient descent on a fourth-order operator spreads information a few texels per step, so
+//! the iterations start close (method version 2; `docs/numerics.md`, "Dequantisation"):
+//! wide terraces become ramps between their contour lines (the surface
+//! crosses `(q + 1/2) / 255` about half-way between a texel of code `q` and one of a higher
+//! code, so a texel gets the linear interpolation between the nearest crossings along its row
+//! and column), the rounding noise where every texel has its own code is averaged by a
+//! 15-tap Savitzky-Golay smoothing kept only where it stays within a fifth of a code of the
+//! interval (so not across kinks and steps), and 6 projected FISTA steps of
+//! the thin-plate prior finish it. Method version 1, a coarse-to-fine pyramid with 40
+//! iterations on every level, is kept as [`Tuning::pyramid`] for the bench's before/after.
 //!
 //! Each step is `x <- clamp(x - tau Laplacian(Laplacian(x)), lo, hi)` on a fixed grid, every
 //! texel a pure function of the previous iterate, so the result does not depend on the thread
@@ -40,9 +50,9 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 4 times the run and the whole map in memory (README, "8-bit heights:
-    /// dequantisation"), too much to impose on every 8-bit map of a batch; `auto` is one flag
-    /// away for maps whose terraces show.
+    /// about 2.5 to 3 times the run at 4096 x 4096 (measured on a shared 2-core machine) and
+    /// the whole map in memory (README, "8-bit heights: dequantisation"), too much to impose on
+    /// every 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
     #[default]
     Off,
     /// Always: every input is treated as 8-bit codes `round(255 h)`.
@@ -156,33 +166,90 @@ pub enum Prior {
     ThinPlate,
 }
 
+/// How a coarse level's solution is carried to the next finer level.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prolong {
+    /// Bilinear: weights 3/4 and 1/4 along each axis.
+    Linear,
+    /// Cubic Lagrange through 4 coarse texels along each axis (exact for cubics).
+    Cubic,
+}
+
+/// Slots of [`Tuning::iterations`]: the finest level, levels 1 and 2, and every coarser one.
+pub const SCHEDULE: usize = 4;
+
+/// Where the finest level starts.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// Between the contour lines of the codes, smoothed ([`contour_start`], [`smooth_start`]).
+    Contours,
+    /// From the coarser levels of a pyramid (the method before: [`Tuning::pyramid`]).
+    Pyramid,
+}
+
 /// The knobs of [`dequantize_tuned`], for the measurements that chose the defaults.
 #[doc(hidden)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tuning {
     /// The prior.
     pub prior: Prior,
-    /// Iterations at full resolution.
-    pub fine_iterations: usize,
-    /// Iterations at every coarser level.
-    pub coarse_iterations: usize,
-    /// Coarser levels at most (each halves both sizes); 0: full resolution only.
+    /// Iterations per level: `iterations[0]` at full resolution, `iterations[k]` at level `k`
+    /// of the pyramid (each halves both sizes), the last slot for every level from
+    /// `SCHEDULE - 1` on.
+    pub iterations: [usize; SCHEDULE],
+    /// Coarser levels at most under [`Start::Pyramid`]; 0: full resolution only.
     pub max_levels: usize,
     /// The step, as a fraction of the largest stable step (2 / the operator's largest eigenvalue).
     pub step: f32,
     /// Nesterov momentum (FISTA, Beck and Teboulle 2009): extrapolate before each step.
     pub momentum: bool,
+    /// The prolongation between the pyramid's levels.
+    pub prolong: Prolong,
+    /// Where the finest level starts.
+    pub start: Start,
+    /// Half-width `m` of the Savitzky-Golay smoothing of the contour start (`2 m + 1` taps
+    /// each way); 0: none.
+    pub smooth: usize,
+    /// The smoothing is kept where it lands within this many codes of the interval (then
+    /// clamped into it), the unsmoothed start elsewhere ([`smooth_start`]).
+    pub reject: f32,
+}
+
+impl Tuning {
+    /// The iterations at level `k` (0: full resolution).
+    pub fn iterations_at(&self, k: usize) -> usize {
+        self.iterations[k.min(SCHEDULE - 1)]
+    }
+
+    /// The method before this one (method version 1): a pyramid of 8 levels, 40 iterations on
+    /// each and 40 at full resolution, bilinear prolongation. For the bench's before / after.
+    pub fn pyramid() -> Tuning {
+        Tuning {
+            iterations: [40; SCHEDULE],
+            start: Start::Pyramid,
+            smooth: 0,
+            ..Tuning::default()
+        }
+    }
 }
 
 impl Default for Tuning {
+    /// Chosen with `make bench-dequantize` (`docs/numerics.md`, "Dequantisation"): the
+    /// contour start smoothed over 15 texels, kept within a quarter of a code of its interval,
+    /// then 6 projected FISTA steps of the thin-plate prior.
     fn default() -> Self {
         Tuning {
             prior: Prior::ThinPlate,
-            fine_iterations: 40,
-            coarse_iterations: 40,
+            iterations: [6, 40, 40, 40],
             max_levels: 8,
             step: 0.5,
             momentum: true,
+            prolong: Prolong::Linear,
+            start: Start::Contours,
+            smooth: 7,
+            reject: 0.2,
         }
     }
 }
@@ -231,25 +298,47 @@ pub fn dequantize_reference(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning
 /// A solver of one level: `iterations` steps on a `w` x `h` field inside its bounds.
 type Solver = fn(&mut [f32], usize, usize, Bounds<'_>, EdgeMode, &Tuning, usize);
 
-/// The coarse-to-fine pyramid around `solver`.
+/// The method around `solver`: the contour start ([`Start::Contours`], the default) or the
+/// coarse-to-fine pyramid of method 1 ([`Start::Pyramid`]), then `solver` at full resolution.
 fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver) -> HeightMap {
     let (width, height) = (heights.width(), heights.height());
     // Level 0's bounds: its codes (`round(255 h)`, or those of a shift-widened map), or from the
     // heights on the fly (`interval`, for heights outside 0..=1); coarser levels hold theirs.
-    let codes: Option<Vec<u8>> = shifted_codes(heights.data()).or_else(|| {
-        heights
-            .data()
-            .par_iter()
-            .map(|&h| {
-                let q = round_half_away(h * LEVELS);
-                (0.0..=LEVELS).contains(&q).then_some(q as u8)
-            })
-            .collect()
-    });
+    let codes: Option<Vec<u8>> = shifted_codes(heights.data()).or_else(|| codes_of(heights.data()));
     let fine = match &codes {
         Some(c) => Bounds::Codes(c),
         None => Bounds::Heights(heights.data()),
     };
+    if tuning.start == Start::Contours {
+        let mut x = match &codes {
+            Some(c) => contour_start(c, width, height),
+            None => {
+                let q: Vec<f32> = heights
+                    .data()
+                    .par_iter()
+                    .map(|&v| round_half_away(v * LEVELS))
+                    .collect();
+                contour_start(&q, width, height)
+            }
+        };
+        if tuning.smooth > 0 {
+            smooth_start(&mut x, width, height, fine, edge, tuning);
+        } else {
+            x.par_iter_mut().enumerate().for_each(|(i, v)| {
+                *v = clamp_into(*v, fine.at(i));
+            });
+        }
+        solver(
+            &mut x,
+            width,
+            height,
+            fine,
+            edge,
+            tuning,
+            tuning.iterations_at(0),
+        );
+        return Grid::from_vec(width, height, x).expect("the input's size");
+    }
     let mut coarse: Vec<Level> = Vec::new();
     let (mut w, mut h) = (width, height);
     while coarse.len() < tuning.max_levels && w.max(h) > 8 {
@@ -280,7 +369,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
             bounds,
             edge,
             tuning,
-            tuning.coarse_iterations,
+            tuning.iterations_at(k + 1),
         );
         let (fw, fh, fine_bounds) = match k {
             0 => (width, height, fine),
@@ -289,7 +378,10 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
                 (f.width, f.height, Bounds::Held(&f.lo, &f.hi))
             }
         };
-        x = prolong(&x, c.width, c.height, fw, fh, fine_bounds, edge);
+        x = match tuning.prolong {
+            Prolong::Linear => prolong(&x, c.width, c.height, fw, fh, fine_bounds, edge),
+            Prolong::Cubic => prolong_cubic(&x, c.width, c.height, fw, fh, fine_bounds, edge),
+        };
     }
     solver(
         &mut x,
@@ -298,9 +390,325 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
         fine,
         edge,
         tuning,
-        tuning.fine_iterations,
+        tuning.iterations_at(0),
     );
     Grid::from_vec(width, height, x).expect("the input's size")
+}
+
+/// The Savitzky-Golay smoothing weights `c_k`, `k = 0..=m`: the least-squares quadratic through
+/// `2 m + 1` samples `k = -m..=m`, evaluated at the centre, is `sum c_k v_k` with
+/// `c_k = 3 (3 m^2 + 3 m - 1 - 5 k^2) / ((2 m - 1) (2 m + 1) (2 m + 3))` (Savitzky and Golay,
+/// Analytical Chemistry 36(8), 1964; m = 2 gives (-3, 12, 17, 12, -3) / 35). A quadratic (so a
+/// plane) passes unchanged.
+fn savitzky_golay_weights(m: usize) -> Vec<f32> {
+    let mf = m as f64;
+    let den = (2.0 * mf - 1.0) * (2.0 * mf + 1.0) * (2.0 * mf + 3.0);
+    (0..=m)
+        .map(|k| (3.0 * (3.0 * mf * mf + 3.0 * mf - 1.0 - 5.0 * (k * k) as f64) / den) as f32)
+        .collect()
+}
+
+/// `out <- sum_k c_k (r[i - k] + r[i + k])` along one row (`c_0 r[i]` first, then `k = 1..=m`
+/// in order, the same sum at the border through `edge` as inside, where it runs as slices).
+#[inline(always)]
+fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
+    let (w, m) = (r.len(), c.len() - 1);
+    for (o, &v) in out.iter_mut().zip(r) {
+        *o = c[0] * v;
+    }
+    // The texels whose taps all lie inside the row (none when the row is 2 m texels or less).
+    let inner = if w > 2 * m { m..w - m } else { 0..0 };
+    if !inner.is_empty() {
+        for (k, &ck) in c.iter().enumerate().skip(1) {
+            let (left, right) = (
+                &r[inner.start - k..inner.end - k],
+                &r[inner.start + k..inner.end + k],
+            );
+            for ((o, &a), &b) in out[inner.clone()].iter_mut().zip(left).zip(right) {
+                *o += ck * (a + b);
+            }
+        }
+    }
+    for i in (0..inner.start).chain(inner.end..w) {
+        let mut acc = c[0] * r[i];
+        for (k, &ck) in c.iter().enumerate().skip(1) {
+            let (a, b) = (
+                edge.resolve(i as isize - k as isize, w),
+                edge.resolve(i as isize + k as isize, w),
+            );
+            acc += ck * (r[a] + r[b]);
+        }
+        out[i] = acc;
+    }
+}
+
+/// Smooths the contour start `x` by the separable Savitzky-Golay filter of half-width
+/// `tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`) and keeps
+/// the smoothed value of a texel where it lies within `tuning.reject` codes of the texel's
+/// interval, the start elsewhere. Where the codes change by a code or more a texel the
+/// contours carry nothing (the start is the codes) and the texels' rounding errors are what
+/// the smoothing averages out (over 15 texels); where it lands far outside an interval it has
+/// crossed a kink or a step (a brick's bevel), which it would round off, so those texels keep
+/// the start and the iterations after it smooth only what the intervals allow.
+fn smooth_start(
+    x: &mut [f32],
+    w: usize,
+    h: usize,
+    bounds: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+) {
+    let c = savitzky_golay_weights(tuning.smooth);
+    let isa = Isa::detect();
+    let mut rows = vec![0.0f32; w * h];
+    rows.par_chunks_mut(w)
+        .zip(x.par_chunks(w))
+        .for_each(|(out, r)| isa.run(|| smooth_row(r, &c, edge, out)));
+    let reach = tuning.reject / LEVELS;
+    x.par_chunks_mut(w).enumerate().for_each_init(
+        || (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]),
+        |(s, lo, hi), (y, out)| {
+            bounds.fill_row(y * w, lo, hi);
+            isa.run(|| {
+                let row = |r: usize| &rows[r * w..(r + 1) * w];
+                for (o, &v) in s.iter_mut().zip(row(y)) {
+                    *o = c[0] * v;
+                }
+                for (k, &ck) in c.iter().enumerate().skip(1) {
+                    let (a, b) = (
+                        row(edge.resolve(y as isize - k as isize, h)),
+                        row(edge.resolve(y as isize + k as isize, h)),
+                    );
+                    for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
+                        *o += ck * (u + d);
+                    }
+                }
+                for (((o, &v), &l), &u) in
+                    out.iter_mut().zip(s.iter()).zip(lo.iter()).zip(hi.iter())
+                {
+                    let keep = if v >= l - reach && v <= u + reach {
+                        v
+                    } else {
+                        *o
+                    };
+                    *o = clamp_into(keep, (l, u));
+                }
+            })
+        },
+    );
+}
+
+/// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
+/// 32767 texels or more.
+const FAR: u16 = u16::MAX;
+
+/// One step of a sweep along a line of codes, from `prev` to its neighbour `cur`: `lo` and
+/// `up` are the distances (in half-texels) to the last crossing seen if it went to a lower (or
+/// higher) code than the current run's, [`FAR`] otherwise. A change of code puts the crossing
+/// half-way (1 half-texel); an unchanged code adds a texel (saturating at `FAR`). Branch-free
+/// integer code, so the column sweeps run as vector code.
+#[inline(always)]
+fn sweep_step<T: PartialOrd>(prev: T, cur: T, (lo, up): (u16, u16)) -> (u16, u16) {
+    let (below, above) = (prev < cur, prev > cur);
+    let lo = if below {
+        1
+    } else if above {
+        FAR
+    } else {
+        lo.saturating_add(2)
+    };
+    let up = if above {
+        1
+    } else if below {
+        FAR
+    } else {
+        up.saturating_add(2)
+    };
+    (lo, up)
+}
+
+/// The width, in half-texels, of the dome [`between`] puts on a plateau that has crossings of
+/// one kind only: `t = lo / (lo + DOME)`, so the plateau rises half-way through its interval
+/// 2.5 texels in from its rim. Measured (`make bench-dequantize`): 4 half-texels leave the
+/// Gaussian's top and tail too steep near the rim (max 1.54 degrees), 8 tilt the flat tops
+/// of the bricks (away from the edges 0.42 against sobel's 0.36); 5 passes both.
+const DOME: f32 = 5.0;
+
+/// The height between the contour lines at a texel of code `q`, `lo` half-texels from the
+/// nearest crossing to a lower code and `up` from the nearest to a higher one:
+/// `(q - 1/2 + t) / 255` with `t = lo / (lo + up)`, linear between the crossings. With one kind
+/// of crossing only (a local maximum or minimum along both axes), `t = lo / (lo + DOME)` (or
+/// `1 - up / (up + DOME)`, [`DOME`]): a dome that rises from the rim; with none, the middle of
+/// the interval.
+#[inline(always)]
+fn between(q: f32, lo: u16, up: u16) -> f32 {
+    let (l, u) = (f32::from(lo), f32::from(up));
+    // Every case computed, then picked (vector code: the column sweep runs this per texel).
+    let both = l / (l + u);
+    let rising = l / (l + DOME);
+    let falling = 1.0 - u / (u + DOME);
+    let t = if lo < FAR {
+        if up < FAR {
+            both
+        } else {
+            rising
+        }
+    } else if up < FAR {
+        falling
+    } else {
+        0.5
+    };
+    (q - 0.5 + t) / LEVELS
+}
+
+/// A raw pointer to the plane the column strips of [`contour_start`] share: each strip
+/// writes its own columns.
+#[derive(Clone, Copy)]
+struct Plane(*mut u32);
+// SAFETY: the strips of `contour_start` touch disjoint columns, so no element is accessed by
+// two threads.
+unsafe impl Send for Plane {}
+unsafe impl Sync for Plane {}
+
+impl Plane {
+    /// The pointer (a method, so that closures capture the whole `Plane`, which is `Sync`).
+    fn ptr(self) -> *mut u32 {
+        self.0
+    }
+}
+
+/// Columns a strip of [`contour_start`]'s column sweeps takes (1 KiB of a row).
+const STRIP: usize = 256;
+
+/// `lo` and `up` in one word, and back.
+#[inline(always)]
+fn pack(lo: u16, up: u16) -> u32 {
+    u32::from(lo) | (u32::from(up) << 16)
+}
+
+#[inline(always)]
+fn unpack(v: u32) -> (u16, u16) {
+    (v as u16, (v >> 16) as u16)
+}
+
+/// The start between the contour lines of the codes `q` (`w` x `h`, row-major): the true surface
+/// crosses the level `(q + 1/2) / 255` between a texel of code `q` and a neighbour of a higher
+/// code, taken half-way; every texel gets [`between`] of its distances to the nearest crossing
+/// to a lower and to a higher code along its row and its column (sweeps both ways along each,
+/// [`sweep_step`]; the nearer of the two lines). Along any line through a plane the crossings
+/// are equally spaced, so the start is exact on a plane up to the half-way placement, and
+/// linear interpolation between contour lines elsewhere; wide terraces, where any stencil sees
+/// steps and flats, become ramps. The map's border ends every line (no crossing beyond it).
+/// Every texel is a function of the codes of its row and column only, so the result does not
+/// depend on the thread count. The distances live in one word a texel, which then holds the
+/// start's bits.
+fn contour_start<T>(q: &[T], w: usize, h: usize) -> Vec<f32>
+where
+    T: Copy + PartialOrd + Into<f32> + Sync,
+{
+    let isa = Isa::detect();
+    if w == 0 || h == 0 {
+        return Vec::new();
+    }
+    let mut d: Vec<u32> = Vec::with_capacity(w * h);
+    // Rows: a sweep right writes every texel, a sweep left lowers them; `ROWS` rows at a
+    // time, side by side, so that their independent chains of steps overlap.
+    const ROWS: usize = 4;
+    d.spare_capacity_mut()[..w * h]
+        .par_chunks_mut(ROWS * w)
+        .zip(q.par_chunks(ROWS * w))
+        .for_each(|(d, q)| {
+            isa.run(|| {
+                let k = d.len() / w;
+                let mut state = [(FAR, FAR); ROWS];
+                for r in 0..k {
+                    d[r * w].write(pack(FAR, FAR));
+                }
+                for i in 1..w {
+                    for (r, st) in state.iter_mut().enumerate().take(k) {
+                        let j = r * w + i;
+                        *st = sweep_step(q[j - 1], q[j], *st);
+                        d[j].write(pack(st.0, st.1));
+                    }
+                }
+                state = [(FAR, FAR); ROWS];
+                for i in (0..w - 1).rev() {
+                    for (r, st) in state.iter_mut().enumerate().take(k) {
+                        let j = r * w + i;
+                        *st = sweep_step(q[j + 1], q[j], *st);
+                        // SAFETY: written by the sweep right.
+                        let (l, u) = unpack(unsafe { d[j].assume_init() });
+                        d[j].write(pack(l.min(st.0), u.min(st.1)));
+                    }
+                }
+            })
+        });
+    // SAFETY: every one of the w * h words was written above.
+    unsafe { d.set_len(w * h) };
+    // Columns, in strips: sweeps down, then up; the last writes the start's bits.
+    let plane = Plane(d.as_mut_ptr());
+    (0..w.div_ceil(STRIP)).into_par_iter().for_each(|s| {
+        isa.run(|| {
+            let (x0, x1) = (s * STRIP, ((s + 1) * STRIP).min(w));
+            let n = x1 - x0;
+            // SAFETY: this strip reads and writes only columns x0..x1 of the plane (`w * h` long and
+            // alive for the whole loop; `y < h`), which no other strip touches, and holds one
+            // row's slice at a time.
+            let row = |y: usize| unsafe {
+                std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), n)
+            };
+            let codes = |y: usize| &q[y * w + x0..y * w + x1];
+            // Zipped slices (no index checks), the state packed like the plane: vector code.
+            let mut state = vec![pack(FAR, FAR); n];
+            for y in 1..h {
+                let lines = row(y).iter_mut().zip(codes(y - 1).iter().zip(codes(y)));
+                for (st, (r, (&p, &c))) in state.iter_mut().zip(lines) {
+                    let (sl, su) = sweep_step(p, c, unpack(*st));
+                    *st = pack(sl, su);
+                    let (l, u) = unpack(*r);
+                    *r = pack(l.min(sl), u.min(su));
+                }
+            }
+            state.fill(pack(FAR, FAR));
+            for y in (0..h).rev() {
+                let cur = codes(y);
+                if y + 1 < h {
+                    for (st, (&p, &c)) in state.iter_mut().zip(codes(y + 1).iter().zip(cur)) {
+                        let (sl, su) = sweep_step(p, c, unpack(*st));
+                        *st = pack(sl, su);
+                    }
+                }
+                for (st, (r, &c)) in state.iter_mut().zip(row(y).iter_mut().zip(cur)) {
+                    let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
+                    *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
+                }
+            }
+        })
+    });
+    d.into_iter().map(f32::from_bits).collect()
+}
+
+/// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
+/// check, then the codes (each pass vector code, not a list of per-thread pieces joined).
+fn codes_of(heights: &[f32]) -> Option<Vec<u8>> {
+    let isa = Isa::detect();
+    let code = |h: f32| round_half_away(h * LEVELS);
+    let fits = heights
+        .par_chunks(4096)
+        .all(|c| isa.run(|| c.iter().all(|&h| (0.0..=LEVELS).contains(&code(h)))));
+    fits.then(|| {
+        let mut out = vec![0u8; heights.len()];
+        out.par_chunks_mut(4096)
+            .zip(heights.par_chunks(4096))
+            .for_each(|(o, c)| {
+                isa.run(|| {
+                    for (o, &h) in o.iter_mut().zip(c) {
+                        *o = code(h) as u8;
+                    }
+                })
+            });
+        out
+    })
 }
 
 #[inline]
@@ -474,6 +882,55 @@ fn prolong(
             let near = 0.75 * a[c0] + 0.25 * a[c1];
             let far = 0.75 * b[c0] + 0.25 * b[c1];
             *o = clamp_into(0.75 * near + 0.25 * far, bounds.at(j * fw + i));
+        }
+    });
+    out
+}
+
+/// Cubic Lagrange interpolation of the `cw` x `ch` field `x` at the texel centres of the
+/// `fw` x `fh` level above, clamped to its bounds: fine texel `i` sits at coarse coordinate
+/// `i / 2 - 1 / 4`, a quarter of a texel from the nearer coarse texel, where the cubic through
+/// the 4 nearest coarse texels (`-1, 0, 1, 2` with the point at `1/4`) has the weights
+/// `(-7, 105, 35, -5) / 128` (`L_j(t) = prod_{m != j} (t - m) / (j - m)`); exact for cubics, so
+/// the fine level starts without the bilinear's kinks every 2 texels. Separable: the rows
+/// first (into `ch` rows of `fw`), then the columns, each sum in a fixed order.
+fn prolong_cubic(
+    x: &[f32],
+    cw: usize,
+    ch: usize,
+    fw: usize,
+    fh: usize,
+    bounds: Bounds<'_>,
+    edge: EdgeMode,
+) -> Vec<f32> {
+    const W: [f32; 4] = [-7.0 / 128.0, 105.0 / 128.0, 35.0 / 128.0, -5.0 / 128.0];
+    // The 4 coarse taps of fine texel i, in the order of `W` (the far one behind the nearer
+    // texel first): for even i = 2m the point is at m - 1/4, so the nearer texel is m and the
+    // taps run m + 1, m, m - 1, m - 2 (the weights mirrored); for odd i = 2m + 1 at m + 1/4:
+    // m - 1, m, m + 1, m + 2.
+    let taps = |i: usize, n: usize| -> [usize; 4] {
+        let m = (i / 2).min(n - 1) as isize;
+        let at = |d: isize| edge.resolve(m + d, n);
+        if i.is_multiple_of(2) {
+            [at(1), at(0), at(-1), at(-2)]
+        } else {
+            [at(-1), at(0), at(1), at(2)]
+        }
+    };
+    let columns: Vec<[usize; 4]> = (0..fw).map(|i| taps(i, cw)).collect();
+    let mut wide = vec![0.0f32; fw * ch];
+    wide.par_chunks_mut(fw).enumerate().for_each(|(j, row)| {
+        let c = &x[j * cw..(j + 1) * cw];
+        for (o, t) in row.iter_mut().zip(&columns) {
+            *o = (W[0] * c[t[0]] + W[1] * c[t[1]]) + (W[2] * c[t[2]] + W[3] * c[t[3]]);
+        }
+    });
+    let mut out = vec![0.0f32; fw * fh];
+    out.par_chunks_mut(fw).enumerate().for_each(|(j, row)| {
+        let r = taps(j, ch).map(|k| &wide[k * fw..(k + 1) * fw]);
+        for (i, o) in row.iter_mut().enumerate() {
+            let v = (W[0] * r[0][i] + W[1] * r[1][i]) + (W[2] * r[2][i] + W[3] * r[3][i]);
+            *o = clamp_into(v, bounds.at(j * fw + i));
         }
     });
     out
@@ -832,6 +1289,31 @@ enum Isa {
 }
 
 impl Isa {
+    /// Runs `f` compiled for this instruction set (`f` inlined into a function with the
+    /// target feature enabled: the same IEEE operations, never fused, so the same bits).
+    #[inline(always)]
+    fn run<R>(self, f: impl FnOnce() -> R) -> R {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            fn avx512<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            #[target_feature(enable = "avx2")]
+            fn avx2<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            match self {
+                // SAFETY: `Isa::detect` found the feature on this processor.
+                Isa::Avx512 => return unsafe { avx512(f) },
+                // SAFETY: as above.
+                Isa::Avx2 => return unsafe { avx2(f) },
+                Isa::Base => {}
+            }
+        }
+        f()
+    }
+
     fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
@@ -1222,8 +1704,8 @@ mod tests {
         off[3] = 255.0 / 65535.0;
         assert_eq!(shifted_codes(&off), None);
         assert!(!on_8bit_levels(&off));
-        // Its reconstruction is the 8-bit map's, bit for bit (the same codes; maps above 8
-        // texels start from the coarsest level's intervals, not from the heights).
+        // Its reconstruction is the 8-bit map's, bit for bit (the same codes, from which the
+        // start is made).
         let (w, h) = (41, 23);
         let codes = codes(w, h, 11);
         let from = |f: &dyn Fn(u8) -> f32| {
@@ -1344,21 +1826,108 @@ mod tests {
 
     #[test]
     fn dequantize_gives_the_reference_bits() {
-        // The whole pyramid: odd sizes whose coarse levels count their last texels twice.
-        for (w, h) in [(1, 1), (3, 1), (1, 20), (45, 33), (150, 9)] {
+        // The whole method (contour start, smoothing, solver) and the pyramid of method 1: odd
+        // sizes whose coarse levels count their last texels twice, rows wider than a column
+        // strip of the contour sweeps (256) and narrower than the smoothing (15 taps).
+        for (w, h) in [
+            (1, 1),
+            (3, 1),
+            (1, 20),
+            (45, 33),
+            (150, 9),
+            (530, 17),
+            (7, 300),
+        ] {
             let q = codes(w, h, 3);
             let heights: Vec<f32> = q.iter().map(|&c| f32::from(c) / LEVELS).collect();
             let map = Grid::from_vec(w, h, heights).unwrap();
-            for edge in EdgeMode::ALL {
-                let expect = dequantize_reference(&map, edge, &Tuning::default());
-                for n in [1, 2, 7] {
-                    let got = in_pool(n, || dequantize(&map, edge));
-                    assert!(
-                        bits(got.data()) == bits(expect.data()),
-                        "{w} x {h}, {edge}, {n} threads"
-                    );
+            let cubic = Tuning {
+                prolong: Prolong::Cubic,
+                ..Tuning::pyramid()
+            };
+            for tuning in [Tuning::default(), Tuning::pyramid(), cubic] {
+                for edge in EdgeMode::ALL {
+                    let expect = dequantize_reference(&map, edge, &tuning);
+                    for n in [1, 2, 7] {
+                        let got = in_pool(n, || dequantize_tuned(&map, edge, &tuning));
+                        assert!(
+                            bits(got.data()) == bits(expect.data()),
+                            "{w} x {h}, {edge}, {n} threads, {:?} {:?}",
+                            tuning.start,
+                            tuning.prolong
+                        );
+                    }
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_savitzky_golay_weights_fit_quadratics() {
+        // m = 2: the textbook (-3, 12, 17, 12, -3) / 35.
+        let c = savitzky_golay_weights(2);
+        for (got, want) in c.iter().zip([17.0f32 / 35.0, 12.0 / 35.0, -3.0 / 35.0]) {
+            assert!((got - want).abs() < 1e-7, "{c:?}");
+        }
+        // Any m: they keep a constant (sum 1) and kill k^2 (sum c_k k^2 = 0), so a quadratic
+        // passes unchanged.
+        for m in 1..=12 {
+            let c = savitzky_golay_weights(m);
+            let sum: f64 =
+                f64::from(c[0]) + 2.0 * c[1..].iter().map(|&v| f64::from(v)).sum::<f64>();
+            let second: f64 = c
+                .iter()
+                .enumerate()
+                .map(|(k, &v)| 2.0 * f64::from(v) * (k * k) as f64)
+                .sum();
+            assert!(
+                (sum - 1.0).abs() < 1e-6 && second.abs() < 1e-4,
+                "m = {m}: {sum} {second}"
+            );
+        }
+        // Smoothing a quadratic row reproduces it inside the row.
+        let r: Vec<f32> = (0..40)
+            .map(|i| 0.01 * (i as f32 - 17.0).powi(2) + 0.3)
+            .collect();
+        let mut out = vec![0.0; 40];
+        smooth_row(&r, &savitzky_golay_weights(7), EdgeMode::Clamp, &mut out);
+        for i in 7..33 {
+            assert!(
+                (out[i] - r[i]).abs() < 1e-5,
+                "{i}: {} against {}",
+                out[i],
+                r[i]
+            );
+        }
+    }
+
+    #[test]
+    fn the_contour_start_is_linear_between_the_contours_of_a_ramp() {
+        // A ramp of a code every `run` texels whose levels q + 1/2 fall half-way between two
+        // texels: h(x) = q0 - 1/2 + (x + 1/2) / run codes. Between two crossings the start is
+        // (q - 1/2 + (j + 1/2) / run) / 255 at the j-th texel of a run: the ramp itself.
+        let (run, q0) = (8usize, 10.0f32);
+        let (n, rows) = (8 * run, 5);
+        let exact = |x: usize| (q0 - 0.5 + (x as f32 + 0.5) / run as f32) / LEVELS;
+        let code = |x: usize| (q0 as usize + x / run) as u8;
+        let by_rows: Vec<u8> = (0..n * rows).map(|i| code(i % n)).collect();
+        let by_columns: Vec<u8> = (0..n * rows).map(|i| code(i / rows)).collect();
+        let along_rows = contour_start(&by_rows, n, rows);
+        let along_columns = contour_start(&by_columns, rows, n);
+        // The first and last runs have one crossing only (the border ends the line).
+        for x in run..n - run {
+            for y in 0..rows {
+                let (a, b) = (along_rows[y * n + x], along_columns[x * rows + y]);
+                assert!(
+                    (a - exact(x)).abs() < 1e-7,
+                    "row {y}, x {x}: {a} against {}",
+                    exact(x)
+                );
+                assert_eq!(a.to_bits(), b.to_bits(), "the transposed ramp, x {x}");
+            }
+        }
+        // A constant map: the middle of every interval.
+        let flat = contour_start(&[77u8; 12], 4, 3);
+        assert!(flat.iter().all(|&v| v == 77.0 / LEVELS), "{flat:?}");
     }
 }
