@@ -7,6 +7,11 @@
 //! texels, Chebyshev) and away from their discontinuities: texels where the exact normal's slopes
 //! have a second difference above 0.2 along either axis (slope kinks, and the curvature jumps at
 //! the ends of the bricks' bevels).
+//!
+//! The rows: sobel and central4 on the codes, method 1 (`Tuning::pyramid`) and the default, or
+//! `BUMPBAKE_DEQ_METHODS` (see `methods`); then the time of the kernel and of both methods at
+//! 4096 x 4096 in interleaved rounds (`BUMPBAKE_DEQ_ROUNDS`, default 7; `BUMPBAKE_DEQ_SPEED=0`
+//! skips it, `BUMPBAKE_DEQ_FIRST=0` skips its bit check against the first solver).
 
 use std::time::{Duration, Instant};
 
