@@ -463,39 +463,51 @@ fn smooth_start(
     let mut rows = vec![0.0f32; w * h];
     rows.par_chunks_mut(w)
         .zip(x.par_chunks(w))
-        .for_each(|(out, r)| isa.run(|| smooth_row(r, &c, edge, out)));
+        .for_each(|(out, r)| smooth_row_isa(isa, r, &c, edge, out));
     let reach = tuning.reject / LEVELS;
     x.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]),
         |(s, lo, hi), (y, out)| {
             bounds.fill_row(y * w, lo, hi);
-            isa.run(|| {
-                let row = |r: usize| &rows[r * w..(r + 1) * w];
-                for (o, &v) in s.iter_mut().zip(row(y)) {
-                    *o = c[0] * v;
-                }
-                for (k, &ck) in c.iter().enumerate().skip(1) {
-                    let (a, b) = (
-                        row(edge.resolve(y as isize - k as isize, h)),
-                        row(edge.resolve(y as isize + k as isize, h)),
-                    );
-                    for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
-                        *o += ck * (u + d);
-                    }
-                }
-                for (((o, &v), &l), &u) in
-                    out.iter_mut().zip(s.iter()).zip(lo.iter()).zip(hi.iter())
-                {
-                    let keep = if v >= l - reach && v <= u + reach {
-                        v
-                    } else {
-                        *o
-                    };
-                    *o = clamp_into(keep, (l, u));
-                }
-            })
+            smooth_column_isa(isa, &rows, &c, edge, (w, h, y), reach, (s, lo, hi), out)
         },
     );
+}
+
+/// Row `y` of [`smooth_start`]'s column pass: the columns' sum over the row pass `rows` (a
+/// `w` x `h` plane) into `s`, then the texels of `out` it keeps, clamped into `lo..=hi`. A
+/// function always inlined, so that [`Isa::run`] compiles it for the processor's vectors.
+#[inline(always)]
+fn smooth_column(
+    rows: &[f32],
+    c: &[f32],
+    edge: EdgeMode,
+    (w, h, y): (usize, usize, usize),
+    reach: f32,
+    (s, lo, hi): (&mut [f32], &[f32], &[f32]),
+    out: &mut [f32],
+) {
+    let row = |r: usize| &rows[r * w..(r + 1) * w];
+    for (o, &v) in s.iter_mut().zip(row(y)) {
+        *o = c[0] * v;
+    }
+    for (k, &ck) in c.iter().enumerate().skip(1) {
+        let (a, b) = (
+            row(edge.resolve(y as isize - k as isize, h)),
+            row(edge.resolve(y as isize + k as isize, h)),
+        );
+        for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
+            *o += ck * (u + d);
+        }
+    }
+    for (((o, &v), &l), &u) in out.iter_mut().zip(s.iter()).zip(lo).zip(hi) {
+        let keep = if v >= l - reach && v <= u + reach {
+            v
+        } else {
+            *o
+        };
+        *o = clamp_into(keep, (l, u));
+    }
 }
 
 /// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
@@ -602,90 +614,125 @@ fn unpack(v: u32) -> (u16, u16) {
 /// Every texel is a function of the codes of its row and column only, so the result does not
 /// depend on the thread count. The distances live in one word a texel, which then holds the
 /// start's bits.
-fn contour_start<T>(q: &[T], w: usize, h: usize) -> Vec<f32>
-where
-    T: Copy + PartialOrd + Into<f32> + Sync,
-{
+fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
+    let columns = T::COLUMNS;
     let isa = Isa::detect();
     if w == 0 || h == 0 {
         return Vec::new();
     }
     let mut d: Vec<u32> = Vec::with_capacity(w * h);
-    // Rows: a sweep right writes every texel, a sweep left lowers them; `ROWS` rows at a
-    // time, side by side, so that their independent chains of steps overlap.
-    const ROWS: usize = 4;
+    // Rows: a sweep right writes every texel, a sweep left lowers them; 4 rows at a time.
     d.spare_capacity_mut()[..w * h]
-        .par_chunks_mut(ROWS * w)
-        .zip(q.par_chunks(ROWS * w))
-        .for_each(|(d, q)| {
-            isa.run(|| {
-                let k = d.len() / w;
-                let mut state = [(FAR, FAR); ROWS];
-                for r in 0..k {
-                    d[r * w].write(pack(FAR, FAR));
-                }
-                for i in 1..w {
-                    for (r, st) in state.iter_mut().enumerate().take(k) {
-                        let j = r * w + i;
-                        *st = sweep_step(q[j - 1], q[j], *st);
-                        d[j].write(pack(st.0, st.1));
-                    }
-                }
-                state = [(FAR, FAR); ROWS];
-                for i in (0..w - 1).rev() {
-                    for (r, st) in state.iter_mut().enumerate().take(k) {
-                        let j = r * w + i;
-                        *st = sweep_step(q[j + 1], q[j], *st);
-                        // SAFETY: written by the sweep right.
-                        let (l, u) = unpack(unsafe { d[j].assume_init() });
-                        d[j].write(pack(l.min(st.0), u.min(st.1)));
-                    }
-                }
-            })
-        });
+        .par_chunks_mut(4 * w)
+        .zip(q.par_chunks(4 * w))
+        .for_each(|(d, q)| contour_rows(d, q, w));
     // SAFETY: every one of the w * h words was written above.
     unsafe { d.set_len(w * h) };
     // Columns, in strips: sweeps down, then up; the last writes the start's bits.
     let plane = Plane(d.as_mut_ptr());
     (0..w.div_ceil(STRIP)).into_par_iter().for_each(|s| {
-        isa.run(|| {
-            let (x0, x1) = (s * STRIP, ((s + 1) * STRIP).min(w));
-            let n = x1 - x0;
-            // SAFETY: this strip reads and writes only columns x0..x1 of the plane (`w * h` long and
-            // alive for the whole loop; `y < h`), which no other strip touches, and holds one
-            // row's slice at a time.
-            let row = |y: usize| unsafe {
-                std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), n)
-            };
-            let codes = |y: usize| &q[y * w + x0..y * w + x1];
-            // Zipped slices (no index checks), the state packed like the plane: vector code.
-            let mut state = vec![pack(FAR, FAR); n];
-            for y in 1..h {
-                let lines = row(y).iter_mut().zip(codes(y - 1).iter().zip(codes(y)));
-                for (st, (r, (&p, &c))) in state.iter_mut().zip(lines) {
-                    let (sl, su) = sweep_step(p, c, unpack(*st));
-                    *st = pack(sl, su);
-                    let (l, u) = unpack(*r);
-                    *r = pack(l.min(sl), u.min(su));
-                }
-            }
-            state.fill(pack(FAR, FAR));
-            for y in (0..h).rev() {
-                let cur = codes(y);
-                if y + 1 < h {
-                    for (st, (&p, &c)) in state.iter_mut().zip(codes(y + 1).iter().zip(cur)) {
-                        let (sl, su) = sweep_step(p, c, unpack(*st));
-                        *st = pack(sl, su);
-                    }
-                }
-                for (st, (r, &c)) in state.iter_mut().zip(row(y).iter_mut().zip(cur)) {
-                    let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
-                    *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
-                }
-            }
-        })
+        let (x0, x1) = (s * STRIP, ((s + 1) * STRIP).min(w));
+        // The strips' columns x0..x1 are disjoint, within the plane's w * h words, which live
+        // until the loop ends.
+        columns(isa, plane, q, (w, h), x0..x1)
     });
     d.into_iter().map(f32::from_bits).collect()
+}
+
+/// The row sweeps of [`contour_start`] over `ROWS` rows or fewer (`d` and `q` both `k w`
+/// long), side by side, so that their independent chains of steps overlap.
+#[inline(always)]
+fn contour_rows<T: Copy + PartialOrd>(d: &mut [std::mem::MaybeUninit<u32>], q: &[T], w: usize) {
+    const ROWS: usize = 4;
+    let k = d.len() / w;
+    debug_assert!(k <= ROWS);
+    let mut state = [(FAR, FAR); ROWS];
+    for r in 0..k {
+        d[r * w].write(pack(FAR, FAR));
+    }
+    for i in 1..w {
+        for (r, st) in state.iter_mut().enumerate().take(k) {
+            let j = r * w + i;
+            *st = sweep_step(q[j - 1], q[j], *st);
+            d[j].write(pack(st.0, st.1));
+        }
+    }
+    state = [(FAR, FAR); ROWS];
+    for i in (0..w - 1).rev() {
+        for (r, st) in state.iter_mut().enumerate().take(k) {
+            let j = r * w + i;
+            *st = sweep_step(q[j + 1], q[j], *st);
+            // SAFETY: written by the sweep right.
+            let (l, u) = unpack(unsafe { d[j].assume_init() });
+            d[j].write(pack(l.min(st.0), u.min(st.1)));
+        }
+    }
+}
+
+/// The column sweeps of [`contour_start`] over the columns `cols` of the `w` x `h` plane: down,
+/// then up, the last writing the start's bits.
+///
+/// # Safety
+///
+/// `plane` points to `w * h` initialised words that live for the call, and no other thread
+/// touches their columns `cols` meanwhile.
+#[inline(always)]
+unsafe fn contour_columns<T>(
+    plane: Plane,
+    q: &[T],
+    (w, h): (usize, usize),
+    cols: std::ops::Range<usize>,
+) where
+    T: Copy + PartialOrd + Into<f32>,
+{
+    let (x0, x1) = (cols.start, cols.end);
+    let n = x1 - x0;
+    // SAFETY: columns x0..x1 of row y < h, which only this call touches (the caller's
+    // promise); one row's slice is held at a time.
+    let row = |y: usize| unsafe { std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), n) };
+    let codes = |y: usize| &q[y * w + x0..y * w + x1];
+    // Zipped slices (no index checks), the state packed like the plane.
+    let mut state = vec![pack(FAR, FAR); n];
+    for y in 1..h {
+        let lines = row(y).iter_mut().zip(codes(y - 1).iter().zip(codes(y)));
+        for (st, (r, (&p, &c))) in state.iter_mut().zip(lines) {
+            let (sl, su) = sweep_step(p, c, unpack(*st));
+            *st = pack(sl, su);
+            let (l, u) = unpack(*r);
+            *r = pack(l.min(sl), u.min(su));
+        }
+    }
+    state.fill(pack(FAR, FAR));
+    for y in (0..h).rev() {
+        let cur = codes(y);
+        if y + 1 < h {
+            for (st, (&p, &c)) in state.iter_mut().zip(codes(y + 1).iter().zip(cur)) {
+                let (sl, su) = sweep_step(p, c, unpack(*st));
+                *st = pack(sl, su);
+            }
+        }
+        for (st, (r, &c)) in state.iter_mut().zip(row(y).iter_mut().zip(cur)) {
+            let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
+            *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
+        }
+    }
+}
+
+/// The codes [`contour_start`] reads: bytes, or f32 codes of heights outside 0..=1.
+trait Code: Copy + PartialOrd + Into<f32> + Sync {
+    /// The column sweeps compiled for the processor ([`with_isa`]).
+    const COLUMNS: Columns<Self>;
+}
+
+/// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns)`.
+type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
+
+impl Code for u8 {
+    const COLUMNS: Columns<u8> = columns_u8;
+}
+
+impl Code for f32 {
+    const COLUMNS: Columns<f32> = columns_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
@@ -695,18 +742,12 @@ fn codes_of(heights: &[f32]) -> Option<Vec<u8>> {
     let code = |h: f32| round_half_away(h * LEVELS);
     let fits = heights
         .par_chunks(4096)
-        .all(|c| isa.run(|| c.iter().all(|&h| (0.0..=LEVELS).contains(&code(h)))));
+        .all(|c| c.iter().all(|&h| (0.0..=LEVELS).contains(&code(h))));
     fits.then(|| {
         let mut out = vec![0u8; heights.len()];
         out.par_chunks_mut(4096)
             .zip(heights.par_chunks(4096))
-            .for_each(|(o, c)| {
-                isa.run(|| {
-                    for (o, &h) in o.iter_mut().zip(c) {
-                        *o = code(h) as u8;
-                    }
-                })
-            });
+            .for_each(|(o, c)| fill_codes_isa(isa, o, c));
         out
     })
 }
@@ -1278,6 +1319,74 @@ impl Step<'_> {
     }
 }
 
+/// `$name(isa, args)`: `$inner(args)` compiled for `isa` (wrappers with the target feature
+/// enabled into which `$inner`, always inlined, is compiled: the same IEEE operations, never
+/// fused, so the same bits on every instruction set).
+macro_rules! with_isa {
+    ($name:ident => $inner:path, ($($arg:ident: $ty:ty),*)) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name(isa: Isa, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                fn avx512($($arg: $ty),*) {
+                    $inner($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                fn avx2($($arg: $ty),*) {
+                    $inner($($arg),*)
+                }
+                match isa {
+                    // SAFETY: `Isa::detect` found AVX-512F on this processor.
+                    Isa::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: `Isa::detect` found AVX2 on this processor.
+                    Isa::Avx2 => return unsafe { avx2($($arg),*) },
+                    Isa::Base => {}
+                }
+            }
+            let _ = isa;
+            $inner($($arg),*)
+        }
+    };
+}
+
+with_isa!(smooth_row_isa => smooth_row, (r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]));
+with_isa!(smooth_column_isa => smooth_column, (
+    rows: &[f32],
+    c: &[f32],
+    edge: EdgeMode,
+    at: (usize, usize, usize),
+    reach: f32,
+    bounds: (&mut [f32], &[f32], &[f32]),
+    out: &mut [f32]
+));
+with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
+with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
+with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]));
+
+/// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
+#[inline(always)]
+fn contour_columns_safe<T>(
+    plane: Plane,
+    q: &[T],
+    size: (usize, usize),
+    cols: std::ops::Range<usize>,
+) where
+    T: Copy + PartialOrd + Into<f32>,
+{
+    // SAFETY: only `contour_start` makes a `Plane`, over its own `w * h` words, and gives each
+    // strip its own columns.
+    unsafe { contour_columns(plane, q, size, cols) }
+}
+
+/// The codes `round(255 h)` of heights known to fit 0..=255.
+#[inline(always)]
+fn fill_codes(out: &mut [u8], heights: &[f32]) {
+    for (o, &h) in out.iter_mut().zip(heights) {
+        *o = round_half_away(h * LEVELS) as u8;
+    }
+}
+
 /// The instruction set the rows are compiled for, detected once per solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Isa {
@@ -1289,31 +1398,6 @@ enum Isa {
 }
 
 impl Isa {
-    /// Runs `f` compiled for this instruction set (`f` inlined into a function with the
-    /// target feature enabled: the same IEEE operations, never fused, so the same bits).
-    #[inline(always)]
-    fn run<R>(self, f: impl FnOnce() -> R) -> R {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx512f")]
-            fn avx512<R>(f: impl FnOnce() -> R) -> R {
-                f()
-            }
-            #[target_feature(enable = "avx2")]
-            fn avx2<R>(f: impl FnOnce() -> R) -> R {
-                f()
-            }
-            match self {
-                // SAFETY: `Isa::detect` found the feature on this processor.
-                Isa::Avx512 => return unsafe { avx512(f) },
-                // SAFETY: as above.
-                Isa::Avx2 => return unsafe { avx2(f) },
-                Isa::Base => {}
-            }
-        }
-        f()
-    }
-
     fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
