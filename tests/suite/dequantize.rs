@@ -327,7 +327,7 @@ fn json_says_what_was_done_and_why() {
         args.extend_from_slice(extra);
         serde_json::from_str(run_ok(&args).trim()).unwrap()
     };
-    // The default is off (README: dequantising costs about 4 times the run).
+    // The default is off (README: dequantising costs about 2.7 times the run).
     let default = json(&["--edge", "clamp"]);
     assert_eq!(default["dequantize"]["mode"], "off", "{default}");
     assert_eq!(default["dequantize"]["applied"], false, "{default}");
