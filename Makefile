@@ -24,8 +24,10 @@ bench-gpu: build
 	scripts/bench-gpu.sh
 
 # The dequantisation tables alone (README, "8-bit heights: dequantisation"); more candidates with
-# BUMPBAKE_DEQ_METHODS="tf:40:40:8:0.5:central4,m:100:100:8:0.6:sobel,..." (prior m/t, f for
-# momentum : fine iterations : coarse iterations : levels : step : filter), BUMPBAKE_DEQ_SIZE.
+# BUMPBAKE_DEQ_METHODS="tf:6:8:0.5:central4:contours7,tf:40/40:8:0.5:central4,..." (prior m/t, f
+# for momentum : iterations, fine/level 1/... : levels : step : filter [: contoursM, the contour
+# start smoothed over 2 M + 1 texels (method 2), or cubic; else the pyramid]; the older
+# prior:fine:coarse:levels:step:filter form still parses), BUMPBAKE_DEQ_SIZE.
 bench-dequantize:
 	BUMPBAKE_BENCH_ONLY=dequantize $(CARGO) bench --bench bench
 
