@@ -309,7 +309,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
         Some(c) => Bounds::Codes(c),
         None => Bounds::Heights(heights.data()),
     };
-    if tuning.start == Start::Contours {
+    let mut x = if tuning.start == Start::Contours {
         let mut x = match &codes {
             Some(c) => contour_start(c, width, height),
             None => {
@@ -328,17 +328,33 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
                 *v = clamp_into(*v, fine.at(i));
             });
         }
-        solver(
-            &mut x,
-            width,
-            height,
-            fine,
-            edge,
-            tuning,
-            tuning.iterations_at(0),
-        );
-        return Grid::from_vec(width, height, x).expect("the input's size");
-    }
+        x
+    } else {
+        pyramid_start(heights, fine, edge, tuning, solver)
+    };
+    solver(
+        &mut x,
+        width,
+        height,
+        fine,
+        edge,
+        tuning,
+        tuning.iterations_at(0),
+    );
+    Grid::from_vec(width, height, x).expect("the input's size")
+}
+
+/// Method 1's start of the finest level ([`Start::Pyramid`]): `fine`'s intervals restricted
+/// level by level, solved coarsest first from the middle of the intervals, each level's
+/// solution prolonged to the next finer one.
+fn pyramid_start(
+    heights: &HeightMap,
+    fine: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+    solver: Solver,
+) -> Vec<f32> {
+    let (width, height) = (heights.width(), heights.height());
     let mut coarse: Vec<Level> = Vec::new();
     let (mut w, mut h) = (width, height);
     while coarse.len() < tuning.max_levels && w.max(h) > 8 {
@@ -383,16 +399,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
             Prolong::Cubic => prolong_cubic(&x, c.width, c.height, fw, fh, fine_bounds, edge),
         };
     }
-    solver(
-        &mut x,
-        width,
-        height,
-        fine,
-        edge,
-        tuning,
-        tuning.iterations_at(0),
-    );
-    Grid::from_vec(width, height, x).expect("the input's size")
+    x
 }
 
 /// The Savitzky-Golay smoothing weights `c_k`, `k = 0..=m`: the least-squares quadratic through
