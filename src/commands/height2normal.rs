@@ -724,7 +724,8 @@ pub fn write_normal_png(
 /// most `2 r + 1`, and the rows the decode stage queues: at most `band_rows (1 + queue) + 4 r + 1`
 /// rows of f32, r <= 3), the writer's: for PNG two raw and two filtered bands (3 or 6 bytes a
 /// texel, [`png_bytes_per_texel`], and a byte a row) and its first rows (at most r + 1, raw and
-/// filtered), for OpenEXR 4 bands of f32 samples and a few blocks a worker (see below), and 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
+/// filtered), for OpenEXR 4 bands of f32 samples and a few blocks a worker (see below), and
+/// 4 MiB for the compressor's and the reader's fixed buffers; the reader's own (a
 /// PNG's row buffers, a TIFF's strip or row of tiles, an OpenEXR block) are
 /// [`io::HeightRows::decode_bytes`].
 fn stream_bytes(
@@ -811,12 +812,14 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 }
 
 /// The streamed form of [`write_normal_png`], of TIFF outputs and of the banded OpenEXR output
-/// (density 1, a row-local filter): height rows are decoded from `rows` at most [`DECODE_QUEUE_BANDS`] bands
-/// ahead of the band of output that needs them, into a [`RowWindow`] that drops them once no
-/// later band reads them, so memory is O(width x band) whatever the map's height. Three stages
-/// overlap: decoding (inline in the band producer, or a thread of its own feeding a bounded
-/// queue: `decode`, [`DecodeStage::plan`]), the kernel and the compression (the worker threads: for PNG the kernel of band k + 1 runs while band
-/// k is compressed; OpenEXR compresses a band's blocks on every worker). The values are those
+/// (density 1, a row-local filter): height rows are decoded from `rows` at most
+/// [`DECODE_QUEUE_BANDS`] bands ahead of the band of output that needs them, into a
+/// [`RowWindow`] that drops them once no later band reads them, so memory is O(width x band)
+/// whatever the map's height. Three stages overlap: decoding (inline in the band producer, or a
+/// thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]), the kernel and
+/// the compression (the worker threads: for PNG the kernel of band k + 1 runs while band k is
+/// compressed; OpenEXR compresses a group's blocks on every worker while the next group is
+/// computed and the previous one written, `io::write_exr_bands`). The values are those
 /// of the whole-image path (the same kernel on the same f32 heights), and so are the bytes.
 ///
 /// `wrap` makes the top rows read the last r rows of the map (r = the stencil's reach, at most

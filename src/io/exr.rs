@@ -25,7 +25,15 @@ fn channel_bytes(header: &exr::meta::header::Header) -> u64 {
 /// Checks the size of every part of an OpenEXR file, and their sum, against the limits: the
 /// reader parses all of them, and a small first part must not smuggle a vast second one past
 /// the limit.
-fn check_parts(meta: &exr::meta::MetaData, path: &Path, limits: &Limits) -> Result<()> {
+///
+/// `layer_checked`: the caller checks the layer it reads whole against `max-memory` before
+/// anything is read ([`layer_needs`]), or fails first.
+fn check_parts(
+    meta: &exr::meta::MetaData,
+    path: &Path,
+    limits: &Limits,
+    layer_checked: bool,
+) -> Result<()> {
     if meta.headers.is_empty() {
         return Err(unsupported(path, "OpenEXR file has no layer"));
     }
@@ -41,24 +49,21 @@ fn check_parts(meta: &exr::meta::MetaData, path: &Path, limits: &Limits) -> Resu
             format!("OpenEXR parts hold {total} pixels in all, above the limit of {} (raise `max-pixels`)", limits.max_pixels),
         ));
     }
-    // With several parts, every part counts at 4 bytes a pixel, as if one f32 channel of it
-    // were read: the reader parses all of them, so a small first part must not hide a vast
-    // second one. One part is checked whole by [`decoded_layer`]'s figures instead, before the
-    // file is read (a floor here would name a smaller need than the decoder's own check).
-    if meta.headers.len() > 1 {
+    // Every part counts at 4 bytes a pixel, as if one f32 channel of it were read: the reader
+    // parses all of them, so a small first part must not hide a vast second one. A single part
+    // whose layer the caller checks whole is left to that check: a floor here would name a
+    // smaller need than the decoder's own, and a run given it would be refused again.
+    if meta.headers.len() > 1 || !layer_checked {
         let what = format!("the {total} pixels of this OpenEXR file's parts (4 bytes each)");
         limits.check_memory(path, u128::from(total) * 4, what)?;
     }
     Ok(())
 }
 
-/// What [`decode_exr`] will hold for the layer it reads of the file `meta` describes, beside the
-/// file's bytes: its size, 8 bytes a chosen sample (the reader's channel buffers, then the
-/// interleaved samples), and one block of all the layer's channels. `None` when no layer can be
-/// read (the decoder says why).
-fn decoded_layer(meta: &exr::meta::MetaData, path: &Path) -> Option<super::Decoded> {
-    let header = meta.headers.iter().find(|h| !h.deep)?;
-    let picked = pick_channels(header, path).ok()?;
+/// What [`decode_exr`] holds, beside the file's bytes, to read `channels` chosen channels of the
+/// layer `header` describes: its size, 8 bytes a chosen sample (the reader's channel buffers,
+/// then the interleaved samples), and one block of all the layer's channels.
+fn layer_needs(header: &exr::meta::header::Header, channels: usize) -> super::Decoded {
     let (width, height) = (header.layer_size.0, header.layer_size.1);
     let block_pixels = match header.blocks {
         // The declared tile, not the tile clamped to the layer: the exr crate bounds a chunk's
@@ -71,12 +76,12 @@ fn decoded_layer(meta: &exr::meta::MetaData, path: &Path) -> Option<super::Decod
             header.compression.scan_lines_per_block().min(height) as u64 * width as u64
         }
     };
-    Some(super::Decoded {
+    super::Decoded {
         size: (width as u64, height as u64),
-        bytes_per_pixel: picked.len() as u64 * 8,
+        bytes_per_pixel: channels as u64 * 8,
         other_bytes: block_pixels.saturating_mul(channel_bytes(header)),
         name: "OpenEXR layer",
-    })
+    }
 }
 
 /// The most bytes the pixels of the OpenEXR file whose first bytes are `prefix` can take
@@ -91,13 +96,18 @@ pub(super) fn exr_file_bytes(
     let Ok(meta) = exr::meta::MetaData::read_from_buffered(Cursor::new(prefix), false) else {
         return Ok(None);
     };
-    check_parts(&meta, path, limits)?;
+    // The layer `decode_exr` reads, when there is one it can read (else it fails first).
+    let decoded = meta.headers.iter().find(|h| !h.deep).and_then(|header| {
+        let picked = pick_channels(header, path).ok()?;
+        Some(layer_needs(header, picked.len()))
+    });
+    check_parts(&meta, path, limits, decoded.is_some())?;
     let bytes = meta.headers.iter().fold(0u64, |sum, header| {
         let pixels = header.layer_size.0 as u64 * header.layer_size.1 as u64;
         let per_pixel = channel_bytes(header).saturating_mul(4).saturating_add(64);
         sum.saturating_add(pixels.saturating_mul(per_pixel))
     });
-    Ok(Some((bytes, decoded_layer(&meta, path))))
+    Ok(Some((bytes, decoded)))
 }
 
 /// Decodes the first layer without deep data: its Y, R G B (A) or R G channels (names matched
@@ -117,7 +127,8 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
     // Headers first: refuse forged sizes before the decoder allocates anything for pixels.
     let meta =
         exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false).map_err(exr_err)?;
-    check_parts(&meta, path, limits)?;
+    // The layer is checked whole below, before any pixel is decoded.
+    check_parts(&meta, path, limits, true)?;
     let header = meta
         .headers
         .iter()
@@ -125,7 +136,7 @@ pub(super) fn decode_exr(bytes: &[u8], path: &Path, limits: &Limits) -> Result<R
         .ok_or_else(|| unsupported(path, "OpenEXR file holds only deep data; not supported"))?;
     let (width, height) = (header.layer_size.0, header.layer_size.1);
     let picked = pick_channels(header, path)?;
-    let layer = decoded_layer(&meta, path).ok_or_else(|| unsupported(path, "no layer to read"))?;
+    let layer = layer_needs(header, picked.len());
     let other_bytes = (bytes.len() as u64).saturating_add(layer.other_bytes);
     limits.check_whole(
         path,
@@ -275,7 +286,7 @@ fn zip_config() -> zlib_rs::DeflateConfig {
     }
 }
 
-/// ZIP blocks filled, then compressed in parallel, at a time: 8 blocks of 128 lines bound the
+/// ZIP blocks filled, then compressed in parallel, at a time: 8 blocks (128 lines) bound the
 /// memory a write holds (128 x width x channels x 8 bytes: samples and their compressed bytes,
 /// twice: the group being compressed and the next being filled) whatever the image's height,
 /// and give two cores several blocks each.
@@ -395,8 +406,9 @@ fn zip_block(
 }
 
 /// Writes a `width` x `height` OpenEXR image of `channels` (1 to 4) f32 channels, 16-line ZIP
-/// blocks (or uncompressed single lines, `compression`) in increasing line order, into `out`: `fill(lines, samples)` writes the interleaved
-/// samples of `lines` (whole blocks, top to bottom, each range once, in order), and the blocks
+/// blocks (or uncompressed single lines, `compression`) in increasing line order, into `out`:
+/// `fill(lines, samples)` writes the interleaved samples of `lines` (whole blocks, top to
+/// bottom, each range once, in order), and the blocks
 /// are compressed on the rayon pool ([`BLOCKS_PER_GROUP`] at a time) and written in order through
 /// the `exr` crate's chunk writer (header, offset table). Three steps overlap (rayon's `join`):
 /// group g's blocks are compressed while group g + 1 is filled and group g - 1's are written.

@@ -1201,3 +1201,35 @@ fn an_openexr_refusal_names_the_need_that_then_passes() {
         String::from_utf8_lossy(&passed.stderr)
     );
 }
+
+/// An OpenEXR file whose layer cannot be read (no channel bumpbake takes) is still refused by
+/// `max-memory` from its header, before the file is read: the layer's own check does not apply,
+/// so the parts' 4-bytes-a-pixel floor does, and its message says so.
+#[test]
+fn an_unreadable_openexr_layer_is_still_bounded_before_the_file_is_read() {
+    let dir = temp_dir();
+    let input = dir.path().join("uv.exr");
+    let (w, h) = (256, 256);
+    // Hashed bits: deflate cannot shrink them, so the file is far longer than the header's
+    // prefix and the bounded read applies.
+    let noise = |salt: u32| -> Vec<f32> {
+        (0..w * h)
+            .map(|i| {
+                let x = (i as u32 ^ salt).wrapping_mul(0x9e37_79b9).rotate_left(13);
+                f32::from_bits((x & 0x007f_ffff) | 0x3f80_0000)
+            })
+            .collect()
+    };
+    let bytes = exr_bytes(w, h, vec![("U".into(), noise(1)), ("V".into(), noise(2))]);
+    // Longer than the 64 KiB prefix read before the header is checked.
+    assert!(bytes.len() > 64 << 10, "{} bytes", bytes.len());
+    std::fs::write(&input, bytes).unwrap();
+    let out = dir.path().join("d.exr");
+    let refused = crate::util::run(&["decode", s(&input), "-o", s(&out), "--max-memory", "64K"]);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("4 bytes each") && err.contains("max-memory"),
+        "{err}"
+    );
+}
