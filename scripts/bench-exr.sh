@@ -4,8 +4,9 @@
 # --exr-compression none) and to .png, and `decode` of the noise normal map to .exr; medians of
 # BENCH_REPEATS (default 3) interleaved runs, peak RSS from GNU time, and the ratio of each
 # case's time to the 8-bit PNG output of the same map. Every output is a new file (the previous
-# one is removed, untimed, first): replacing a 200 MB file costs the run the freeing of its
-# pages, about 0.06 s here, which would be charged to whichever case came next. OLD_BIN, when
+# one is removed, untimed, first, and the disk's writeback finished with `sync`): replacing a
+# 200 MB file costs the run the freeing of its pages, about 0.06 s here, and its writeback
+# competes with the next run's, both of which would be charged to whichever case came next. OLD_BIN, when
 # set, is timed beside the built binary (e.g. a build of an older commit).
 #
 #   scripts/bench-exr.sh            BENCH_SIZE=1024 scripts/bench-exr.sh
@@ -37,6 +38,9 @@ for ((r = 0; r < REPEATS; r++)); do
             name=${b%%:*} bin=${b#*:} label=${c%%|*} args=${c#*|}
             out="$WORK/out_$name"
             rm -f "$out".*
+            # Untimed: the disk's writeback of the previous output (up to 201 MB) is not
+            # charged to this case.
+            sync
             # An older binary may not know --exr-compression: skip what it refuses.
             # shellcheck disable=SC2086
             /usr/bin/time -f "%e %M" -o "$WORK/t" "$bin" ${args//OUT/$out} >/dev/null 2>&1 || continue

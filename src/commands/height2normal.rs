@@ -273,10 +273,13 @@ impl DecodeStage {
     /// workers, under a load of about 5, inline had measured best on 16-bit too: 0.33 against
     /// 0.37 s.)
     ///
-    /// `encoder_bound` (a ZIP-compressed OpenEXR output, whose deflating of 12 bytes a texel
-    /// costs several times the decode) decodes inline too, so that every thread compresses:
-    /// measured the same way to `.exr`, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine 0.25 /
-    /// 0.32 / 0.30 s.
+    /// `encoder_bound` (an OpenEXR output: 12 bytes a texel, whose deflating costs several
+    /// times the decode, and whose writing alone, uncompressed, is about 0.1 s of the system's
+    /// copying at 4096 x 4096) decodes inline too, so that every thread compresses or writes:
+    /// measured the same way to `.exr`, ZIP, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine
+    /// 0.25 / 0.32 / 0.30 s; `--exr-compression none` (medians of 7, an untimed `sync` before
+    /// each run), 16-bit noise 0.19 / 0.23 s and 16-bit sine 0.18 / 0.22 s inline / thread: with
+    /// a decode thread the one worker wrote, laid out and computed every group in turn.
     pub fn plan(
         run: &RunOptions,
         asked: Option<DecodeStage>,
@@ -397,8 +400,7 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| target.band_rows(width, height));
-                let encoder_bound = matches!(target, StreamTarget::Exr(_))
-                    && run.write.exr_compression == io::ExrCompression::Zip;
+                let encoder_bound = matches!(target, StreamTarget::Exr(_));
                 let (decode, pool) =
                     DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
                 let shape = (width, height, pool.workers());

@@ -326,12 +326,19 @@ impl ScratchPool {
 /// format: each line's channels in the header's order, each channel's samples little-endian):
 /// what an uncompressed block holds, and a ZIP block that deflate does not make smaller.
 fn raw_lines(samples: &[f32], width: usize, order: &[usize]) -> Vec<u8> {
+    // Stored in place, one 4-byte store a sample (growing the vector 4 bytes at a time took
+    // about a tenth of an uncompressed 4096 x 4096 run).
     let channels = order.len();
-    let mut raw = Vec::with_capacity(samples.len() * 4);
-    for line in samples.chunks_exact((width * channels).max(1)) {
-        for &c in order {
-            for texel in line.chunks_exact(channels) {
-                raw.extend_from_slice(&texel[c].to_le_bytes());
+    let mut raw = vec![0u8; samples.len() * 4];
+    let line_len = (width * channels).max(1);
+    for (line, out) in samples
+        .chunks_exact(line_len)
+        .zip(raw.chunks_exact_mut(line_len * 4))
+    {
+        for (k, &c) in order.iter().enumerate() {
+            let part = &mut out[k * width * 4..(k + 1) * width * 4];
+            for (texel, o) in line.chunks_exact(channels).zip(part.chunks_exact_mut(4)) {
+                o.copy_from_slice(&texel[c].to_le_bytes());
             }
         }
     }

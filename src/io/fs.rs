@@ -344,10 +344,82 @@ pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
     removed
 }
 
+/// Bytes of output after which [`OutputFile`] asks the kernel to start writing them to the disk.
+const WRITEBACK_BYTES: u64 = 8 << 20;
+
+/// The temporary file an output is written to: a [`fs::File`] that, every [`WRITEBACK_BYTES`]
+/// written, starts the kernel's writeback of those bytes (Linux `sync_file_range` with
+/// `SYNC_FILE_RANGE_WRITE`, which queues the writes and returns). The `fsync` before the rename
+/// then waits for the last few MiB only instead of the whole file: a 201 MB float OpenEXR spent
+/// about 50 ms in that `fsync` after everything was computed. Elsewhere a plain file. The bytes
+/// written are the same either way; only when they reach the disk changes.
+pub struct OutputFile {
+    file: fs::File,
+    /// The position writes go to, and where the range not yet handed to writeback starts.
+    pos: u64,
+    unsubmitted: u64,
+}
+
+impl OutputFile {
+    fn new(file: fs::File) -> Self {
+        OutputFile {
+            file,
+            pos: 0,
+            unsubmitted: 0,
+        }
+    }
+
+    /// Starts the writeback of the bytes written since the last call, once there are enough.
+    fn submit_written(&mut self) {
+        let (start, end) = (self.unsubmitted, self.pos);
+        if end < start.saturating_add(WRITEBACK_BYTES) {
+            return;
+        }
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            // SAFETY: a plain system call on an open descriptor with in-range integers. A
+            // failure only means the bytes reach the disk at the `fsync` instead: ignored.
+            unsafe {
+                libc::sync_file_range(
+                    self.file.as_raw_fd(),
+                    start as libc::off64_t,
+                    (end - start) as libc::off64_t,
+                    libc::SYNC_FILE_RANGE_WRITE,
+                );
+            }
+        }
+        self.unsubmitted = end;
+    }
+}
+
+impl Write for OutputFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(buf)?;
+        self.pos += n as u64;
+        self.submit_written();
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl std::io::Seek for OutputFile {
+    /// A seek (an OpenEXR offset table, a TIFF directory) restarts the range to hand over
+    /// at the new position; what was skipped reaches the disk at the `fsync`.
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.pos = self.file.seek(to)?;
+        self.unsubmitted = self.pos;
+        Ok(self.pos)
+    }
+}
+
 /// Runs `write` on a temporary file in `path`'s directory and renames it to `path` on success.
 pub fn write_atomically(
     path: &Path,
-    write: impl FnOnce(&mut BufWriter<fs::File>) -> Result<()>,
+    write: impl FnOnce(&mut BufWriter<OutputFile>) -> Result<()>,
 ) -> Result<()> {
     let io_err = |source| Error::Io {
         path: path.to_owned(),
@@ -356,13 +428,52 @@ pub fn write_atomically(
     let temp = temp_beside(path, ".bumpbake-")?;
     let _pending = Pending::new(temp.path());
     let (file, temp_path) = temp.into_parts();
-    let mut writer = BufWriter::new(file);
+    let mut writer = BufWriter::new(OutputFile::new(file));
     // On any error `temp_path` is dropped here, which deletes the partial file.
     write(&mut writer)?;
-    let file = writer.into_inner().map_err(|e| io_err(e.into_error()))?;
+    let file = writer
+        .into_inner()
+        .map_err(|e| io_err(e.into_error()))?
+        .file;
     set_output_mode(&file, path).map_err(io_err)?;
     sync_file(&file, path).map_err(io_err)?;
     drop(file);
     temp_path.persist(path).map_err(|e| io_err(e.error))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{Seek, SeekFrom};
+
+    /// Writes well past the writeback threshold, with a seek back into the middle (as an
+    /// OpenEXR offset table does) and a write past where the seek began: the file holds exactly
+    /// the bytes written, wherever the writeback ranges fell.
+    #[test]
+    fn writeback_ranges_leave_exactly_the_bytes_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.bin");
+        let n = 3 * WRITEBACK_BYTES as usize + 12345;
+        let mut expected: Vec<u8> = (0..n).map(|i| (i * 7 + i / 4093) as u8).collect();
+        let patch_at = WRITEBACK_BYTES as usize + 17;
+        write_atomically(&path, |w| {
+            let io = |e| Error::Io {
+                path: path.clone(),
+                source: e,
+            };
+            for chunk in expected.chunks(1 << 20) {
+                w.write_all(chunk).map_err(io)?;
+            }
+            w.seek(SeekFrom::Start(patch_at as u64)).map_err(io)?;
+            w.write_all(&[0xAB; 64]).map_err(io)?;
+            w.seek(SeekFrom::End(0)).map_err(io)?;
+            w.write_all(b"tail").map_err(io)?;
+            Ok(())
+        })
+        .unwrap();
+        expected[patch_at..patch_at + 64].fill(0xAB);
+        expected.extend_from_slice(b"tail");
+        assert_eq!(fs::read(&path).unwrap(), expected);
+    }
 }
