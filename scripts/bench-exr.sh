@@ -52,7 +52,8 @@ for ((r = 0; r < REPEATS; r++)); do
         done
     done
 done
-median() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END {print a[int((NR + 1) / 2)]}'; }
+# (An empty list gives an empty median: `decode` has no PNG case to divide by.)
+median() { tr ' ' '\n' | { grep -v '^$' || true; } | sort -g | awk '{a[NR]=$1} END {print a[int((NR + 1) / 2)]}'; }
 echo "$SIZE x $SIZE, $(nproc) cores, medians of $REPEATS, load $(cut -d' ' -f1 /proc/loadavg)"
 echo
 echo "| case | binary | wall s | peak MiB | output MB | x the 8-bit PNG |"
