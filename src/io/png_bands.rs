@@ -91,9 +91,13 @@ pub fn write_png_rgb_bands(
     // PNG's sizes and chunk lengths are at most 2^31 - 1 (PNG specification, 5.3 and 11.2.2).
     let most = i32::MAX as usize;
     if width == 0 || height == 0 || width > most || height > most {
-        return Err(Error::InvalidOption(format!(
-            "internal: a {width} x {height} PNG"
-        )));
+        // Reached from an input whose header gives such a size (other formats allow it).
+        return Err(Error::Unsupported {
+            path: path.to_owned(),
+            reason: format!(
+                "a {width} x {height} image cannot be stored as PNG (a side is 1 to 2^31 - 1)"
+            ),
+        });
     }
     let layout = PngBands {
         band_rows: layout.band_rows.clamp(1, height),

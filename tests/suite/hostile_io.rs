@@ -1233,3 +1233,59 @@ fn an_unreadable_openexr_layer_is_still_bounded_before_the_file_is_read() {
         "{err}"
     );
 }
+
+/// A header of 5 x 2^31 rows (one more than PNG allows) streams in O(width) memory, so the
+/// first refusal is the PNG writer's: it names the output and says why, with exit 1, and
+/// leaves nothing. (A probe saw `invalid option: internal: a 5 x 2147483648 PNG`.)
+#[test]
+fn a_png_side_beyond_the_format_is_refused_naming_the_output() {
+    let dir = temp_dir();
+    let input = dir.path().join("tall.png");
+    let mut png = grey_png(5, 1, &[7; 5], &[]);
+    // The IHDR's height field: after the signature, length and type, and the 4-byte width.
+    png[20..24].copy_from_slice(&(1u32 << 31).to_be_bytes());
+    let crc = crc32(&png[12..29]);
+    png[29..33].copy_from_slice(&crc.to_be_bytes());
+    std::fs::write(&input, &png).unwrap();
+    let output = dir.path().join("out.png");
+    let out = crate::util::run(&[
+        "height2normal",
+        s(&input),
+        "-o",
+        s(&output),
+        "--edge",
+        "clamp",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("out.png") && err.contains("cannot be stored as PNG"),
+        "{err}"
+    );
+    assert!(!err.contains("internal"), "{err}");
+    assert_eq!(files_in(dir.path()), ["tall.png"]);
+}
+
+/// A report that cannot be printed (standard output on a full device) is an error of the run
+/// with a message and exit 1, not a panic (exit 101): a probe's finding.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_standard_output_is_an_error_not_a_panic() {
+    let dir = temp_dir();
+    let input = dir.path().join("h.png");
+    std::fs::write(&input, grey_png(4, 4, &[9; 16], &[])).unwrap();
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let output = dir.path().join("n.png");
+    let out = std::process::Command::new(crate::util::bin())
+        .args(["height2normal", s(&input), "-o", s(&output), "--json"])
+        .stdout(full)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("cannot write to standard output"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

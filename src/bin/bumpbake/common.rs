@@ -266,7 +266,10 @@ impl Summary {
     }
 
     /// Prints `fields` plus `time_ms` and `peak_rss_mib` as one JSON object on stdout.
-    pub fn print(self, mut fields: serde_json::Map<String, serde_json::Value>) {
+    pub fn print(
+        self,
+        mut fields: serde_json::Map<String, serde_json::Value>,
+    ) -> anyhow::Result<()> {
         let ms = self.start.elapsed().as_secs_f64() * 1e3;
         fields.insert(
             "time_ms".into(),
@@ -278,8 +281,18 @@ impl Summary {
                 serde_json::json!((mib * 10.0).round() / 10.0),
             );
         }
-        println!("{}", serde_json::Value::Object(fields));
+        print_out(format_args!("{}\n", serde_json::Value::Object(fields)))
     }
+}
+
+/// Writes `text` to standard output and flushes it. A full disk or a closed pipe there is an
+/// error of the run (a message and exit 1), not the panic `print!` makes of it.
+pub fn print_out(text: std::fmt::Arguments) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(text)
+        .and_then(|()| out.flush())
+        .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))
 }
 
 /// What one file's run produced: the same for the single-file printout and a batch report.
@@ -319,9 +332,9 @@ impl FileReport {
             eprintln!("bumpbake: warning: {warning}");
         }
         if json {
-            summary.print(self.fields);
+            summary.print(self.fields)?;
         } else if let Some(text) = &self.text {
-            print!("{text}");
+            print_out(format_args!("{text}"))?;
         }
         match self.failure {
             Some(failure) => anyhow::bail!(failure),

@@ -477,7 +477,7 @@ fn finish(
         bumpbake::io::sync_deferred()?;
     }
     if config.json {
-        println!("{document}");
+        crate::common::print_out(format_args!("{document}\n"))?;
     } else {
         // A check's report per file, in plan order; with --quiet, only check's (its report is
         // what it produces; the others' are notes on a file written).
@@ -488,7 +488,7 @@ fn finish(
             }
             if let Status::Done(r, _) | Status::Failed(_, Some(r), _) = status {
                 if let Some(text) = &r.text {
-                    print!("{text}");
+                    crate::common::print_out(format_args!("{text}"))?;
                 }
             }
         }
@@ -629,7 +629,8 @@ pub fn run(
             "tasks_in_shard": selected.len(),
             "plan": plan,
         });
-        println!("{}", serde_json::to_string_pretty(&document)?);
+        let text = serde_json::to_string_pretty(&document)?;
+        crate::common::print_out(format_args!("{text}\n"))?;
         return Ok(());
     }
 

@@ -10,7 +10,7 @@ use clap::Args as ClapArgs;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use crate::common::{path_json, RunArgs};
+use crate::common::{path_json, print_out, RunArgs};
 
 fn defaults() -> TradeoffOptions {
     TradeoffOptions::default()
@@ -104,10 +104,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "repeats": args.repeats,
                 "inputs": reports.iter().map(input_json).collect::<Vec<_>>(),
             });
-            println!("{out}");
+            print_out(format_args!("{out}\n"))?;
         } else {
             for report in &reports {
-                print!("{}", input_table(report, &input_options));
+                print_out(format_args!("{}", input_table(report, &input_options)))?;
             }
         }
         return Ok(());
@@ -132,29 +132,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(plot) = &args.plot {
             out["plot"] = path_json(plot);
         }
-        println!("{out}");
+        print_out(format_args!("{out}\n"))?;
     } else {
-        println!(
+        print_out(format_args!(
             "bumpbake tradeoff: {size} x {size} maps, {} threads, median of {} runs; errors against \
-             exact normals over the fields {}",
+             exact normals over the fields {}\n",
             report.threads,
             report.repeats,
             report.fields.join(", "),
             size = report.size,
-        );
+        ))?;
         if report.rows.iter().any(|r| r.family != Family::Heights) {
-            println!(
+            print_out(format_args!(
                 "codec: round trips of the same fields' exact normals at {c} x {c}; parallax: \
                  {r} x {r} rays a view angle on the lecture's bumps at {p} x {p}, errors in texels \
-                 against the exact intersection",
+                 against the exact intersection\n",
                 c = report.codec_side,
                 r = report.parallax_rays,
                 p = report.parallax_side,
-            );
+            ))?;
         }
-        print!("{}", bumpbake::tradeoff::table(&report.rows));
+        print_out(format_args!("{}", bumpbake::tradeoff::table(&report.rows)))?;
         if let Some(plot) = &args.plot {
-            println!("chart: {}", plot.display());
+            print_out(format_args!("chart: {}\n", plot.display()))?;
         }
     }
     Ok(())
