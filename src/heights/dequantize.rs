@@ -629,10 +629,13 @@ fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
     }
     let mut d: Vec<u32> = Vec::with_capacity(w * h);
     // Rows: a sweep right writes every texel, a sweep left lowers them; 4 rows at a time.
+    let rows = T::ROWS;
     d.spare_capacity_mut()[..w * h]
-        .par_chunks_mut(4 * w)
-        .zip(q.par_chunks(4 * w))
-        .for_each(|(d, q)| contour_rows(d, q, w));
+        .par_chunks_mut(LANES * w)
+        .zip(q.par_chunks(LANES * w))
+        .for_each_init(RowScratch::default, |scratch, (d, q)| {
+            rows(isa, d, q, w, scratch)
+        });
     // SAFETY: every one of the w * h words was written above.
     unsafe { d.set_len(w * h) };
     // Columns, in strips: sweeps down, then up; the last writes the start's bits.
@@ -646,32 +649,114 @@ fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
     d.into_iter().map(f32::from_bits).collect()
 }
 
-/// The row sweeps of [`contour_start`] over `ROWS` rows or fewer (`d` and `q` both `k w`
-/// long), side by side, so that their independent chains of steps overlap.
-#[inline(always)]
-fn contour_rows<T: Copy + PartialOrd>(d: &mut [std::mem::MaybeUninit<u32>], q: &[T], w: usize) {
-    const ROWS: usize = 4;
-    let k = d.len() / w;
-    debug_assert!(k <= ROWS);
-    let mut state = [(FAR, FAR); ROWS];
-    for r in 0..k {
-        d[r * w].write(pack(FAR, FAR));
-    }
-    for i in 1..w {
-        for (r, st) in state.iter_mut().enumerate().take(k) {
-            let j = r * w + i;
-            *st = sweep_step(q[j - 1], q[j], *st);
-            d[j].write(pack(st.0, st.1));
+/// Rows [`contour_start`]'s row sweeps take side by side, one a vector lane.
+const LANES: usize = 16;
+
+/// A thread's scratch for [`contour_rows`]: the codes of `LANES` rows transposed (an entry a
+/// column) and the states of the sweep right.
+struct RowScratch<T> {
+    codes: Vec<[T; LANES]>,
+    right: Vec<[u32; LANES]>,
+}
+
+impl<T> Default for RowScratch<T> {
+    fn default() -> Self {
+        RowScratch {
+            codes: Vec::new(),
+            right: Vec::new(),
         }
     }
-    state = [(FAR, FAR); ROWS];
-    for i in (0..w - 1).rev() {
-        for (r, st) in state.iter_mut().enumerate().take(k) {
-            let j = r * w + i;
-            *st = sweep_step(q[j + 1], q[j], *st);
-            // SAFETY: written by the sweep right.
-            let (l, u) = unpack(unsafe { d[j].assume_init() });
-            d[j].write(pack(l.min(st.0), u.min(st.1)));
+}
+
+/// The row sweeps of [`contour_start`] over `LANES` rows (`d` and `q` both `LANES w` long;
+/// fewer rows go to [`contour_rows_scalar`]): the rows' codes transposed into `scratch`, so that
+/// the sweeps run along the rows with one row a lane (vector code: the steps of one row are a
+/// chain, those of different rows independent), then the distances transposed back. The same
+/// integer steps as [`contour_rows_scalar`], so the same words.
+#[inline(always)]
+fn contour_rows<T: Copy + PartialOrd>(
+    d: &mut [std::mem::MaybeUninit<u32>],
+    q: &[T],
+    w: usize,
+    scratch: &mut RowScratch<T>,
+) {
+    if d.len() != LANES * w || w == 0 {
+        return contour_rows_scalar(d, q, w);
+    }
+    let t = &mut scratch.codes;
+    t.clear();
+    t.resize(w, [q[0]; LANES]);
+    for r in 0..LANES {
+        for (tx, &c) in t.iter_mut().zip(&q[r * w..(r + 1) * w]) {
+            tx[r] = c;
+        }
+    }
+    let s = &mut scratch.right;
+    s.clear();
+    s.resize(w, [pack(FAR, FAR); LANES]);
+    let mut state = [pack(FAR, FAR); LANES];
+    for (sx, pair) in s[1..].iter_mut().zip(t.windows(2)) {
+        let (p, c) = (&pair[0], &pair[1]);
+        for r in 0..LANES {
+            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
+            state[r] = pack(l, u);
+        }
+        *sx = state;
+    }
+    state = [pack(FAR, FAR); LANES];
+    for x in (0..w - 1).rev() {
+        // Whole entries in locals, so that the lanes' loop is vector code.
+        let (c, p, mut out) = (t[x], t[x + 1], s[x]);
+        for r in 0..LANES {
+            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
+            state[r] = pack(l, u);
+            let (sl, su) = unpack(out[r]);
+            out[r] = pack(sl.min(l), su.min(u));
+        }
+        s[x] = out;
+    }
+    for r in 0..LANES {
+        for (o, sx) in d[r * w..(r + 1) * w].iter_mut().zip(s.iter()) {
+            o.write(sx[r]);
+        }
+    }
+}
+
+/// The row sweeps of [`contour_start`] over any number of rows (`d` and `q` both `k w` long),
+/// 4 at a time side by side, so that their independent chains of steps overlap: the rows that
+/// do not fill a chunk of [`LANES`] (and the reference [`contour_rows`] is tested against).
+#[inline(always)]
+fn contour_rows_scalar<T: Copy + PartialOrd>(
+    d: &mut [std::mem::MaybeUninit<u32>],
+    q: &[T],
+    w: usize,
+) {
+    const ROWS: usize = 4;
+    if w == 0 {
+        return;
+    }
+    for (d, q) in d.chunks_mut(ROWS * w).zip(q.chunks(ROWS * w)) {
+        let k = d.len() / w;
+        let mut state = [(FAR, FAR); ROWS];
+        for r in 0..k {
+            d[r * w].write(pack(FAR, FAR));
+        }
+        for i in 1..w {
+            for (r, st) in state.iter_mut().enumerate().take(k) {
+                let j = r * w + i;
+                *st = sweep_step(q[j - 1], q[j], *st);
+                d[j].write(pack(st.0, st.1));
+            }
+        }
+        state = [(FAR, FAR); ROWS];
+        for i in (0..w - 1).rev() {
+            for (r, st) in state.iter_mut().enumerate().take(k) {
+                let j = r * w + i;
+                *st = sweep_step(q[j + 1], q[j], *st);
+                // SAFETY: written by the sweep right.
+                let (l, u) = unpack(unsafe { d[j].assume_init() });
+                d[j].write(pack(l.min(st.0), u.min(st.1)));
+            }
         }
     }
 }
@@ -729,34 +814,37 @@ unsafe fn contour_columns<T>(
 trait Code: Copy + PartialOrd + Into<f32> + Sync {
     /// The column sweeps compiled for the processor ([`with_isa`]).
     const COLUMNS: Columns<Self>;
+    /// The row sweeps of `LANES` rows compiled for the processor.
+    const ROWS: Rows<Self>;
 }
+
+/// The row sweeps of a chunk of rows: `(isa, plane rows, codes, w, scratch)`.
+type Rows<T> = fn(Isa, &mut [std::mem::MaybeUninit<u32>], &[T], usize, &mut RowScratch<T>);
 
 /// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns)`.
 type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
 
 impl Code for u8 {
     const COLUMNS: Columns<u8> = columns_u8;
+    const ROWS: Rows<u8> = rows_u8;
 }
 
 impl Code for f32 {
     const COLUMNS: Columns<f32> = columns_f32;
+    const ROWS: Rows<f32> = rows_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
 /// check, then the codes (each pass vector code, not a list of per-thread pieces joined).
 fn codes_of(heights: &[f32]) -> Option<Vec<u8>> {
     let isa = Isa::detect();
-    let code = |h: f32| round_half_away(h * LEVELS);
-    let fits = heights
-        .par_chunks(4096)
-        .all(|c| c.iter().all(|&h| (0.0..=LEVELS).contains(&code(h))));
-    fits.then(|| {
-        let mut out = vec![0u8; heights.len()];
-        out.par_chunks_mut(4096)
-            .zip(heights.par_chunks(4096))
-            .for_each(|(o, c)| fill_codes_isa(isa, o, c));
-        out
-    })
+    let mut out = vec![0u8; heights.len()];
+    // One pass: the codes written and checked together (a chunk out of range stops it).
+    let fits = out
+        .par_chunks_mut(4096)
+        .zip(heights.par_chunks(4096))
+        .all(|(o, c)| fill_codes_isa(isa, o, c));
+    fits.then_some(out)
 }
 
 #[inline]
@@ -1044,14 +1132,19 @@ fn solve(
     }
     let isa = Isa::detect();
     let tau = step_size(tuning);
-    let mut y = x.to_vec();
+    // The momentum's plane `y`. Iterate 0's is `x` itself (the first visit reads `x` for it),
+    // and the last visit's is never read, so the plane exists only between visits: never when
+    // one visit does all the iterations (the default's 6).
+    let mut y: Vec<f32> = Vec::new();
     let band_rows = BAND_ROWS.min(h);
     let bands = h.div_ceil(band_rows);
-    // Each band's snapshot of iterate 0 of the rows around it (x then y, row by row).
+    // Each band's snapshot of iterate 0 of the rows around it (row by row: x, then y after
+    // the first visit).
     let mut halos: Vec<Vec<f32>> = vec![Vec::new(); bands];
     let mut k0 = 0;
     while k0 < iterations {
         let depth = DEPTH.min(iterations - k0);
+        let first = k0 == 0;
         let (xs, ys): (&[f32], &[f32]) = (x, &y);
         halos.par_iter_mut().enumerate().for_each(|(b, halo)| {
             let win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, depth, edge);
@@ -1059,9 +1152,15 @@ fn solve(
             for v in (win.a..win.r0).chain(win.r1..win.b) {
                 let r = win.row(v) * w;
                 halo.extend_from_slice(&xs[r..r + w]);
-                halo.extend_from_slice(&ys[r..r + w]);
+                if !first {
+                    halo.extend_from_slice(&ys[r..r + w]);
+                }
             }
         });
+        if first && k0 + depth < iterations {
+            // Written by this visit, read by the next.
+            y = vec![0.0; x.len()];
+        }
         let step = Step {
             w,
             h,
@@ -1073,8 +1172,13 @@ fn solve(
             depth,
             isa,
         };
+        let mut y_bands: Vec<Option<&mut [f32]>> = if y.is_empty() {
+            (0..bands).map(|_| None).collect()
+        } else {
+            y.chunks_mut(band_rows * w).map(Some).collect()
+        };
         x.par_chunks_mut(band_rows * w)
-            .zip(y.par_chunks_mut(band_rows * w))
+            .zip(y_bands.par_iter_mut())
             .zip(&halos)
             .enumerate()
             .for_each_init(
@@ -1082,7 +1186,7 @@ fn solve(
                 |rings, (b, ((xb, yb), halo))| {
                     let win =
                         Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
-                    step.advance_band(&win, xb, yb, halo, rings);
+                    step.advance_band(&win, xb, yb.as_deref_mut(), halo, rings);
                 },
             );
         k0 += depth;
@@ -1161,6 +1265,8 @@ struct Rings {
     x: Vec<f32>,
     lo: Vec<f32>,
     hi: Vec<f32>,
+    /// Where the last iterate's `y` goes when no visit reads it.
+    spare: Vec<f32>,
 }
 
 const Y_RING: usize = 5;
@@ -1174,6 +1280,7 @@ impl Rings {
             x: vec![0.0; depth * X_RING * w],
             lo: vec![0.0; 2 * depth * w],
             hi: vec![0.0; 2 * depth * w],
+            spare: vec![0.0; w],
         }
     }
 }
@@ -1208,11 +1315,12 @@ impl Step<'_> {
         &self,
         win: &Window,
         xb: &mut [f32],
-        yb: &mut [f32],
+        mut yb: Option<&mut [f32]>,
         halo: &[f32],
         rings: &mut Rings,
     ) {
         let (w, depth) = (self.w, self.depth);
+        let first = self.k0 == 0;
         debug_assert_eq!(rings.w, w);
         let y_ring = Y_RING * w;
         let x_ring = X_RING * w;
@@ -1258,13 +1366,19 @@ impl Step<'_> {
                     edge: self.edge,
                 };
                 if t == 1 {
-                    // Iterate 0: the band's own rows, or the halo.
+                    // Iterate 0: the band's own rows, or the halo (`y` is `x` on the first
+                    // visit; the halo holds `x` only then, `x` and `y` a row after).
+                    let per = if first { 1 } else { 2 };
+                    let y_own: &[f32] = match &yb {
+                        Some(yb) if !first => yb,
+                        _ => xb,
+                    };
                     let y_row = |r: isize| -> &[f32] {
                         if (win.r0..win.r1).contains(&r) {
                             let i = (r - win.r0) as usize * w;
-                            &yb[i..i + w]
+                            &y_own[i..i + w]
                         } else {
-                            let i = (2 * win.halo_index(r) + 1) * w;
+                            let i = (per * win.halo_index(r) + per - 1) * w;
                             &halo[i..i + w]
                         }
                     };
@@ -1272,7 +1386,7 @@ impl Step<'_> {
                         let i = (v - win.r0) as usize * w;
                         &xb[i..i + w]
                     } else {
-                        let i = 2 * win.halo_index(v) * w;
+                        let i = per * win.halo_index(v) * w;
                         &halo[i..i + w]
                     };
                     let ys: [&[f32]; 5] =
@@ -1297,12 +1411,11 @@ impl Step<'_> {
                     // The last iterate goes straight to the band's row (its rows of iterate 0
                     // were last read at step v + 4 <= v + 2 depth, earlier in this step).
                     let o = (v - win.r0) as usize * w;
-                    row.advance(
-                        self.isa,
-                        self.tuning.prior,
-                        &mut xb[o..o + w],
-                        &mut yb[o..o + w],
-                    );
+                    let y_out = match yb.as_deref_mut() {
+                        Some(yb) => &mut yb[o..o + w],
+                        None => &mut rings.spare[..],
+                    };
+                    row.advance(self.isa, self.tuning.prior, &mut xb[o..o + w], y_out);
                 } else {
                     row.advance(
                         self.isa,
@@ -1319,7 +1432,9 @@ impl Step<'_> {
                 let i = (v - win.r0) as usize * w;
                 let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
                 xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
-                yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+                if let Some(yb) = yb.as_deref_mut() {
+                    yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+                }
             }
         }
         let _ = self.h;
@@ -1331,16 +1446,19 @@ impl Step<'_> {
 /// fused, so the same bits on every instruction set).
 macro_rules! with_isa {
     ($name:ident => $inner:path, ($($arg:ident: $ty:ty),*)) => {
+        with_isa!($name => $inner, ($($arg: $ty),*) -> ());
+    };
+    ($name:ident => $inner:path, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {
         #[allow(clippy::too_many_arguments)]
-        fn $name(isa: Isa, $($arg: $ty),*) {
+        fn $name(isa: Isa, $($arg: $ty),*) -> $ret {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                fn avx512($($arg: $ty),*) {
+                fn avx512($($arg: $ty),*) -> $ret {
                     $inner($($arg),*)
                 }
                 #[target_feature(enable = "avx2")]
-                fn avx2($($arg: $ty),*) {
+                fn avx2($($arg: $ty),*) -> $ret {
                     $inner($($arg),*)
                 }
                 match isa {
@@ -1369,7 +1487,9 @@ with_isa!(smooth_column_isa => smooth_column, (
 ));
 with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
 with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
-with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]));
+with_isa!(rows_u8 => contour_rows::<u8>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[u8], w: usize, scratch: &mut RowScratch<u8>));
+with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[f32], w: usize, scratch: &mut RowScratch<f32>));
+with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
 #[inline(always)]
@@ -1386,12 +1506,18 @@ fn contour_columns_safe<T>(
     unsafe { contour_columns(plane, q, size, cols) }
 }
 
-/// The codes `round(255 h)` of heights known to fit 0..=255.
+/// The codes `round(255 h)` of `heights` into `out`, and whether every one fits 0..=255 (a
+/// NaN does not); where one does not, its byte is meaningless.
 #[inline(always)]
-fn fill_codes(out: &mut [u8], heights: &[f32]) {
+fn fill_codes(out: &mut [u8], heights: &[f32]) -> bool {
+    let mut fits = true;
     for (o, &h) in out.iter_mut().zip(heights) {
-        *o = round_half_away(h * LEVELS) as u8;
+        let c = round_half_away(h * LEVELS);
+        // Folded with `&=`, not a search that stops: the loop stays vector code.
+        fits &= (0.0..=LEVELS).contains(&c);
+        *o = c as u8;
     }
+    fits
 }
 
 /// The instruction set the rows are compiled for, detected once per solve.
@@ -1989,6 +2115,65 @@ mod tests {
                 out[i],
                 r[i]
             );
+        }
+    }
+
+    #[test]
+    fn the_row_sweeps_find_the_nearest_crossings() {
+        // Every texel's distances (half-texels) to the nearest change of code to its left and
+        // right, found by walking the row, against the sweeps in lanes and the scalar ones:
+        // runs of all lengths (codes from a few levels, so changes are rare or frequent), a
+        // chunk of LANES rows and the rows that do not fill one.
+        let walk = |row: &[u8], i: usize| -> (u16, u16) {
+            let (mut lo, mut up) = (FAR, FAR);
+            let mut see = |j: usize, n: usize| {
+                let d = (2 * n - 1) as u16;
+                if row[j] < row[i] {
+                    lo = lo.min(d);
+                } else {
+                    up = up.min(d);
+                }
+            };
+            if let Some(n) = (1..=i).find(|&n| row[i - n] != row[i]) {
+                see(i - n, n);
+            }
+            if let Some(n) = (1..row.len() - i).find(|&n| row[i + n] != row[i]) {
+                see(i + n, n);
+            }
+            (lo, up)
+        };
+        for (w, h, levels) in [
+            (1, 16, 3),
+            (2, 19, 2),
+            (37, 16, 4),
+            (300, 21, 3),
+            (70, 33, 256),
+        ] {
+            let q: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let run = 1 + hash(i / w, 7) as usize % 9;
+                    (hash((i % w) / run + 1000 * (i / w), 3) % levels) as u8
+                })
+                .collect();
+            let words = |f: &dyn Fn(&mut [std::mem::MaybeUninit<u32>])| -> Vec<u32> {
+                let mut d = vec![std::mem::MaybeUninit::new(0u32); w * h];
+                f(&mut d);
+                // SAFETY: both sweeps write every word (and they started written).
+                d.iter().map(|v| unsafe { v.assume_init() }).collect()
+            };
+            let scalar = words(&|d| contour_rows_scalar(d, &q, w));
+            let lanes = words(&|d| {
+                let mut scratch = RowScratch::default();
+                for (d, q) in d.chunks_mut(LANES * w).zip(q.chunks(LANES * w)) {
+                    rows_u8(Isa::detect(), d, q, w, &mut scratch);
+                }
+            });
+            for i in 0..w * h {
+                let row = &q[i / w * w..(i / w + 1) * w];
+                let want = walk(row, i % w);
+                assert_eq!(unpack(scalar[i]), want, "{w} x {h}, texel {i}, scalar");
+                assert_eq!(unpack(lanes[i]), want, "{w} x {h}, texel {i}, lanes");
+            }
         }
     }
 
