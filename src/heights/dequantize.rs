@@ -449,6 +449,10 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
     }
 }
 
+/// Rows of a band of [`smooth_start`]: its unit of parallel work. Its halo is `2 m` rows
+/// (14), read and smoothed along the row by both bands beside it, 5 % more work at 256.
+const SMOOTH_BAND: usize = 256;
+
 /// Smooths the contour start `x` by the separable Savitzky-Golay filter of half-width
 /// `tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`) and keeps
 /// the smoothed value of a texel where it lies within `tuning.reject` codes of the texel's
@@ -457,6 +461,12 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
 /// the smoothing averages out (over 15 texels); where it lands far outside an interval it has
 /// crossed a kink or a step (a brick's bevel), which it would round off, so those texels keep
 /// the start and the iterations after it smooth only what the intervals allow.
+///
+/// In bands of [`SMOOTH_BAND`] rows, in place: a band smooths the rows it reads along the row
+/// into a ring of `2 m + 1` rows as it goes down, and sums the ring's rows for each of its
+/// own; the `m` rows either side that other bands own are copied first ([`Window`]'s virtual
+/// rows), so every texel sees the start's values, and every sum is the same expression in the
+/// same order at every position (so the same bits whatever the bands or threads).
 fn smooth_start(
     x: &mut [f32],
     w: usize,
@@ -465,44 +475,114 @@ fn smooth_start(
     edge: EdgeMode,
     tuning: &Tuning,
 ) {
-    let c = savitzky_golay_weights(tuning.smooth);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let m = tuning.smooth;
+    let c = savitzky_golay_weights(m);
     let isa = Isa::detect();
-    let mut rows = vec![0.0f32; w * h];
-    rows.par_chunks_mut(w)
-        .zip(x.par_chunks(w))
-        .for_each(|(out, r)| smooth_row_isa(isa, r, &c, edge, out));
     let reach = tuning.reject / LEVELS;
-    x.par_chunks_mut(w).enumerate().for_each_init(
-        || (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]),
-        |(s, lo, hi), (y, out)| {
-            bounds.fill_row(y * w, lo, hi);
-            smooth_column_isa(isa, &rows, &c, edge, (w, h, y), reach, (s, lo, hi), out)
-        },
-    );
+    let band_rows = SMOOTH_BAND.min(h);
+    let windows: Vec<Window> = (0..h.div_ceil(band_rows))
+        .map(|b| {
+            let mut win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, 0, edge);
+            (win.a, win.b) = win.reaching(m);
+            win
+        })
+        .collect();
+    let xs: &[f32] = x;
+    let halos: Vec<Vec<f32>> = windows
+        .par_iter()
+        .map(|win| {
+            let mut halo = Vec::with_capacity(((win.b - win.a) - (win.r1 - win.r0)) as usize * w);
+            for v in (win.a..win.r0).chain(win.r1..win.b) {
+                let r = win.row(v) * w;
+                halo.extend_from_slice(&xs[r..r + w]);
+            }
+            halo
+        })
+        .collect();
+    let n = 2 * m + 1;
+    x.par_chunks_mut(band_rows * w)
+        .zip(halos.par_iter().zip(&windows))
+        .for_each_init(
+            || SmoothScratch {
+                ring: vec![0.0; n * w],
+                sum: vec![0.0; w],
+                lo: vec![0.0; w],
+                hi: vec![0.0; w],
+                taps: Vec::with_capacity(n),
+            },
+            |sc, (xb, (halo, win))| {
+                let slot = |v: isize| (v - win.a) as usize % n * w;
+                let mut next = win.a;
+                for y in win.r0..win.r1 {
+                    // The rows up to y + m (or the window's last) smoothed along the row: each
+                    // virtual row once, in order, so the ring holds y - m ..= y + m.
+                    while next <= (y + m as isize).min(win.b - 1) {
+                        let src = if (win.r0..win.r1).contains(&next) {
+                            &xb[(next - win.r0) as usize * w..][..w]
+                        } else {
+                            &halo[win.halo_index(next) * w..][..w]
+                        };
+                        let o = slot(next);
+                        smooth_row_isa(isa, src, &c, edge, &mut sc.ring[o..o + w]);
+                        next += 1;
+                    }
+                    // Its taps: the row itself, then y - k and y + k for k = 1..=m.
+                    sc.taps.clear();
+                    sc.taps.push(slot(y));
+                    for k in 1..=m as isize {
+                        sc.taps.push(slot(win.neighbour(y, -k)));
+                        sc.taps.push(slot(win.neighbour(y, k)));
+                    }
+                    let row = win.row(y);
+                    bounds.fill_row(row * w, &mut sc.lo, &mut sc.hi);
+                    let out = &mut xb[(y - win.r0) as usize * w..][..w];
+                    let SmoothScratch {
+                        ring,
+                        sum,
+                        lo,
+                        hi,
+                        taps,
+                    } = sc;
+                    smooth_column_isa(isa, ring, taps, &c, reach, (sum, lo, hi), out);
+                }
+            },
+        );
 }
 
-/// Row `y` of [`smooth_start`]'s column pass: the columns' sum over the row pass `rows` (a
-/// `w` x `h` plane) into `s`, then the texels of `out` it keeps, clamped into `lo..=hi`. A
-/// function always inlined, so that [`Isa::run`] compiles it for the processor's vectors.
+/// A thread's rows for [`smooth_start`]: the ring of rows smoothed along the row, the column
+/// sums of one row, its bounds, and the ring offsets of its taps.
+struct SmoothScratch {
+    ring: Vec<f32>,
+    sum: Vec<f32>,
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+    taps: Vec<usize>,
+}
+
+/// Row `y` of [`smooth_start`]'s column pass: into `s` the column sums
+/// `c_0 r_y + sum_k c_k (r_(y - k) + r_(y + k))` of the rows smoothed along the row (`ring`, the
+/// rows at the offsets `taps`: `y`, then `y - k` and `y + k` for `k = 1..=m`), then into `out`
+/// the texels it keeps, clamped into `lo..=hi`. A function always inlined, so that
+/// [`with_isa`] compiles it for the processor's vectors.
 #[inline(always)]
 fn smooth_column(
-    rows: &[f32],
+    ring: &[f32],
+    taps: &[usize],
     c: &[f32],
-    edge: EdgeMode,
-    (w, h, y): (usize, usize, usize),
     reach: f32,
     (s, lo, hi): (&mut [f32], &[f32], &[f32]),
     out: &mut [f32],
 ) {
-    let row = |r: usize| &rows[r * w..(r + 1) * w];
-    for (o, &v) in s.iter_mut().zip(row(y)) {
+    let w = out.len();
+    let row = |i: usize| &ring[taps[i]..taps[i] + w];
+    for (o, &v) in s.iter_mut().zip(row(0)) {
         *o = c[0] * v;
     }
     for (k, &ck) in c.iter().enumerate().skip(1) {
-        let (a, b) = (
-            row(edge.resolve(y as isize - k as isize, h)),
-            row(edge.resolve(y as isize + k as isize, h)),
-        );
+        let (a, b) = (row(2 * k - 1), row(2 * k));
         for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
             *o += ck * (u + d);
         }
@@ -516,7 +596,6 @@ fn smooth_column(
         *o = clamp_into(keep, (l, u));
     }
 }
-
 /// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
 /// 32767 texels or more.
 const FAR: u16 = u16::MAX;
@@ -1226,7 +1305,12 @@ impl Window {
     /// The virtual rows of iterate `t` (0: the visit's input) that the band's rows of iterate
     /// `depth` depend on: `2 (depth - t)` rows either side, clipped at the border but under `wrap`.
     fn range(&self, t: usize) -> (isize, isize) {
-        let reach = 2 * (self.depth - t) as isize;
+        self.reaching(2 * (self.depth - t))
+    }
+
+    /// The virtual rows within `reach` rows of the band's, clipped at the border but under `wrap`.
+    fn reaching(&self, reach: usize) -> (isize, isize) {
+        let reach = reach as isize;
         let (lo, hi) = (self.r0 - reach, self.r1 + reach);
         match self.edge {
             EdgeMode::Wrap => (lo, hi),
@@ -1477,10 +1561,9 @@ macro_rules! with_isa {
 
 with_isa!(smooth_row_isa => smooth_row, (r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]));
 with_isa!(smooth_column_isa => smooth_column, (
-    rows: &[f32],
+    ring: &[f32],
+    taps: &[usize],
     c: &[f32],
-    edge: EdgeMode,
-    at: (usize, usize, usize),
     reach: f32,
     bounds: (&mut [f32], &[f32], &[f32]),
     out: &mut [f32]
@@ -2074,6 +2157,64 @@ mod tests {
                             tuning.prolong
                         );
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_banded_smoothing_gives_the_bits_of_the_plain_sums() {
+        // The smoothing written out texel by texel (every tap through the edge mode, the sums
+        // in the order of `smooth_row` and `smooth_column`) against the bands and their ring:
+        // maps narrower and shorter than the 15 taps, several bands (530 rows), every edge
+        // mode, 1, 2 and 7 threads.
+        let tuning = Tuning::default();
+        let (m, reach) = (tuning.smooth, tuning.reject / LEVELS);
+        let c = savitzky_golay_weights(m);
+        for (w, h) in [(1, 1), (3, 2), (20, 5), (9, 31), (40, 530), (300, 17)] {
+            let q = codes(w, h, 17);
+            let start: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (a, b) = code_interval(q[i]);
+                    a + (hash(i, 4) % 1000) as f32 / 999.0 * (b - a)
+                })
+                .collect();
+            for edge in EdgeMode::ALL {
+                let at = |i: usize, d: isize, n: usize| edge.resolve(i as isize + d, n);
+                let along = |y: usize, i: usize| {
+                    let mut acc = c[0] * start[y * w + i];
+                    for (k, &ck) in c.iter().enumerate().skip(1) {
+                        let k = k as isize;
+                        acc += ck * (start[y * w + at(i, -k, w)] + start[y * w + at(i, k, w)]);
+                    }
+                    acc
+                };
+                let expect: Vec<f32> = (0..w * h)
+                    .map(|t| {
+                        let (y, i) = (t / w, t % w);
+                        let mut v = c[0] * along(y, i);
+                        for (k, &ck) in c.iter().enumerate().skip(1) {
+                            let k = k as isize;
+                            v += ck * (along(at(y, -k, h), i) + along(at(y, k, h), i));
+                        }
+                        let (l, u) = code_interval(q[t]);
+                        let keep = if v >= l - reach && v <= u + reach {
+                            v
+                        } else {
+                            start[t]
+                        };
+                        keep.clamp(l, u)
+                    })
+                    .collect();
+                for n in [1, 2, 7] {
+                    let mut got = start.clone();
+                    in_pool(n, || {
+                        smooth_start(&mut got, w, h, Bounds::Codes(&q), edge, &tuning)
+                    });
+                    assert!(
+                        bits(&got) == bits(&expect),
+                        "{w} x {h}, {edge}, {n} threads"
+                    );
                 }
             }
         }
