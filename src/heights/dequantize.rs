@@ -536,8 +536,7 @@ fn smooth_start(
                         sc.taps.push(slot(win.neighbour(y, -k)));
                         sc.taps.push(slot(win.neighbour(y, k)));
                     }
-                    let row = win.row(y);
-                    bounds.fill_row(row * w, &mut sc.lo, &mut sc.hi);
+                    let base = win.row(y) * w;
                     let out = &mut xb[(y - win.r0) as usize * w..][..w];
                     let SmoothScratch {
                         ring,
@@ -546,7 +545,16 @@ fn smooth_start(
                         hi,
                         taps,
                     } = sc;
-                    smooth_column_isa(isa, ring, taps, &c, reach, (sum, lo, hi), out);
+                    smooth_column_isa(
+                        isa,
+                        ring,
+                        taps,
+                        &c,
+                        reach,
+                        (bounds, base),
+                        (sum, lo, hi),
+                        out,
+                    );
                 }
             },
         );
@@ -568,15 +576,19 @@ struct SmoothScratch {
 /// the texels it keeps, clamped into `lo..=hi`. A function always inlined, so that
 /// [`with_isa`] compiles it for the processor's vectors.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn smooth_column(
     ring: &[f32],
     taps: &[usize],
     c: &[f32],
     reach: f32,
-    (s, lo, hi): (&mut [f32], &[f32], &[f32]),
+    (bounds, base): (Bounds<'_>, usize),
+    (s, lo, hi): (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32],
 ) {
     let w = out.len();
+    bounds.fill_row(base, lo, hi);
+    let (lo, hi): (&[f32], &[f32]) = (lo, hi);
     let row = |i: usize| &ring[taps[i]..taps[i] + w];
     for (o, &v) in s.iter_mut().zip(row(0)) {
         *o = c[0] * v;
@@ -588,12 +600,20 @@ fn smooth_column(
         }
     }
     for (((o, &v), &l), &u) in out.iter_mut().zip(s.iter()).zip(lo).zip(hi) {
-        let keep = if v >= l - reach && v <= u + reach {
+        // `&` and the clamp written out as `f32::clamp` is (two compares, the same bits,
+        // without its check that the bounds are ordered): no branch, so vector code.
+        let mut keep = if (v >= l - reach) & (v <= u + reach) {
             v
         } else {
             *o
         };
-        *o = clamp_into(keep, (l, u));
+        if keep < l {
+            keep = l;
+        }
+        if keep > u {
+            keep = u;
+        }
+        *o = keep;
     }
 }
 /// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
@@ -641,20 +661,30 @@ const DOME: f32 = 5.0;
 #[inline(always)]
 fn between(q: f32, lo: u16, up: u16) -> f32 {
     let (l, u) = (f32::from(lo), f32::from(up));
-    // Every case computed, then picked (vector code: the column sweep runs this per texel).
-    let both = l / (l + u);
-    let rising = l / (l + DOME);
-    let falling = 1.0 - u / (u + DOME);
-    let t = if lo < FAR {
-        if up < FAR {
-            both
-        } else {
-            rising
-        }
-    } else if up < FAR {
-        falling
+    let (has_lo, has_up) = (lo < FAR, up < FAR);
+    // The one quotient the case needs, its operands picked first (selects, no branch, so the
+    // column sweep that runs this per texel is vector code with one division, not three):
+    // both kinds `l / (l + u)`, rising `l / (l + DOME)`, falling `1 - u / (u + DOME)`, none
+    // `1 / 2`, each the same IEEE operations on the same operands as written out.
+    let num = if has_lo {
+        l
+    } else if has_up {
+        u
     } else {
-        0.5
+        1.0
+    };
+    let den = if has_lo {
+        l + if has_up { u } else { DOME }
+    } else if has_up {
+        u + DOME
+    } else {
+        2.0
+    };
+    let quotient = num / den;
+    let t = if !has_lo && has_up {
+        1.0 - quotient
+    } else {
+        quotient
     };
     (q - 0.5 + t) / LEVELS
 }
@@ -854,10 +884,11 @@ unsafe fn contour_columns<T>(
     (w, h): (usize, usize),
     cols: std::ops::Range<usize>,
 ) where
-    T: Copy + PartialOrd + Into<f32>,
+    T: Code,
 {
     let (x0, x1) = (cols.start, cols.end);
     let n = x1 - x0;
+    let isa = Isa::detect();
     // SAFETY: columns x0..x1 of row y < h, which only this call touches (the caller's
     // promise); one row's slice is held at a time.
     let row = |y: usize| unsafe { std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), n) };
@@ -882,10 +913,19 @@ unsafe fn contour_columns<T>(
                 *st = pack(sl, su);
             }
         }
-        for (st, (r, &c)) in state.iter_mut().zip(row(y).iter_mut().zip(cur)) {
-            let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
-            *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
-        }
+        T::FINISH(isa, &state, row(y), cur);
+    }
+}
+
+/// The start's bits of one row of a strip of [`contour_columns`] from the sweep up's `state`
+/// and the words `r` (the rows' and the sweep down's distances): a function of its own
+/// ([`with_isa`]), so that its slices are known apart and the loop is vector code (inlined
+/// into the sweeps, it ran as scalar code behind a check of their overlap).
+#[inline(always)]
+fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T]) {
+    for (st, (r, &c)) in state.iter().zip(r.iter_mut().zip(cur)) {
+        let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
+        *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
     }
 }
 
@@ -895,6 +935,8 @@ trait Code: Copy + PartialOrd + Into<f32> + Sync {
     const COLUMNS: Columns<Self>;
     /// The row sweeps of `LANES` rows compiled for the processor.
     const ROWS: Rows<Self>;
+    /// [`finish_row`] compiled for the processor.
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self]);
 }
 
 /// The row sweeps of a chunk of rows: `(isa, plane rows, codes, w, scratch)`.
@@ -906,11 +948,13 @@ type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
 impl Code for u8 {
     const COLUMNS: Columns<u8> = columns_u8;
     const ROWS: Rows<u8> = rows_u8;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8]) = finish_u8;
 }
 
 impl Code for f32 {
     const COLUMNS: Columns<f32> = columns_f32;
     const ROWS: Rows<f32> = rows_f32;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32]) = finish_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
@@ -958,7 +1002,8 @@ impl Bounds<'_> {
     }
 
     /// The bounds of the row of texels starting at `base`, into `lo` and `hi` (the values of
-    /// [`Bounds::at`]).
+    /// [`Bounds::at`]). Always inlined, so that it is compiled for the loop that calls it.
+    #[inline(always)]
     fn fill_row(&self, base: usize, lo: &mut [f32], hi: &mut [f32]) {
         let w = lo.len();
         let out = lo.iter_mut().zip(hi.iter_mut());
@@ -1565,13 +1610,16 @@ with_isa!(smooth_column_isa => smooth_column, (
     taps: &[usize],
     c: &[f32],
     reach: f32,
-    bounds: (&mut [f32], &[f32], &[f32]),
+    bounds: (Bounds<'_>, usize),
+    rows: (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32]
 ));
 with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
 with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
 with_isa!(rows_u8 => contour_rows::<u8>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[u8], w: usize, scratch: &mut RowScratch<u8>));
 with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[f32], w: usize, scratch: &mut RowScratch<f32>));
+with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8]));
+with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32]));
 with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
@@ -1582,7 +1630,7 @@ fn contour_columns_safe<T>(
     size: (usize, usize),
     cols: std::ops::Range<usize>,
 ) where
-    T: Copy + PartialOrd + Into<f32>,
+    T: Code,
 {
     // SAFETY: only `contour_start` makes a `Plane`, over its own `w * h` words, and gives each
     // strip its own columns.
