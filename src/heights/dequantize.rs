@@ -737,6 +737,7 @@ fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
         return Vec::new();
     }
     let mut d: Vec<u32> = Vec::with_capacity(w * h);
+    huge_pages(&mut d);
     // Rows: a sweep right writes every texel, a sweep left lowers them; 4 rows at a time.
     let rows = T::ROWS;
     d.spare_capacity_mut()[..w * h]
@@ -962,12 +963,36 @@ impl Code for f32 {
 fn codes_of(heights: &[f32]) -> Option<Vec<u8>> {
     let isa = Isa::detect();
     let mut out = vec![0u8; heights.len()];
+    huge_pages(&mut out);
     // One pass: the codes written and checked together (a chunk out of range stops it).
     let fits = out
         .par_chunks_mut(4096)
         .zip(heights.par_chunks(4096))
         .all(|(o, c)| fill_codes_isa(isa, o, c));
     fits.then_some(out)
+}
+
+/// Asks the kernel to back `v`'s buffer with huge pages before its first touch (Linux:
+/// `madvise(MADV_HUGEPAGE)` over the 2 MiB pages inside it), when it is large: a 64 MiB plane
+/// otherwise takes 16384 page faults of 4 KiB, measured at a fifth of the dequantiser's time
+/// at 4096 x 4096. Advice only: the kernel may ignore it, and nothing else changes.
+fn huge_pages<T>(v: &mut Vec<T>) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let bytes = v.capacity() * std::mem::size_of::<T>();
+        let start = v.as_mut_ptr() as usize;
+        let (first, end) = (start.next_multiple_of(HUGE), (start + bytes) / HUGE * HUGE);
+        if bytes >= 4 * HUGE && end > first {
+            // SAFETY: the range lies inside `v`'s allocation; the advice changes how pages
+            // are backed, not their contents.
+            unsafe {
+                libc::madvise(first as *mut libc::c_void, end - first, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
 }
 
 #[inline]
