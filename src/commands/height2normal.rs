@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
-use crate::heights::dequantize::{dequantize, on_8bit_levels, Decision, Dequantize};
+use crate::heights::dequantize::{dequantize_owned, on_8bit_levels, Decision, Dequantize};
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
     Filter, HeightToNormals, NormalOptions, RowWindow,
@@ -612,7 +612,9 @@ fn read_whole(
         .kernel(filter_bits, heights.width())
         .map_err(|e| e.with_path(input))?;
     let heights = if dequantized.applied {
-        run.install(|| Ok(dequantize(&heights, kernel.edge)))?
+        // The map is given up: the dequantiser works in its buffer (no second 64 MiB plane
+        // at 4096 x 4096).
+        run.install(|| Ok(dequantize_owned(heights, kernel.edge)))?
     } else {
         heights
     };

@@ -282,6 +282,69 @@ pub fn dequantize(heights: &HeightMap, edge: EdgeMode) -> HeightMap {
     dequantize_tuned(heights, edge, &Tuning::default())
 }
 
+/// [`dequantize`] of a map the caller gives up: the same bits, in the map's own buffer where
+/// its heights are 8-bit codes (the codes are read out first, then the buffer holds the
+/// contour distances, the start and the iterate), which saves a fresh 64 MiB plane at
+/// 4096 x 4096 (its page faults and its memory); other maps go through [`dequantize`].
+pub fn dequantize_owned(heights: HeightMap, edge: EdgeMode) -> HeightMap {
+    let tuning = Tuning::default();
+    let (width, height) = (heights.width(), heights.height());
+    let Some(codes) = shifted_codes(heights.data()).or_else(|| codes_of(heights.data())) else {
+        return dequantize(&heights, edge);
+    };
+    let mut buffer = std::mem::ManuallyDrop::new(heights.into_vec());
+    // SAFETY: the allocation of a `Vec<f32>` taken over as an empty `Vec<u32>` of the same
+    // capacity (one size and alignment), the f32 vector never used or dropped again.
+    let plane =
+        unsafe { Vec::from_raw_parts(buffer.as_mut_ptr().cast::<u32>(), 0, buffer.capacity()) };
+    let x = contour_method(&codes, width, height, plane, edge, &tuning, solve);
+    Grid::from_vec(width, height, x).expect("the input's size")
+}
+
+/// Method 2 on 8-bit codes: the contour start built in `plane` (empty, room for every texel),
+/// refined ([`refine_start`]) and solved.
+fn contour_method(
+    codes: &[u8],
+    width: usize,
+    height: usize,
+    plane: Vec<u32>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+    solver: Solver,
+) -> Vec<f32> {
+    let fine = Bounds::Codes(codes);
+    let mut x = contour_start_in(codes, width, height, plane);
+    refine_start(&mut x, width, height, fine, edge, tuning);
+    solver(
+        &mut x,
+        width,
+        height,
+        fine,
+        edge,
+        tuning,
+        tuning.iterations_at(0),
+    );
+    x
+}
+
+/// The contour start's smoothing ([`smooth_start`]), or without it its clamp into the intervals.
+fn refine_start(
+    x: &mut [f32],
+    width: usize,
+    height: usize,
+    fine: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+) {
+    if tuning.smooth > 0 {
+        smooth_start(x, width, height, fine, edge, tuning);
+    } else {
+        x.par_iter_mut().enumerate().for_each(|(i, v)| {
+            *v = clamp_into(*v, fine.at(i));
+        });
+    }
+}
+
 /// [`dequantize`] with explicit knobs.
 #[doc(hidden)]
 pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
@@ -309,25 +372,19 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
         Some(c) => Bounds::Codes(c),
         None => Bounds::Heights(heights.data()),
     };
+    if let (Start::Contours, Some(c)) = (tuning.start, &codes) {
+        let plane = fresh_plane(width * height);
+        let x = contour_method(c, width, height, plane, edge, tuning, solver);
+        return Grid::from_vec(width, height, x).expect("the input's size");
+    }
     let mut x = if tuning.start == Start::Contours {
-        let mut x = match &codes {
-            Some(c) => contour_start(c, width, height),
-            None => {
-                let q: Vec<f32> = heights
-                    .data()
-                    .par_iter()
-                    .map(|&v| round_half_away(v * LEVELS))
-                    .collect();
-                contour_start(&q, width, height)
-            }
-        };
-        if tuning.smooth > 0 {
-            smooth_start(&mut x, width, height, fine, edge, tuning);
-        } else {
-            x.par_iter_mut().enumerate().for_each(|(i, v)| {
-                *v = clamp_into(*v, fine.at(i));
-            });
-        }
+        let q: Vec<f32> = heights
+            .data()
+            .par_iter()
+            .map(|&v| round_half_away(v * LEVELS))
+            .collect();
+        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height));
+        refine_start(&mut x, width, height, fine, edge, tuning);
         x
     } else {
         pyramid_start(heights, fine, edge, tuning, solver)
@@ -730,15 +787,27 @@ fn unpack(v: u32) -> (u16, u16) {
 /// Every texel is a function of the codes of its row and column only, so the result does not
 /// depend on the thread count. The distances live in one word a texel, which then holds the
 /// start's bits.
+#[cfg(test)]
 fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
+    contour_start_in(q, w, h, fresh_plane(w * h))
+}
+
+/// An empty vector with room for `n` words, asked for huge pages ([`huge_pages`]).
+fn fresh_plane(n: usize) -> Vec<u32> {
+    let mut plane = Vec::with_capacity(n);
+    huge_pages(&mut plane);
+    plane
+}
+
+/// [`contour_start`] built in `d`, an empty vector with room for `w h` words.
+fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Vec<f32> {
     let columns = T::COLUMNS;
     let isa = Isa::detect();
     if w == 0 || h == 0 {
         return Vec::new();
     }
-    let mut d: Vec<u32> = Vec::with_capacity(w * h);
-    huge_pages(&mut d);
-    // Rows: a sweep right writes every texel, a sweep left lowers them; 4 rows at a time.
+    assert!(d.is_empty() && d.capacity() >= w * h, "room for the plane");
+    // Rows: a sweep right writes every texel, a sweep left lowers them; LANES rows at a time.
     let rows = T::ROWS;
     d.spare_capacity_mut()[..w * h]
         .par_chunks_mut(LANES * w)
@@ -2329,6 +2398,36 @@ mod tests {
                 out[i],
                 r[i]
             );
+        }
+    }
+
+    #[test]
+    fn dequantizing_a_map_given_up_gives_the_same_bits() {
+        // Codes (in the map's own buffer), a shift-widened map, and heights outside 0..=1
+        // (no codes: the copying path).
+        let (w, h) = (45, 300);
+        let q = codes(w, h, 21);
+        let maps: [Vec<f32>; 3] = [
+            q.iter().map(|&c| f32::from(c) / LEVELS).collect(),
+            q.iter()
+                .map(|&c| (256 * u32::from(c)) as f32 / 65535.0)
+                .collect(),
+            q.iter()
+                .map(|&c| f32::from(c) / LEVELS * 1.5 - 0.2)
+                .collect(),
+        ];
+        for data in maps {
+            let map = Grid::from_vec(w, h, data).unwrap();
+            for edge in EdgeMode::ALL {
+                let expect = dequantize(&map, edge);
+                for n in [1, 2, 7] {
+                    let got = in_pool(n, || dequantize_owned(map.clone(), edge));
+                    assert!(
+                        bits(got.data()) == bits(expect.data()),
+                        "{edge}, {n} threads"
+                    );
+                }
+            }
         }
     }
 
