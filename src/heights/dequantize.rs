@@ -50,9 +50,9 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 2.5 to 3 times the run at 4096 x 4096 (measured on a shared 2-core machine) and
-    /// the whole map in memory (README, "8-bit heights: dequantisation"), too much to impose on
-    /// every 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
+    /// about twice the run at 4096 x 4096 (measured on a shared 2-core machine) and the whole
+    /// map in memory (README, "8-bit heights: dequantisation"), too much to impose on every
+    /// 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
     #[default]
     Off,
     /// Always: every input is treated as 8-bit codes `round(255 h)`.
