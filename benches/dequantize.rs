@@ -268,9 +268,17 @@ fn methods() -> Vec<Method> {
         // contoursM: the contour start smoothed over 2 M + 1 texels (BUMPBAKE_DEQ_REJECT: how far
         // outside its interval a smoothed texel may land); without it, the pyramid.
         let extra = f.get(5).copied().unwrap_or("");
-        let (start, smooth) = match extra.strip_prefix("contours") {
-            Some(m) => (Start::Contours, m.parse().unwrap_or(0)),
-            None => (Start::Pyramid, 0),
+        // contoursM+T: the smoothing of half-width M + 1 taken where within T codes of M's.
+        let (start, smooth, wide) = match extra.strip_prefix("contours") {
+            Some(m) => {
+                let (m, t) = m.split_once('+').unwrap_or((m, "0"));
+                (
+                    Start::Contours,
+                    m.parse().unwrap_or(0),
+                    t.parse().unwrap_or(0.0),
+                )
+            }
+            None => (Start::Pyramid, 0, 0.0),
         };
         let prolong = if f.get(5) == Some(&"cubic") {
             Prolong::Cubic
@@ -290,6 +298,7 @@ fn methods() -> Vec<Method> {
                 .ok()
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(Tuning::default().reject),
+            wide,
         };
         out.push(Method {
             name: item.to_string(),

@@ -215,6 +215,10 @@ pub struct Tuning {
     /// The smoothing is kept where it lands within this many codes of the interval (then
     /// clamped into it), the unsmoothed start elsewhere ([`smooth_start`]).
     pub reject: f32,
+    /// Where the smoothing of half-width `smooth + 1` lands within this many codes of that of
+    /// `smooth`, it is taken instead (then kept and clamped as above; [`smooth_start`]); 0:
+    /// never.
+    pub wide: f32,
 }
 
 impl Tuning {
@@ -250,6 +254,7 @@ impl Default for Tuning {
             start: Start::Contours,
             smooth: 7,
             reject: 0.2,
+            wide: 0.05,
         }
     }
 }
@@ -537,13 +542,18 @@ fn smooth_start(
     }
     let m = tuning.smooth;
     let c = savitzky_golay_weights(m);
+    let wide = tuning.wide > 0.0;
+    let c_wide = savitzky_golay_weights(m + 1);
+    let threshold = if wide { tuning.wide / LEVELS } else { -1.0 };
     let isa = Isa::detect();
     let reach = tuning.reject / LEVELS;
+    // The rows the filters reach.
+    let m_all = if wide { m + 1 } else { m };
     let band_rows = SMOOTH_BAND.min(h);
     let windows: Vec<Window> = (0..h.div_ceil(band_rows))
         .map(|b| {
             let mut win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, 0, edge);
-            (win.a, win.b) = win.reaching(m);
+            (win.a, win.b) = win.reaching(m_all);
             win
         })
         .collect();
@@ -559,13 +569,15 @@ fn smooth_start(
             halo
         })
         .collect();
-    let n = 2 * m + 1;
+    let n = 2 * m_all + 1;
     x.par_chunks_mut(band_rows * w)
         .zip(halos.par_iter().zip(&windows))
         .for_each_init(
             || SmoothScratch {
                 ring: vec![0.0; n * w],
+                ring_wide: vec![0.0; if wide { n * w } else { 0 }],
                 sum: vec![0.0; w],
+                sum_wide: vec![0.0; w],
                 lo: vec![0.0; w],
                 hi: vec![0.0; w],
                 taps: Vec::with_capacity(n),
@@ -576,7 +588,7 @@ fn smooth_start(
                 for y in win.r0..win.r1 {
                     // The rows up to y + m (or the window's last) smoothed along the row: each
                     // virtual row once, in order, so the ring holds y - m ..= y + m.
-                    while next <= (y + m as isize).min(win.b - 1) {
+                    while next <= (y + m_all as isize).min(win.b - 1) {
                         let src = if (win.r0..win.r1).contains(&next) {
                             &xb[(next - win.r0) as usize * w..][..w]
                         } else {
@@ -584,12 +596,15 @@ fn smooth_start(
                         };
                         let o = slot(next);
                         smooth_row_isa(isa, src, &c, edge, &mut sc.ring[o..o + w]);
+                        if wide {
+                            smooth_row_isa(isa, src, &c_wide, edge, &mut sc.ring_wide[o..o + w]);
+                        }
                         next += 1;
                     }
                     // Its taps: the row itself, then y - k and y + k for k = 1..=m.
                     sc.taps.clear();
                     sc.taps.push(slot(y));
-                    for k in 1..=m as isize {
+                    for k in 1..=m_all as isize {
                         sc.taps.push(slot(win.neighbour(y, -k)));
                         sc.taps.push(slot(win.neighbour(y, k)));
                     }
@@ -597,17 +612,22 @@ fn smooth_start(
                     let out = &mut xb[(y - win.r0) as usize * w..][..w];
                     let SmoothScratch {
                         ring,
+                        ring_wide,
                         sum,
+                        sum_wide,
                         lo,
                         hi,
                         taps,
                     } = sc;
+                    if wide {
+                        column_sum_isa(isa, ring_wide, taps, &c_wide, sum_wide);
+                    }
                     smooth_column_isa(
                         isa,
                         ring,
                         taps,
                         &c,
-                        reach,
+                        (reach, sum_wide, threshold),
                         (bounds, base),
                         (sum, lo, hi),
                         out,
@@ -621,10 +641,28 @@ fn smooth_start(
 /// sums of one row, its bounds, and the ring offsets of its taps.
 struct SmoothScratch {
     ring: Vec<f32>,
+    ring_wide: Vec<f32>,
     sum: Vec<f32>,
+    sum_wide: Vec<f32>,
     lo: Vec<f32>,
     hi: Vec<f32>,
     taps: Vec<usize>,
+}
+
+/// `s <- c_0 r_0 + sum_k c_k (r_(2k - 1) + r_(2k))` over the ring's rows at the offsets `taps`.
+#[inline(always)]
+fn column_sum(ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]) {
+    let w = s.len();
+    let row = |i: usize| &ring[taps[i]..taps[i] + w];
+    for (o, &v) in s.iter_mut().zip(row(0)) {
+        *o = c[0] * v;
+    }
+    for (k, &ck) in c.iter().enumerate().skip(1) {
+        let (a, b) = (row(2 * k - 1), row(2 * k));
+        for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
+            *o += ck * (u + d);
+        }
+    }
 }
 
 /// Row `y` of [`smooth_start`]'s column pass: into `s` the column sums
@@ -638,25 +676,16 @@ fn smooth_column(
     ring: &[f32],
     taps: &[usize],
     c: &[f32],
-    reach: f32,
+    (reach, alt, threshold): (f32, &[f32], f32),
     (bounds, base): (Bounds<'_>, usize),
     (s, lo, hi): (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32],
 ) {
-    let w = out.len();
     bounds.fill_row(base, lo, hi);
     let (lo, hi): (&[f32], &[f32]) = (lo, hi);
-    let row = |i: usize| &ring[taps[i]..taps[i] + w];
-    for (o, &v) in s.iter_mut().zip(row(0)) {
-        *o = c[0] * v;
-    }
-    for (k, &ck) in c.iter().enumerate().skip(1) {
-        let (a, b) = (row(2 * k - 1), row(2 * k));
-        for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
-            *o += ck * (u + d);
-        }
-    }
-    for (((o, &v), &l), &u) in out.iter_mut().zip(s.iter()).zip(lo).zip(hi) {
+    column_sum(ring, taps, c, s);
+    for ((o, &a), ((&v, &l), &u)) in out.iter_mut().zip(alt).zip(s.iter().zip(lo).zip(hi)) {
+        let v = if (a - v).abs() <= threshold { a } else { v };
         // `&` and the clamp written out as `f32::clamp` is (two compares, the same bits,
         // without its check that the bounds are ordered): no branch, so vector code.
         let mut keep = if (v >= l - reach) & (v <= u + reach) {
@@ -1699,11 +1728,12 @@ macro_rules! with_isa {
 }
 
 with_isa!(smooth_row_isa => smooth_row, (r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]));
+with_isa!(column_sum_isa => column_sum, (ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]));
 with_isa!(smooth_column_isa => smooth_column, (
     ring: &[f32],
     taps: &[usize],
     c: &[f32],
-    reach: f32,
+    reach: (f32, &[f32], f32),
     bounds: (Bounds<'_>, usize),
     rows: (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32]
@@ -2312,7 +2342,11 @@ mod tests {
         // mode, 1, 2 and 7 threads.
         let tuning = Tuning::default();
         let (m, reach) = (tuning.smooth, tuning.reject / LEVELS);
-        let c = savitzky_golay_weights(m);
+        let threshold = tuning.wide / LEVELS;
+        assert!(
+            threshold > 0.0,
+            "the default takes the wider smoothing where it agrees"
+        );
         for (w, h) in [(1, 1), (3, 2), (20, 5), (9, 31), (40, 530), (300, 17)] {
             let q = codes(w, h, 17);
             let start: Vec<f32> = (0..w * h)
@@ -2323,7 +2357,7 @@ mod tests {
                 .collect();
             for edge in EdgeMode::ALL {
                 let at = |i: usize, d: isize, n: usize| edge.resolve(i as isize + d, n);
-                let along = |y: usize, i: usize| {
+                let along = |c: &[f32], y: usize, i: usize| {
                     let mut acc = c[0] * start[y * w + i];
                     for (k, &ck) in c.iter().enumerate().skip(1) {
                         let k = k as isize;
@@ -2331,14 +2365,20 @@ mod tests {
                     }
                     acc
                 };
+                let smoothed = |c: &[f32], y: usize, i: usize| {
+                    let mut v = c[0] * along(c, y, i);
+                    for (k, &ck) in c.iter().enumerate().skip(1) {
+                        let k = k as isize;
+                        v += ck * (along(c, at(y, -k, h), i) + along(c, at(y, k, h), i));
+                    }
+                    v
+                };
+                let (narrow, wide) = (savitzky_golay_weights(m), savitzky_golay_weights(m + 1));
                 let expect: Vec<f32> = (0..w * h)
                     .map(|t| {
                         let (y, i) = (t / w, t % w);
-                        let mut v = c[0] * along(y, i);
-                        for (k, &ck) in c.iter().enumerate().skip(1) {
-                            let k = k as isize;
-                            v += ck * (along(at(y, -k, h), i) + along(at(y, k, h), i));
-                        }
+                        let (a, b) = (smoothed(&narrow, y, i), smoothed(&wide, y, i));
+                        let v = if (b - a).abs() <= threshold { b } else { a };
                         let (l, u) = code_interval(q[t]);
                         let keep = if v >= l - reach && v <= u + reach {
                             v
