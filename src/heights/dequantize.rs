@@ -20,7 +20,8 @@
 //! crosses `(q + 1/2) / 255` about half-way between a texel of code `q` and one of a higher
 //! code, so a texel gets the linear interpolation between the nearest crossings along its row
 //! and column), the rounding noise where every texel has its own code is averaged by a
-//! 15-tap Savitzky-Golay smoothing kept only where it stays within a fifth of a code of the
+//! 15-tap Savitzky-Golay smoothing (17 taps where the two agree within a twentieth of a code)
+//! kept only where it stays within a fifth of a code of the
 //! interval (so not across kinks and steps), and 6 projected FISTA steps of
 //! the thin-plate prior finish it. Method version 1, a coarse-to-fine pyramid with 40
 //! iterations on every level, is kept as [`Tuning::pyramid`] for the bench's before/after.
@@ -241,7 +242,8 @@ impl Tuning {
 
 impl Default for Tuning {
     /// Chosen with `make bench-dequantize` (`docs/numerics.md`, "Dequantisation"): the
-    /// contour start smoothed over 15 texels, kept within a quarter of a code of its interval,
+    /// contour start smoothed over 15 texels (17 where that lands within 0.05 codes of it), kept
+    /// within a fifth of a code of its interval,
     /// then 6 projected FISTA steps of the thin-plate prior.
     fn default() -> Self {
         Tuning {
@@ -516,16 +518,20 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
 const SMOOTH_BAND: usize = 256;
 
 /// Smooths the contour start `x` by the separable Savitzky-Golay filter of half-width
-/// `tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`) and keeps
-/// the smoothed value of a texel where it lies within `tuning.reject` codes of the texel's
-/// interval, the start elsewhere. Where the codes change by a code or more a texel the
+/// `m = tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`), or by
+/// that of half-width `m + 1` where the two land within `tuning.wide` codes of each other
+/// (both pass quadratics, so they differ by the surface's departure from one over 17 texels
+/// and by noise: where they agree the wider one only averages more noise, where the surface
+/// curves steeply the narrower one stays), and keeps the smoothed value of a texel where it
+/// lies within `tuning.reject` codes of the texel's interval, the start elsewhere. Where the codes change by a code or more a texel the
 /// contours carry nothing (the start is the codes) and the texels' rounding errors are what
 /// the smoothing averages out (over 15 texels); where it lands far outside an interval it has
 /// crossed a kink or a step (a brick's bevel), which it would round off, so those texels keep
 /// the start and the iterations after it smooth only what the intervals allow.
 ///
 /// In bands of [`SMOOTH_BAND`] rows, in place: a band smooths the rows it reads along the row
-/// into a ring of `2 m + 1` rows as it goes down, and sums the ring's rows for each of its
+/// into a ring of `2 m + 1` rows (`2 m + 3` and a second ring with both widths) as it goes
+/// down, and sums the ring's rows for each of its
 /// own; the `m` rows either side that other bands own are copied first ([`Window`]'s virtual
 /// rows), so every texel sees the start's values, and every sum is the same expression in the
 /// same order at every position (so the same bits whatever the bands or threads).
