@@ -2527,11 +2527,24 @@ mod tests {
                     rows_u8(Isa::detect(), d, q, w, &mut scratch);
                 }
             });
+            // The f32 codes of heights outside 0..=1 take the same sweeps.
+            let qf: Vec<f32> = q.iter().map(|&c| f32::from(c) - 3.0).collect();
+            let lanes_f32 = words(&|d| {
+                let mut scratch = RowScratch::default();
+                for (d, q) in d.chunks_mut(LANES * w).zip(qf.chunks(LANES * w)) {
+                    rows_f32(Isa::detect(), d, q, w, &mut scratch);
+                }
+            });
             for i in 0..w * h {
                 let row = &q[i / w * w..(i / w + 1) * w];
                 let want = walk(row, i % w);
                 assert_eq!(unpack(scalar[i]), want, "{w} x {h}, texel {i}, scalar");
                 assert_eq!(unpack(lanes[i]), want, "{w} x {h}, texel {i}, lanes");
+                assert_eq!(
+                    unpack(lanes_f32[i]),
+                    want,
+                    "{w} x {h}, texel {i}, f32 codes"
+                );
             }
         }
     }
