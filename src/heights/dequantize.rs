@@ -20,7 +20,8 @@
 //! crosses `(q + 1/2) / 255` about half-way between a texel of code `q` and one of a higher
 //! code, so a texel gets the linear interpolation between the nearest crossings along its row
 //! and column), the rounding noise where every texel has its own code is averaged by a
-//! 15-tap Savitzky-Golay smoothing kept only where it stays within a fifth of a code of the
+//! 15-tap Savitzky-Golay smoothing (17 taps where the two agree within a twentieth of a code)
+//! kept only where it stays within a fifth of a code of the
 //! interval (so not across kinks and steps), and 6 projected FISTA steps of
 //! the thin-plate prior finish it. Method version 1, a coarse-to-fine pyramid with 40
 //! iterations on every level, is kept as [`Tuning::pyramid`] for the bench's before/after.
@@ -50,9 +51,9 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 2.5 to 3 times the run at 4096 x 4096 (measured on a shared 2-core machine) and
-    /// the whole map in memory (README, "8-bit heights: dequantisation"), too much to impose on
-    /// every 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
+    /// about twice the run at 4096 x 4096 (measured on a shared 2-core machine) and the whole
+    /// map in memory (README, "8-bit heights: dequantisation"), too much to impose on every
+    /// 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
     #[default]
     Off,
     /// Always: every input is treated as 8-bit codes `round(255 h)`.
@@ -215,6 +216,10 @@ pub struct Tuning {
     /// The smoothing is kept where it lands within this many codes of the interval (then
     /// clamped into it), the unsmoothed start elsewhere ([`smooth_start`]).
     pub reject: f32,
+    /// Where the smoothing of half-width `smooth + 1` lands within this many codes of that of
+    /// `smooth`, it is taken instead (then kept and clamped as above; [`smooth_start`]); 0:
+    /// never.
+    pub wide: f32,
 }
 
 impl Tuning {
@@ -237,7 +242,8 @@ impl Tuning {
 
 impl Default for Tuning {
     /// Chosen with `make bench-dequantize` (`docs/numerics.md`, "Dequantisation"): the
-    /// contour start smoothed over 15 texels, kept within a quarter of a code of its interval,
+    /// contour start smoothed over 15 texels (17 where that lands within 0.05 codes of it), kept
+    /// within a fifth of a code of its interval,
     /// then 6 projected FISTA steps of the thin-plate prior.
     fn default() -> Self {
         Tuning {
@@ -250,6 +256,7 @@ impl Default for Tuning {
             start: Start::Contours,
             smooth: 7,
             reject: 0.2,
+            wide: 0.05,
         }
     }
 }
@@ -282,6 +289,69 @@ pub fn dequantize(heights: &HeightMap, edge: EdgeMode) -> HeightMap {
     dequantize_tuned(heights, edge, &Tuning::default())
 }
 
+/// [`dequantize`] of a map the caller gives up: the same bits, in the map's own buffer where
+/// its heights are 8-bit codes (the codes are read out first, then the buffer holds the
+/// contour distances, the start and the iterate), which saves a fresh 64 MiB plane at
+/// 4096 x 4096 (its page faults and its memory); other maps go through [`dequantize`].
+pub fn dequantize_owned(heights: HeightMap, edge: EdgeMode) -> HeightMap {
+    let tuning = Tuning::default();
+    let (width, height) = (heights.width(), heights.height());
+    let Some(codes) = shifted_codes(heights.data()).or_else(|| codes_of(heights.data())) else {
+        return dequantize(&heights, edge);
+    };
+    let mut buffer = std::mem::ManuallyDrop::new(heights.into_vec());
+    // SAFETY: the allocation of a `Vec<f32>` taken over as an empty `Vec<u32>` of the same
+    // capacity (one size and alignment), the f32 vector never used or dropped again.
+    let plane =
+        unsafe { Vec::from_raw_parts(buffer.as_mut_ptr().cast::<u32>(), 0, buffer.capacity()) };
+    let x = contour_method(&codes, width, height, plane, edge, &tuning, solve);
+    Grid::from_vec(width, height, x).expect("the input's size")
+}
+
+/// Method 2 on 8-bit codes: the contour start built in `plane` (empty, room for every texel),
+/// refined ([`refine_start`]) and solved.
+fn contour_method(
+    codes: &[u8],
+    width: usize,
+    height: usize,
+    plane: Vec<u32>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+    solver: Solver,
+) -> Vec<f32> {
+    let fine = Bounds::Codes(codes);
+    let mut x = contour_start_in(codes, width, height, plane);
+    refine_start(&mut x, width, height, fine, edge, tuning);
+    solver(
+        &mut x,
+        width,
+        height,
+        fine,
+        edge,
+        tuning,
+        tuning.iterations_at(0),
+    );
+    x
+}
+
+/// The contour start's smoothing ([`smooth_start`]), or without it its clamp into the intervals.
+fn refine_start(
+    x: &mut [f32],
+    width: usize,
+    height: usize,
+    fine: Bounds<'_>,
+    edge: EdgeMode,
+    tuning: &Tuning,
+) {
+    if tuning.smooth > 0 {
+        smooth_start(x, width, height, fine, edge, tuning);
+    } else {
+        x.par_iter_mut().enumerate().for_each(|(i, v)| {
+            *v = clamp_into(*v, fine.at(i));
+        });
+    }
+}
+
 /// [`dequantize`] with explicit knobs.
 #[doc(hidden)]
 pub fn dequantize_tuned(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning) -> HeightMap {
@@ -309,25 +379,19 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
         Some(c) => Bounds::Codes(c),
         None => Bounds::Heights(heights.data()),
     };
+    if let (Start::Contours, Some(c)) = (tuning.start, &codes) {
+        let plane = fresh_plane(width * height);
+        let x = contour_method(c, width, height, plane, edge, tuning, solver);
+        return Grid::from_vec(width, height, x).expect("the input's size");
+    }
     let mut x = if tuning.start == Start::Contours {
-        let mut x = match &codes {
-            Some(c) => contour_start(c, width, height),
-            None => {
-                let q: Vec<f32> = heights
-                    .data()
-                    .par_iter()
-                    .map(|&v| round_half_away(v * LEVELS))
-                    .collect();
-                contour_start(&q, width, height)
-            }
-        };
-        if tuning.smooth > 0 {
-            smooth_start(&mut x, width, height, fine, edge, tuning);
-        } else {
-            x.par_iter_mut().enumerate().for_each(|(i, v)| {
-                *v = clamp_into(*v, fine.at(i));
-            });
-        }
+        let q: Vec<f32> = heights
+            .data()
+            .par_iter()
+            .map(|&v| round_half_away(v * LEVELS))
+            .collect();
+        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height));
+        refine_start(&mut x, width, height, fine, edge, tuning);
         x
     } else {
         pyramid_start(heights, fine, edge, tuning, solver)
@@ -449,14 +513,28 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
     }
 }
 
+/// Rows of a band of [`smooth_start`]: its unit of parallel work. Its halo is `2 m` rows
+/// (14), read and smoothed along the row by both bands beside it, 5 % more work at 256.
+const SMOOTH_BAND: usize = 256;
+
 /// Smooths the contour start `x` by the separable Savitzky-Golay filter of half-width
-/// `tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`) and keeps
-/// the smoothed value of a texel where it lies within `tuning.reject` codes of the texel's
-/// interval, the start elsewhere. Where the codes change by a code or more a texel the
+/// `m = tuning.smooth` ([`savitzky_golay_weights`]: rows, then columns, through `edge`), or by
+/// that of half-width `m + 1` where the two land within `tuning.wide` codes of each other
+/// (both pass quadratics, so they differ by the surface's departure from one over 17 texels
+/// and by noise: where they agree the wider one only averages more noise, where the surface
+/// curves steeply the narrower one stays), and keeps the smoothed value of a texel where it
+/// lies within `tuning.reject` codes of the texel's interval, the start elsewhere. Where the codes change by a code or more a texel the
 /// contours carry nothing (the start is the codes) and the texels' rounding errors are what
 /// the smoothing averages out (over 15 texels); where it lands far outside an interval it has
 /// crossed a kink or a step (a brick's bevel), which it would round off, so those texels keep
 /// the start and the iterations after it smooth only what the intervals allow.
+///
+/// In bands of [`SMOOTH_BAND`] rows, in place: a band smooths the rows it reads along the row
+/// into a ring of `2 m + 1` rows (`2 m + 3` and a second ring with both widths) as it goes
+/// down, and sums the ring's rows for each of its
+/// own; the `m` rows either side that other bands own are copied first ([`Window`]'s virtual
+/// rows), so every texel sees the start's values, and every sum is the same expression in the
+/// same order at every position (so the same bits whatever the bands or threads).
 fn smooth_start(
     x: &mut [f32],
     w: usize,
@@ -465,58 +543,171 @@ fn smooth_start(
     edge: EdgeMode,
     tuning: &Tuning,
 ) {
-    let c = savitzky_golay_weights(tuning.smooth);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let m = tuning.smooth;
+    let c = savitzky_golay_weights(m);
+    let wide = tuning.wide > 0.0;
+    let c_wide = savitzky_golay_weights(m + 1);
+    let threshold = if wide { tuning.wide / LEVELS } else { -1.0 };
     let isa = Isa::detect();
-    let mut rows = vec![0.0f32; w * h];
-    rows.par_chunks_mut(w)
-        .zip(x.par_chunks(w))
-        .for_each(|(out, r)| smooth_row_isa(isa, r, &c, edge, out));
     let reach = tuning.reject / LEVELS;
-    x.par_chunks_mut(w).enumerate().for_each_init(
-        || (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]),
-        |(s, lo, hi), (y, out)| {
-            bounds.fill_row(y * w, lo, hi);
-            smooth_column_isa(isa, &rows, &c, edge, (w, h, y), reach, (s, lo, hi), out)
-        },
-    );
+    // The rows the filters reach.
+    let m_all = if wide { m + 1 } else { m };
+    let band_rows = SMOOTH_BAND.min(h);
+    let windows: Vec<Window> = (0..h.div_ceil(band_rows))
+        .map(|b| {
+            let mut win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, 0, edge);
+            (win.a, win.b) = win.reaching(m_all);
+            win
+        })
+        .collect();
+    let xs: &[f32] = x;
+    let halos: Vec<Vec<f32>> = windows
+        .par_iter()
+        .map(|win| {
+            let mut halo = Vec::with_capacity(((win.b - win.a) - (win.r1 - win.r0)) as usize * w);
+            for v in (win.a..win.r0).chain(win.r1..win.b) {
+                let r = win.row(v) * w;
+                halo.extend_from_slice(&xs[r..r + w]);
+            }
+            halo
+        })
+        .collect();
+    let n = 2 * m_all + 1;
+    x.par_chunks_mut(band_rows * w)
+        .zip(halos.par_iter().zip(&windows))
+        .for_each_init(
+            || SmoothScratch {
+                ring: vec![0.0; n * w],
+                ring_wide: vec![0.0; if wide { n * w } else { 0 }],
+                sum: vec![0.0; w],
+                sum_wide: vec![0.0; w],
+                lo: vec![0.0; w],
+                hi: vec![0.0; w],
+                taps: Vec::with_capacity(n),
+            },
+            |sc, (xb, (halo, win))| {
+                let slot = |v: isize| (v - win.a) as usize % n * w;
+                let mut next = win.a;
+                for y in win.r0..win.r1 {
+                    // The rows up to y + m (or the window's last) smoothed along the row: each
+                    // virtual row once, in order, so the ring holds y - m ..= y + m.
+                    while next <= (y + m_all as isize).min(win.b - 1) {
+                        let src = if (win.r0..win.r1).contains(&next) {
+                            &xb[(next - win.r0) as usize * w..][..w]
+                        } else {
+                            &halo[win.halo_index(next) * w..][..w]
+                        };
+                        let o = slot(next);
+                        smooth_row_isa(isa, src, &c, edge, &mut sc.ring[o..o + w]);
+                        if wide {
+                            smooth_row_isa(isa, src, &c_wide, edge, &mut sc.ring_wide[o..o + w]);
+                        }
+                        next += 1;
+                    }
+                    // Its taps: the row itself, then y - k and y + k for k = 1..=m.
+                    sc.taps.clear();
+                    sc.taps.push(slot(y));
+                    for k in 1..=m_all as isize {
+                        sc.taps.push(slot(win.neighbour(y, -k)));
+                        sc.taps.push(slot(win.neighbour(y, k)));
+                    }
+                    let base = win.row(y) * w;
+                    let out = &mut xb[(y - win.r0) as usize * w..][..w];
+                    let SmoothScratch {
+                        ring,
+                        ring_wide,
+                        sum,
+                        sum_wide,
+                        lo,
+                        hi,
+                        taps,
+                    } = sc;
+                    if wide {
+                        column_sum_isa(isa, ring_wide, taps, &c_wide, sum_wide);
+                    }
+                    smooth_column_isa(
+                        isa,
+                        ring,
+                        taps,
+                        &c,
+                        (reach, sum_wide, threshold),
+                        (bounds, base),
+                        (sum, lo, hi),
+                        out,
+                    );
+                }
+            },
+        );
 }
 
-/// Row `y` of [`smooth_start`]'s column pass: the columns' sum over the row pass `rows` (a
-/// `w` x `h` plane) into `s`, then the texels of `out` it keeps, clamped into `lo..=hi`. A
-/// function always inlined, so that [`Isa::run`] compiles it for the processor's vectors.
+/// A thread's rows for [`smooth_start`]: the ring of rows smoothed along the row, the column
+/// sums of one row, its bounds, and the ring offsets of its taps.
+struct SmoothScratch {
+    ring: Vec<f32>,
+    ring_wide: Vec<f32>,
+    sum: Vec<f32>,
+    sum_wide: Vec<f32>,
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+    taps: Vec<usize>,
+}
+
+/// `s <- c_0 r_0 + sum_k c_k (r_(2k - 1) + r_(2k))` over the ring's rows at the offsets `taps`.
 #[inline(always)]
-fn smooth_column(
-    rows: &[f32],
-    c: &[f32],
-    edge: EdgeMode,
-    (w, h, y): (usize, usize, usize),
-    reach: f32,
-    (s, lo, hi): (&mut [f32], &[f32], &[f32]),
-    out: &mut [f32],
-) {
-    let row = |r: usize| &rows[r * w..(r + 1) * w];
-    for (o, &v) in s.iter_mut().zip(row(y)) {
+fn column_sum(ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]) {
+    let w = s.len();
+    let row = |i: usize| &ring[taps[i]..taps[i] + w];
+    for (o, &v) in s.iter_mut().zip(row(0)) {
         *o = c[0] * v;
     }
     for (k, &ck) in c.iter().enumerate().skip(1) {
-        let (a, b) = (
-            row(edge.resolve(y as isize - k as isize, h)),
-            row(edge.resolve(y as isize + k as isize, h)),
-        );
+        let (a, b) = (row(2 * k - 1), row(2 * k));
         for ((o, &u), &d) in s.iter_mut().zip(a).zip(b) {
             *o += ck * (u + d);
         }
     }
-    for (((o, &v), &l), &u) in out.iter_mut().zip(s.iter()).zip(lo).zip(hi) {
-        let keep = if v >= l - reach && v <= u + reach {
+}
+
+/// Row `y` of [`smooth_start`]'s column pass: into `s` the column sums
+/// `c_0 r_y + sum_k c_k (r_(y - k) + r_(y + k))` of the rows smoothed along the row (`ring`, the
+/// rows at the offsets `taps`: `y`, then `y - k` and `y + k` for `k = 1..=m`), then into `out`
+/// the texels it keeps, clamped into `lo..=hi`. A function always inlined, so that
+/// [`with_isa`] compiles it for the processor's vectors.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn smooth_column(
+    ring: &[f32],
+    taps: &[usize],
+    c: &[f32],
+    (reach, alt, threshold): (f32, &[f32], f32),
+    (bounds, base): (Bounds<'_>, usize),
+    (s, lo, hi): (&mut [f32], &mut [f32], &mut [f32]),
+    out: &mut [f32],
+) {
+    bounds.fill_row(base, lo, hi);
+    let (lo, hi): (&[f32], &[f32]) = (lo, hi);
+    column_sum(ring, taps, c, s);
+    for ((o, &a), ((&v, &l), &u)) in out.iter_mut().zip(alt).zip(s.iter().zip(lo).zip(hi)) {
+        let v = if (a - v).abs() <= threshold { a } else { v };
+        // `&` and the clamp written out as `f32::clamp` is (two compares, the same bits,
+        // without its check that the bounds are ordered): no branch, so vector code.
+        let mut keep = if (v >= l - reach) & (v <= u + reach) {
             v
         } else {
             *o
         };
-        *o = clamp_into(keep, (l, u));
+        if keep < l {
+            keep = l;
+        }
+        if keep > u {
+            keep = u;
+        }
+        *o = keep;
     }
 }
-
 /// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
 /// 32767 texels or more.
 const FAR: u16 = u16::MAX;
@@ -562,20 +753,30 @@ const DOME: f32 = 5.0;
 #[inline(always)]
 fn between(q: f32, lo: u16, up: u16) -> f32 {
     let (l, u) = (f32::from(lo), f32::from(up));
-    // Every case computed, then picked (vector code: the column sweep runs this per texel).
-    let both = l / (l + u);
-    let rising = l / (l + DOME);
-    let falling = 1.0 - u / (u + DOME);
-    let t = if lo < FAR {
-        if up < FAR {
-            both
-        } else {
-            rising
-        }
-    } else if up < FAR {
-        falling
+    let (has_lo, has_up) = (lo < FAR, up < FAR);
+    // The one quotient the case needs, its operands picked first (selects, no branch, so the
+    // column sweep that runs this per texel is vector code with one division, not three):
+    // both kinds `l / (l + u)`, rising `l / (l + DOME)`, falling `1 - u / (u + DOME)`, none
+    // `1 / 2`, each the same IEEE operations on the same operands as written out.
+    let num = if has_lo {
+        l
+    } else if has_up {
+        u
     } else {
-        0.5
+        1.0
+    };
+    let den = if has_lo {
+        l + if has_up { u } else { DOME }
+    } else if has_up {
+        u + DOME
+    } else {
+        2.0
+    };
+    let quotient = num / den;
+    let t = if !has_lo && has_up {
+        1.0 - quotient
+    } else {
+        quotient
     };
     (q - 0.5 + t) / LEVELS
 }
@@ -621,18 +822,34 @@ fn unpack(v: u32) -> (u16, u16) {
 /// Every texel is a function of the codes of its row and column only, so the result does not
 /// depend on the thread count. The distances live in one word a texel, which then holds the
 /// start's bits.
+#[cfg(test)]
 fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
+    contour_start_in(q, w, h, fresh_plane(w * h))
+}
+
+/// An empty vector with room for `n` words, asked for huge pages ([`huge_pages`]).
+fn fresh_plane(n: usize) -> Vec<u32> {
+    let mut plane = Vec::with_capacity(n);
+    huge_pages(&mut plane);
+    plane
+}
+
+/// [`contour_start`] built in `d`, an empty vector with room for `w h` words.
+fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Vec<f32> {
     let columns = T::COLUMNS;
     let isa = Isa::detect();
     if w == 0 || h == 0 {
         return Vec::new();
     }
-    let mut d: Vec<u32> = Vec::with_capacity(w * h);
-    // Rows: a sweep right writes every texel, a sweep left lowers them; 4 rows at a time.
+    assert!(d.is_empty() && d.capacity() >= w * h, "room for the plane");
+    // Rows: a sweep right writes every texel, a sweep left lowers them; LANES rows at a time.
+    let rows = T::ROWS;
     d.spare_capacity_mut()[..w * h]
-        .par_chunks_mut(4 * w)
-        .zip(q.par_chunks(4 * w))
-        .for_each(|(d, q)| contour_rows(d, q, w));
+        .par_chunks_mut(LANES * w)
+        .zip(q.par_chunks(LANES * w))
+        .for_each_init(RowScratch::default, |scratch, (d, q)| {
+            rows(isa, d, q, w, scratch)
+        });
     // SAFETY: every one of the w * h words was written above.
     unsafe { d.set_len(w * h) };
     // Columns, in strips: sweeps down, then up; the last writes the start's bits.
@@ -646,32 +863,114 @@ fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
     d.into_iter().map(f32::from_bits).collect()
 }
 
-/// The row sweeps of [`contour_start`] over `ROWS` rows or fewer (`d` and `q` both `k w`
-/// long), side by side, so that their independent chains of steps overlap.
-#[inline(always)]
-fn contour_rows<T: Copy + PartialOrd>(d: &mut [std::mem::MaybeUninit<u32>], q: &[T], w: usize) {
-    const ROWS: usize = 4;
-    let k = d.len() / w;
-    debug_assert!(k <= ROWS);
-    let mut state = [(FAR, FAR); ROWS];
-    for r in 0..k {
-        d[r * w].write(pack(FAR, FAR));
-    }
-    for i in 1..w {
-        for (r, st) in state.iter_mut().enumerate().take(k) {
-            let j = r * w + i;
-            *st = sweep_step(q[j - 1], q[j], *st);
-            d[j].write(pack(st.0, st.1));
+/// Rows [`contour_start`]'s row sweeps take side by side, one a vector lane.
+const LANES: usize = 16;
+
+/// A thread's scratch for [`contour_rows`]: the codes of `LANES` rows transposed (an entry a
+/// column) and the states of the sweep right.
+struct RowScratch<T> {
+    codes: Vec<[T; LANES]>,
+    right: Vec<[u32; LANES]>,
+}
+
+impl<T> Default for RowScratch<T> {
+    fn default() -> Self {
+        RowScratch {
+            codes: Vec::new(),
+            right: Vec::new(),
         }
     }
-    state = [(FAR, FAR); ROWS];
-    for i in (0..w - 1).rev() {
-        for (r, st) in state.iter_mut().enumerate().take(k) {
-            let j = r * w + i;
-            *st = sweep_step(q[j + 1], q[j], *st);
-            // SAFETY: written by the sweep right.
-            let (l, u) = unpack(unsafe { d[j].assume_init() });
-            d[j].write(pack(l.min(st.0), u.min(st.1)));
+}
+
+/// The row sweeps of [`contour_start`] over `LANES` rows (`d` and `q` both `LANES w` long;
+/// fewer rows go to [`contour_rows_scalar`]): the rows' codes transposed into `scratch`, so that
+/// the sweeps run along the rows with one row a lane (vector code: the steps of one row are a
+/// chain, those of different rows independent), then the distances transposed back. The same
+/// integer steps as [`contour_rows_scalar`], so the same words.
+#[inline(always)]
+fn contour_rows<T: Copy + PartialOrd>(
+    d: &mut [std::mem::MaybeUninit<u32>],
+    q: &[T],
+    w: usize,
+    scratch: &mut RowScratch<T>,
+) {
+    if d.len() != LANES * w || w == 0 {
+        return contour_rows_scalar(d, q, w);
+    }
+    let t = &mut scratch.codes;
+    t.clear();
+    t.resize(w, [q[0]; LANES]);
+    for r in 0..LANES {
+        for (tx, &c) in t.iter_mut().zip(&q[r * w..(r + 1) * w]) {
+            tx[r] = c;
+        }
+    }
+    let s = &mut scratch.right;
+    s.clear();
+    s.resize(w, [pack(FAR, FAR); LANES]);
+    let mut state = [pack(FAR, FAR); LANES];
+    for (sx, pair) in s[1..].iter_mut().zip(t.windows(2)) {
+        let (p, c) = (&pair[0], &pair[1]);
+        for r in 0..LANES {
+            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
+            state[r] = pack(l, u);
+        }
+        *sx = state;
+    }
+    state = [pack(FAR, FAR); LANES];
+    for x in (0..w - 1).rev() {
+        // Whole entries in locals, so that the lanes' loop is vector code.
+        let (c, p, mut out) = (t[x], t[x + 1], s[x]);
+        for r in 0..LANES {
+            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
+            state[r] = pack(l, u);
+            let (sl, su) = unpack(out[r]);
+            out[r] = pack(sl.min(l), su.min(u));
+        }
+        s[x] = out;
+    }
+    for r in 0..LANES {
+        for (o, sx) in d[r * w..(r + 1) * w].iter_mut().zip(s.iter()) {
+            o.write(sx[r]);
+        }
+    }
+}
+
+/// The row sweeps of [`contour_start`] over any number of rows (`d` and `q` both `k w` long),
+/// 4 at a time side by side, so that their independent chains of steps overlap: the rows that
+/// do not fill a chunk of [`LANES`] (and the reference [`contour_rows`] is tested against).
+#[inline(always)]
+fn contour_rows_scalar<T: Copy + PartialOrd>(
+    d: &mut [std::mem::MaybeUninit<u32>],
+    q: &[T],
+    w: usize,
+) {
+    const ROWS: usize = 4;
+    if w == 0 {
+        return;
+    }
+    for (d, q) in d.chunks_mut(ROWS * w).zip(q.chunks(ROWS * w)) {
+        let k = d.len() / w;
+        let mut state = [(FAR, FAR); ROWS];
+        for r in 0..k {
+            d[r * w].write(pack(FAR, FAR));
+        }
+        for i in 1..w {
+            for (r, st) in state.iter_mut().enumerate().take(k) {
+                let j = r * w + i;
+                *st = sweep_step(q[j - 1], q[j], *st);
+                d[j].write(pack(st.0, st.1));
+            }
+        }
+        state = [(FAR, FAR); ROWS];
+        for i in (0..w - 1).rev() {
+            for (r, st) in state.iter_mut().enumerate().take(k) {
+                let j = r * w + i;
+                *st = sweep_step(q[j + 1], q[j], *st);
+                // SAFETY: written by the sweep right.
+                let (l, u) = unpack(unsafe { d[j].assume_init() });
+                d[j].write(pack(l.min(st.0), u.min(st.1)));
+            }
         }
     }
 }
@@ -690,10 +989,11 @@ unsafe fn contour_columns<T>(
     (w, h): (usize, usize),
     cols: std::ops::Range<usize>,
 ) where
-    T: Copy + PartialOrd + Into<f32>,
+    T: Code,
 {
     let (x0, x1) = (cols.start, cols.end);
     let n = x1 - x0;
+    let isa = Isa::detect();
     // SAFETY: columns x0..x1 of row y < h, which only this call touches (the caller's
     // promise); one row's slice is held at a time.
     let row = |y: usize| unsafe { std::slice::from_raw_parts_mut(plane.ptr().add(y * w + x0), n) };
@@ -718,10 +1018,19 @@ unsafe fn contour_columns<T>(
                 *st = pack(sl, su);
             }
         }
-        for (st, (r, &c)) in state.iter_mut().zip(row(y).iter_mut().zip(cur)) {
-            let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
-            *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
-        }
+        T::FINISH(isa, &state, row(y), cur);
+    }
+}
+
+/// The start's bits of one row of a strip of [`contour_columns`] from the sweep up's `state`
+/// and the words `r` (the rows' and the sweep down's distances): a function of its own
+/// ([`with_isa`]), so that its slices are known apart and the loop is vector code (inlined
+/// into the sweeps, it ran as scalar code behind a check of their overlap).
+#[inline(always)]
+fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T]) {
+    for (st, (r, &c)) in state.iter().zip(r.iter_mut().zip(cur)) {
+        let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
+        *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
     }
 }
 
@@ -729,34 +1038,65 @@ unsafe fn contour_columns<T>(
 trait Code: Copy + PartialOrd + Into<f32> + Sync {
     /// The column sweeps compiled for the processor ([`with_isa`]).
     const COLUMNS: Columns<Self>;
+    /// The row sweeps of `LANES` rows compiled for the processor.
+    const ROWS: Rows<Self>;
+    /// [`finish_row`] compiled for the processor.
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self]);
 }
+
+/// The row sweeps of a chunk of rows: `(isa, plane rows, codes, w, scratch)`.
+type Rows<T> = fn(Isa, &mut [std::mem::MaybeUninit<u32>], &[T], usize, &mut RowScratch<T>);
 
 /// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns)`.
 type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
 
 impl Code for u8 {
     const COLUMNS: Columns<u8> = columns_u8;
+    const ROWS: Rows<u8> = rows_u8;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8]) = finish_u8;
 }
 
 impl Code for f32 {
     const COLUMNS: Columns<f32> = columns_f32;
+    const ROWS: Rows<f32> = rows_f32;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32]) = finish_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
 /// check, then the codes (each pass vector code, not a list of per-thread pieces joined).
 fn codes_of(heights: &[f32]) -> Option<Vec<u8>> {
     let isa = Isa::detect();
-    let code = |h: f32| round_half_away(h * LEVELS);
-    let fits = heights
-        .par_chunks(4096)
-        .all(|c| c.iter().all(|&h| (0.0..=LEVELS).contains(&code(h))));
-    fits.then(|| {
-        let mut out = vec![0u8; heights.len()];
-        out.par_chunks_mut(4096)
-            .zip(heights.par_chunks(4096))
-            .for_each(|(o, c)| fill_codes_isa(isa, o, c));
-        out
-    })
+    let mut out = vec![0u8; heights.len()];
+    huge_pages(&mut out);
+    // One pass: the codes written and checked together (a chunk out of range stops it).
+    let fits = out
+        .par_chunks_mut(4096)
+        .zip(heights.par_chunks(4096))
+        .all(|(o, c)| fill_codes_isa(isa, o, c));
+    fits.then_some(out)
+}
+
+/// Asks the kernel to back `v`'s buffer with huge pages before its first touch (Linux:
+/// `madvise(MADV_HUGEPAGE)` over the 2 MiB pages inside it), when it is large: a 64 MiB plane
+/// otherwise takes 16384 page faults of 4 KiB, measured at a fifth of the dequantiser's time
+/// at 4096 x 4096. Advice only: the kernel may ignore it, and nothing else changes.
+fn huge_pages<T>(v: &mut Vec<T>) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let bytes = v.capacity() * std::mem::size_of::<T>();
+        let start = v.as_mut_ptr() as usize;
+        let (first, end) = (start.next_multiple_of(HUGE), (start + bytes) / HUGE * HUGE);
+        if bytes >= 4 * HUGE && end > first {
+            // SAFETY: the range lies inside `v`'s allocation; the advice changes how pages
+            // are backed, not their contents.
+            unsafe {
+                libc::madvise(first as *mut libc::c_void, end - first, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
 }
 
 #[inline]
@@ -791,7 +1131,8 @@ impl Bounds<'_> {
     }
 
     /// The bounds of the row of texels starting at `base`, into `lo` and `hi` (the values of
-    /// [`Bounds::at`]).
+    /// [`Bounds::at`]). Always inlined, so that it is compiled for the loop that calls it.
+    #[inline(always)]
     fn fill_row(&self, base: usize, lo: &mut [f32], hi: &mut [f32]) {
         let w = lo.len();
         let out = lo.iter_mut().zip(hi.iter_mut());
@@ -1044,14 +1385,19 @@ fn solve(
     }
     let isa = Isa::detect();
     let tau = step_size(tuning);
-    let mut y = x.to_vec();
+    // The momentum's plane `y`. Iterate 0's is `x` itself (the first visit reads `x` for it),
+    // and the last visit's is never read, so the plane exists only between visits: never when
+    // one visit does all the iterations (the default's 6).
+    let mut y: Vec<f32> = Vec::new();
     let band_rows = BAND_ROWS.min(h);
     let bands = h.div_ceil(band_rows);
-    // Each band's snapshot of iterate 0 of the rows around it (x then y, row by row).
+    // Each band's snapshot of iterate 0 of the rows around it (row by row: x, then y after
+    // the first visit).
     let mut halos: Vec<Vec<f32>> = vec![Vec::new(); bands];
     let mut k0 = 0;
     while k0 < iterations {
         let depth = DEPTH.min(iterations - k0);
+        let first = k0 == 0;
         let (xs, ys): (&[f32], &[f32]) = (x, &y);
         halos.par_iter_mut().enumerate().for_each(|(b, halo)| {
             let win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, depth, edge);
@@ -1059,9 +1405,15 @@ fn solve(
             for v in (win.a..win.r0).chain(win.r1..win.b) {
                 let r = win.row(v) * w;
                 halo.extend_from_slice(&xs[r..r + w]);
-                halo.extend_from_slice(&ys[r..r + w]);
+                if !first {
+                    halo.extend_from_slice(&ys[r..r + w]);
+                }
             }
         });
+        if first && k0 + depth < iterations {
+            // Written by this visit, read by the next.
+            y = vec![0.0; x.len()];
+        }
         let step = Step {
             w,
             h,
@@ -1073,8 +1425,13 @@ fn solve(
             depth,
             isa,
         };
+        let mut y_bands: Vec<Option<&mut [f32]>> = if y.is_empty() {
+            (0..bands).map(|_| None).collect()
+        } else {
+            y.chunks_mut(band_rows * w).map(Some).collect()
+        };
         x.par_chunks_mut(band_rows * w)
-            .zip(y.par_chunks_mut(band_rows * w))
+            .zip(y_bands.par_iter_mut())
             .zip(&halos)
             .enumerate()
             .for_each_init(
@@ -1082,7 +1439,7 @@ fn solve(
                 |rings, (b, ((xb, yb), halo))| {
                     let win =
                         Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
-                    step.advance_band(&win, xb, yb, halo, rings);
+                    step.advance_band(&win, xb, yb.as_deref_mut(), halo, rings);
                 },
             );
         k0 += depth;
@@ -1122,7 +1479,12 @@ impl Window {
     /// The virtual rows of iterate `t` (0: the visit's input) that the band's rows of iterate
     /// `depth` depend on: `2 (depth - t)` rows either side, clipped at the border but under `wrap`.
     fn range(&self, t: usize) -> (isize, isize) {
-        let reach = 2 * (self.depth - t) as isize;
+        self.reaching(2 * (self.depth - t))
+    }
+
+    /// The virtual rows within `reach` rows of the band's, clipped at the border but under `wrap`.
+    fn reaching(&self, reach: usize) -> (isize, isize) {
+        let reach = reach as isize;
         let (lo, hi) = (self.r0 - reach, self.r1 + reach);
         match self.edge {
             EdgeMode::Wrap => (lo, hi),
@@ -1161,6 +1523,8 @@ struct Rings {
     x: Vec<f32>,
     lo: Vec<f32>,
     hi: Vec<f32>,
+    /// Where the last iterate's `y` goes when no visit reads it.
+    spare: Vec<f32>,
 }
 
 const Y_RING: usize = 5;
@@ -1174,6 +1538,7 @@ impl Rings {
             x: vec![0.0; depth * X_RING * w],
             lo: vec![0.0; 2 * depth * w],
             hi: vec![0.0; 2 * depth * w],
+            spare: vec![0.0; w],
         }
     }
 }
@@ -1208,11 +1573,12 @@ impl Step<'_> {
         &self,
         win: &Window,
         xb: &mut [f32],
-        yb: &mut [f32],
+        mut yb: Option<&mut [f32]>,
         halo: &[f32],
         rings: &mut Rings,
     ) {
         let (w, depth) = (self.w, self.depth);
+        let first = self.k0 == 0;
         debug_assert_eq!(rings.w, w);
         let y_ring = Y_RING * w;
         let x_ring = X_RING * w;
@@ -1258,13 +1624,19 @@ impl Step<'_> {
                     edge: self.edge,
                 };
                 if t == 1 {
-                    // Iterate 0: the band's own rows, or the halo.
+                    // Iterate 0: the band's own rows, or the halo (`y` is `x` on the first
+                    // visit; the halo holds `x` only then, `x` and `y` a row after).
+                    let per = if first { 1 } else { 2 };
+                    let y_own: &[f32] = match &yb {
+                        Some(yb) if !first => yb,
+                        _ => xb,
+                    };
                     let y_row = |r: isize| -> &[f32] {
                         if (win.r0..win.r1).contains(&r) {
                             let i = (r - win.r0) as usize * w;
-                            &yb[i..i + w]
+                            &y_own[i..i + w]
                         } else {
-                            let i = (2 * win.halo_index(r) + 1) * w;
+                            let i = (per * win.halo_index(r) + per - 1) * w;
                             &halo[i..i + w]
                         }
                     };
@@ -1272,7 +1644,7 @@ impl Step<'_> {
                         let i = (v - win.r0) as usize * w;
                         &xb[i..i + w]
                     } else {
-                        let i = 2 * win.halo_index(v) * w;
+                        let i = per * win.halo_index(v) * w;
                         &halo[i..i + w]
                     };
                     let ys: [&[f32]; 5] =
@@ -1297,12 +1669,11 @@ impl Step<'_> {
                     // The last iterate goes straight to the band's row (its rows of iterate 0
                     // were last read at step v + 4 <= v + 2 depth, earlier in this step).
                     let o = (v - win.r0) as usize * w;
-                    row.advance(
-                        self.isa,
-                        self.tuning.prior,
-                        &mut xb[o..o + w],
-                        &mut yb[o..o + w],
-                    );
+                    let y_out = match yb.as_deref_mut() {
+                        Some(yb) => &mut yb[o..o + w],
+                        None => &mut rings.spare[..],
+                    };
+                    row.advance(self.isa, self.tuning.prior, &mut xb[o..o + w], y_out);
                 } else {
                     row.advance(
                         self.isa,
@@ -1319,7 +1690,9 @@ impl Step<'_> {
                 let i = (v - win.r0) as usize * w;
                 let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
                 xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
-                yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+                if let Some(yb) = yb.as_deref_mut() {
+                    yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+                }
             }
         }
         let _ = self.h;
@@ -1331,16 +1704,19 @@ impl Step<'_> {
 /// fused, so the same bits on every instruction set).
 macro_rules! with_isa {
     ($name:ident => $inner:path, ($($arg:ident: $ty:ty),*)) => {
+        with_isa!($name => $inner, ($($arg: $ty),*) -> ());
+    };
+    ($name:ident => $inner:path, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {
         #[allow(clippy::too_many_arguments)]
-        fn $name(isa: Isa, $($arg: $ty),*) {
+        fn $name(isa: Isa, $($arg: $ty),*) -> $ret {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                fn avx512($($arg: $ty),*) {
+                fn avx512($($arg: $ty),*) -> $ret {
                     $inner($($arg),*)
                 }
                 #[target_feature(enable = "avx2")]
-                fn avx2($($arg: $ty),*) {
+                fn avx2($($arg: $ty),*) -> $ret {
                     $inner($($arg),*)
                 }
                 match isa {
@@ -1358,18 +1734,23 @@ macro_rules! with_isa {
 }
 
 with_isa!(smooth_row_isa => smooth_row, (r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]));
+with_isa!(column_sum_isa => column_sum, (ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]));
 with_isa!(smooth_column_isa => smooth_column, (
-    rows: &[f32],
+    ring: &[f32],
+    taps: &[usize],
     c: &[f32],
-    edge: EdgeMode,
-    at: (usize, usize, usize),
-    reach: f32,
-    bounds: (&mut [f32], &[f32], &[f32]),
+    reach: (f32, &[f32], f32),
+    bounds: (Bounds<'_>, usize),
+    rows: (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32]
 ));
 with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
 with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
-with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]));
+with_isa!(rows_u8 => contour_rows::<u8>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[u8], w: usize, scratch: &mut RowScratch<u8>));
+with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[f32], w: usize, scratch: &mut RowScratch<f32>));
+with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8]));
+with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32]));
+with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
 #[inline(always)]
@@ -1379,19 +1760,25 @@ fn contour_columns_safe<T>(
     size: (usize, usize),
     cols: std::ops::Range<usize>,
 ) where
-    T: Copy + PartialOrd + Into<f32>,
+    T: Code,
 {
     // SAFETY: only `contour_start` makes a `Plane`, over its own `w * h` words, and gives each
     // strip its own columns.
     unsafe { contour_columns(plane, q, size, cols) }
 }
 
-/// The codes `round(255 h)` of heights known to fit 0..=255.
+/// The codes `round(255 h)` of `heights` into `out`, and whether every one fits 0..=255 (a
+/// NaN does not); where one does not, its byte is meaningless.
 #[inline(always)]
-fn fill_codes(out: &mut [u8], heights: &[f32]) {
+fn fill_codes(out: &mut [u8], heights: &[f32]) -> bool {
+    let mut fits = true;
     for (o, &h) in out.iter_mut().zip(heights) {
-        *o = round_half_away(h * LEVELS) as u8;
+        let c = round_half_away(h * LEVELS);
+        // Folded with `&=`, not a search that stops: the loop stays vector code.
+        fits &= (0.0..=LEVELS).contains(&c);
+        *o = c as u8;
     }
+    fits
 }
 
 /// The instruction set the rows are compiled for, detected once per solve.
@@ -1954,6 +2341,74 @@ mod tests {
     }
 
     #[test]
+    fn the_banded_smoothing_gives_the_bits_of_the_plain_sums() {
+        // The smoothing written out texel by texel (every tap through the edge mode, the sums
+        // in the order of `smooth_row` and `smooth_column`) against the bands and their ring:
+        // maps narrower and shorter than the 15 taps, several bands (530 rows), every edge
+        // mode, 1, 2 and 7 threads.
+        let tuning = Tuning::default();
+        let (m, reach) = (tuning.smooth, tuning.reject / LEVELS);
+        let threshold = tuning.wide / LEVELS;
+        assert!(
+            threshold > 0.0,
+            "the default takes the wider smoothing where it agrees"
+        );
+        for (w, h) in [(1, 1), (3, 2), (20, 5), (9, 31), (40, 530), (300, 17)] {
+            let q = codes(w, h, 17);
+            let start: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (a, b) = code_interval(q[i]);
+                    a + (hash(i, 4) % 1000) as f32 / 999.0 * (b - a)
+                })
+                .collect();
+            for edge in EdgeMode::ALL {
+                let at = |i: usize, d: isize, n: usize| edge.resolve(i as isize + d, n);
+                let along = |c: &[f32], y: usize, i: usize| {
+                    let mut acc = c[0] * start[y * w + i];
+                    for (k, &ck) in c.iter().enumerate().skip(1) {
+                        let k = k as isize;
+                        acc += ck * (start[y * w + at(i, -k, w)] + start[y * w + at(i, k, w)]);
+                    }
+                    acc
+                };
+                let smoothed = |c: &[f32], y: usize, i: usize| {
+                    let mut v = c[0] * along(c, y, i);
+                    for (k, &ck) in c.iter().enumerate().skip(1) {
+                        let k = k as isize;
+                        v += ck * (along(c, at(y, -k, h), i) + along(c, at(y, k, h), i));
+                    }
+                    v
+                };
+                let (narrow, wide) = (savitzky_golay_weights(m), savitzky_golay_weights(m + 1));
+                let expect: Vec<f32> = (0..w * h)
+                    .map(|t| {
+                        let (y, i) = (t / w, t % w);
+                        let (a, b) = (smoothed(&narrow, y, i), smoothed(&wide, y, i));
+                        let v = if (b - a).abs() <= threshold { b } else { a };
+                        let (l, u) = code_interval(q[t]);
+                        let keep = if v >= l - reach && v <= u + reach {
+                            v
+                        } else {
+                            start[t]
+                        };
+                        keep.clamp(l, u)
+                    })
+                    .collect();
+                for n in [1, 2, 7] {
+                    let mut got = start.clone();
+                    in_pool(n, || {
+                        smooth_start(&mut got, w, h, Bounds::Codes(&q), edge, &tuning)
+                    });
+                    assert!(
+                        bits(&got) == bits(&expect),
+                        "{w} x {h}, {edge}, {n} threads"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_savitzky_golay_weights_fit_quadratics() {
         // m = 2: the textbook (-3, 12, 17, 12, -3) / 35.
         let c = savitzky_golay_weights(2);
@@ -1989,6 +2444,108 @@ mod tests {
                 out[i],
                 r[i]
             );
+        }
+    }
+
+    #[test]
+    fn dequantizing_a_map_given_up_gives_the_same_bits() {
+        // Codes (in the map's own buffer), a shift-widened map, and heights outside 0..=1
+        // (no codes: the copying path).
+        let (w, h) = (45, 300);
+        let q = codes(w, h, 21);
+        let maps: [Vec<f32>; 3] = [
+            q.iter().map(|&c| f32::from(c) / LEVELS).collect(),
+            q.iter()
+                .map(|&c| (256 * u32::from(c)) as f32 / 65535.0)
+                .collect(),
+            q.iter()
+                .map(|&c| f32::from(c) / LEVELS * 1.5 - 0.2)
+                .collect(),
+        ];
+        for data in maps {
+            let map = Grid::from_vec(w, h, data).unwrap();
+            for edge in EdgeMode::ALL {
+                let expect = dequantize(&map, edge);
+                for n in [1, 2, 7] {
+                    let got = in_pool(n, || dequantize_owned(map.clone(), edge));
+                    assert!(
+                        bits(got.data()) == bits(expect.data()),
+                        "{edge}, {n} threads"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_row_sweeps_find_the_nearest_crossings() {
+        // Every texel's distances (half-texels) to the nearest change of code to its left and
+        // right, found by walking the row, against the sweeps in lanes and the scalar ones:
+        // runs of all lengths (codes from a few levels, so changes are rare or frequent), a
+        // chunk of LANES rows and the rows that do not fill one.
+        let walk = |row: &[u8], i: usize| -> (u16, u16) {
+            let (mut lo, mut up) = (FAR, FAR);
+            let mut see = |j: usize, n: usize| {
+                let d = (2 * n - 1) as u16;
+                if row[j] < row[i] {
+                    lo = lo.min(d);
+                } else {
+                    up = up.min(d);
+                }
+            };
+            if let Some(n) = (1..=i).find(|&n| row[i - n] != row[i]) {
+                see(i - n, n);
+            }
+            if let Some(n) = (1..row.len() - i).find(|&n| row[i + n] != row[i]) {
+                see(i + n, n);
+            }
+            (lo, up)
+        };
+        for (w, h, levels) in [
+            (1, 16, 3),
+            (2, 19, 2),
+            (37, 16, 4),
+            (300, 21, 3),
+            (70, 33, 256),
+        ] {
+            let q: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let run = 1 + hash(i / w, 7) as usize % 9;
+                    (hash((i % w) / run + 1000 * (i / w), 3) % levels) as u8
+                })
+                .collect();
+            let words = |f: &dyn Fn(&mut [std::mem::MaybeUninit<u32>])| -> Vec<u32> {
+                let mut d = vec![std::mem::MaybeUninit::new(0u32); w * h];
+                f(&mut d);
+                // SAFETY: both sweeps write every word (and they started written).
+                d.iter().map(|v| unsafe { v.assume_init() }).collect()
+            };
+            let scalar = words(&|d| contour_rows_scalar(d, &q, w));
+            let lanes = words(&|d| {
+                let mut scratch = RowScratch::default();
+                for (d, q) in d.chunks_mut(LANES * w).zip(q.chunks(LANES * w)) {
+                    rows_u8(Isa::detect(), d, q, w, &mut scratch);
+                }
+            });
+            // The f32 codes of heights outside 0..=1 take the same sweeps.
+            let qf: Vec<f32> = q.iter().map(|&c| f32::from(c) - 3.0).collect();
+            let lanes_f32 = words(&|d| {
+                let mut scratch = RowScratch::default();
+                for (d, q) in d.chunks_mut(LANES * w).zip(qf.chunks(LANES * w)) {
+                    rows_f32(Isa::detect(), d, q, w, &mut scratch);
+                }
+            });
+            for i in 0..w * h {
+                let row = &q[i / w * w..(i / w + 1) * w];
+                let want = walk(row, i % w);
+                assert_eq!(unpack(scalar[i]), want, "{w} x {h}, texel {i}, scalar");
+                assert_eq!(unpack(lanes[i]), want, "{w} x {h}, texel {i}, lanes");
+                assert_eq!(
+                    unpack(lanes_f32[i]),
+                    want,
+                    "{w} x {h}, texel {i}, f32 codes"
+                );
+            }
         }
     }
 
