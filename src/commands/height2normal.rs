@@ -381,7 +381,7 @@ pub fn height2normal_tuned(
         if let Ok(rows) = opened {
             let (width, height) = (rows.width(), rows.height());
             let source = rows.info().clone();
-            // Dequantising needs the whole map (its coarse-to-fine pyramid spans it). Under
+            // Dequantising needs the whole map (its contour start sweeps whole rows and columns). Under
             // `auto` a 16-bit map streams and its codes are checked on the way; if every one
             // turns out to be on the 8-bit levels (multiples of 257 or 256), the streamed output
             // is dropped before it is kept and the map is read whole below.
@@ -394,8 +394,9 @@ pub fn height2normal_tuned(
             let kernel = options
                 .kernel(source.bits, width)
                 .map_err(|e| e.with_path(input))?;
-            not_streamed =
-                Some("dequantize needs the whole map (its coarse-to-fine pyramid spans it)");
+            not_streamed = Some(
+                "dequantize needs the whole map (its contour start sweeps whole rows and columns)",
+            );
             if !may_dequantize {
                 let band_rows = tuning
                     .band_rows
