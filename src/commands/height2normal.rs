@@ -868,18 +868,30 @@ fn stream(
         } else {
             let (send, receive) =
                 std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
-            scope.spawn(move || {
-                let mut rows = rows;
-                for _ in 0..height {
-                    let mut row = Vec::with_capacity(width);
-                    let read = rows.read_row(&mut row).map(|()| row);
-                    let failed = read.is_err();
-                    if send.send(read).is_err() || failed {
-                        return;
-                    }
+            match split_png(rows) {
+                // A PNG decoded in two stages: inflating on a thread of its own, feeding
+                // filtered rows to the decode thread, which unfilters them into heights.
+                Ok((inflate, stage)) => {
+                    let (filtered_send, filtered) =
+                        std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
+                    scope.spawn(move || inflate_stage(inflate, height, filtered_send));
+                    scope.spawn(move || unfilter_stage(stage, (width, height), filtered, send));
                 }
-                let _ = send.send(rows.finish().map(|()| Vec::new()));
-            });
+                Err(rows) => {
+                    scope.spawn(move || {
+                        let mut rows = rows;
+                        for _ in 0..height {
+                            let mut row = Vec::with_capacity(width);
+                            let read = rows.read_row(&mut row).map(|()| row);
+                            let failed = read.is_err();
+                            if send.send(read).is_err() || failed {
+                                return;
+                            }
+                        }
+                        let _ = send.send(rows.finish().map(|()| Vec::new()));
+                    });
+                }
+            }
             RowFeed::Queue(receive)
         };
         let state = Mutex::new((feed, window, on_levels));
@@ -961,6 +973,92 @@ fn stream(
             other => other.map(|()| true),
         }
     })
+}
+
+/// The two stages of a PNG decoded in two ([`io::PngHeightRows::into_stages`]); `Err(rows)`
+/// for every other reader.
+fn split_png(
+    rows: io::HeightRows,
+) -> std::result::Result<(io::PngInflate, io::PngRowStage), io::HeightRows> {
+    match rows {
+        io::HeightRows::Png(png) => png.into_stages().map_err(io::HeightRows::Png),
+        other => Err(other),
+    }
+}
+
+/// The inflating stage of a split PNG decode: the `height` filtered rows, a few at a time
+/// (about 64 KiB a message), then the end of the file checked; a message is the first error.
+/// Stops when the receiver is gone.
+fn inflate_stage(
+    mut inflate: io::PngInflate,
+    height: usize,
+    send: std::sync::mpsc::SyncSender<Result<Vec<u8>>>,
+) {
+    let row_bytes = inflate.row_bytes();
+    let per_message = io::png_message_rows(row_bytes);
+    let mut left = height;
+    while left > 0 {
+        let rows = per_message.min(left);
+        let mut batch = Vec::with_capacity(rows * row_bytes);
+        let mut failed = None;
+        for _ in 0..rows {
+            match inflate.next_row() {
+                Ok(row) => batch.extend_from_slice(row),
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
+        }
+        // The rows before an error go first: the unfiltering stage may find an earlier one.
+        if !batch.is_empty() && send.send(Ok(batch)).is_err() {
+            return;
+        }
+        if let Some(e) = failed {
+            let _ = send.send(Err(e));
+            return;
+        }
+        left -= rows;
+    }
+    let _ = send.send(inflate.finish().map(|()| Vec::new()));
+}
+
+/// The unfiltering stage of a split PNG decode, on the decode thread: each filtered row from
+/// `filtered` becomes a row of heights on `send`, in order, as the one-thread decode thread
+/// sends them; the last message is the end of the file (checked by the inflating stage) or
+/// the first error in row order.
+fn unfilter_stage(
+    mut stage: io::PngRowStage,
+    (width, height): (usize, usize),
+    filtered: std::sync::mpsc::Receiver<Result<Vec<u8>>>,
+    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
+) {
+    let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
+    let mut rows_sent = 0;
+    while rows_sent < height {
+        let batch = match filtered.recv() {
+            Ok(Ok(batch)) if !batch.is_empty() => batch,
+            Ok(Ok(_)) | Err(_) => {
+                let _ = send.send(Err(stopped()));
+                return;
+            }
+            Ok(Err(e)) => {
+                let _ = send.send(Err(e));
+                return;
+            }
+        };
+        for filtered_row in batch.chunks_exact(stage.row_bytes()) {
+            let mut row = Vec::with_capacity(width);
+            let read = stage.read_row(filtered_row, &mut row).map(|()| row);
+            let failed = read.is_err();
+            if send.send(read).is_err() || failed {
+                return;
+            }
+            rows_sent += 1;
+        }
+    }
+    let end = filtered.recv().unwrap_or_else(|_| Err(stopped()));
+    let _ = send.send(end.map(|_| Vec::new()));
 }
 
 /// Whether the float normals for `output` go through the banded OpenEXR writer: an `.exr` at

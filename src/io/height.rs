@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 use crate::image::{Format, HeightMap, RawImage, Samples, SourceInfo};
 
 use super::png::{png_error, png_reader};
+use super::png_split::{self, PngInflate, RowUnfilter};
 use super::{file_bound, read_image, unsupported, Limits};
 
 /// Which channel of a colour image holds the height.
@@ -195,21 +196,77 @@ impl Seek for SharedFile {
 /// A non-interlaced PNG height map decoded row by row: each row is inflated, unfiltered and
 /// turned into f32 heights by the same extraction as [`height_from_image`], so the values are
 /// bit for bit those of the whole-image path. Holds one row of samples, never the map.
+///
+/// Grey, grey-alpha, RGB and RGBA files of 8 or 16 bits without tRNS (the usual height maps)
+/// are decoded in two stages ([`super::png_split`]): the `png` crate inflates the filtered rows
+/// and bumpbake unfilters them ([`super::png_unfilter`]), so that [`super::HeightRows`]'s
+/// consumers may run the stages on two threads ([`PngHeightRows::into_stages`]); here both run
+/// one after the other, row by row. Other files go through the `png` crate's `Reader`.
 pub struct PngHeightRows {
-    reader: png::Reader<BufReader<SharedFile>>,
+    source: PngSource,
     file: Arc<fs::File>,
     path: PathBuf,
     channel: HeightChannel,
     limits: Limits,
+    samples: SampleRows,
+    width: usize,
+    height: usize,
+    next: usize,
+    info: SourceInfo,
+}
+
+/// Where [`PngHeightRows`] takes its rows of samples from.
+enum PngSource {
+    /// The `png` crate's `Reader` (inflating, unfiltering and the `EXPAND` transformations).
+    Reader(Box<png::Reader<BufReader<SharedFile>>>),
+    /// The two stages of [`super::png_split`], run one after the other.
+    Split(Box<PngInflate>, RowUnfilter),
+}
+
+/// Rows of decoded samples (big-endian when 16-bit, as PNG stores them) turned into heights.
+pub(crate) struct SampleRows {
     extraction: Extraction,
     sixteen: bool,
     /// 16-bit rows arrive big-endian; each is widened into this buffer first (a loop that
     /// vectorises), then goes through the same extraction as a decoded image.
     wide: Vec<u16>,
-    width: usize,
-    height: usize,
-    next: usize,
-    info: SourceInfo,
+}
+
+impl SampleRows {
+    /// Appends the heights of one row of samples to `out`.
+    fn extend(&mut self, row: &[u8], out: &mut Vec<f32>) {
+        if self.sixteen {
+            for (d, b) in self.wide.iter_mut().zip(row.chunks_exact(2)) {
+                *d = u16::from_be_bytes([b[0], b[1]]);
+            }
+            self.extraction
+                .extend_samples(SampleSlice::U16(&self.wide), out);
+        } else {
+            self.extraction.extend_samples(SampleSlice::U8(row), out);
+        }
+    }
+}
+
+/// The second stage of a split PNG decode ([`PngHeightRows::into_stages`]): unfiltering, the
+/// widening of 16-bit samples and the height extraction.
+pub(crate) struct PngRowStage {
+    unfilter: RowUnfilter,
+    samples: SampleRows,
+}
+
+impl PngRowStage {
+    /// Bytes a filtered row, its filter type byte included.
+    pub(crate) fn row_bytes(&self) -> usize {
+        self.unfilter.row_bytes()
+    }
+
+    /// Appends the heights of the row whose filtered bytes (filter type byte first) are
+    /// `filtered` to `out`. Rows must come in the file's order.
+    pub(crate) fn read_row(&mut self, filtered: &[u8], out: &mut Vec<f32>) -> Result<()> {
+        let row = self.unfilter.unfilter(filtered)?;
+        self.samples.extend(row, out);
+        Ok(())
+    }
 }
 
 /// Opens `path` for reading when it is a regular file, with its length; `None` for pipes and
@@ -282,15 +339,29 @@ impl PngHeightRows {
                 ))
             }
         };
+        let source = if png_split::splits(info) {
+            // The `Reader` has checked the header, the limits and the chunks before the image
+            // data; the stages read the file again from its start.
+            let expect = info.clone();
+            drop(reader);
+            let inflate = PngInflate::open(Arc::clone(&file), path, limits, &expect)?;
+            let bpp = c * if sixteen { 2 } else { 1 };
+            let unfilter = RowUnfilter::new(inflate.row_bytes(), bpp, path);
+            PngSource::Split(Box::new(inflate), unfilter)
+        } else {
+            PngSource::Reader(Box::new(reader))
+        };
         Ok(Some(PngHeightRows {
-            reader,
+            source,
             file,
             path: path.to_owned(),
             channel,
             limits: *limits,
-            extraction,
-            sixteen,
-            wide: vec![0u16; if sixteen { width * c } else { 0 }],
+            samples: SampleRows {
+                extraction,
+                sixteen,
+                wide: vec![0u16; if sixteen { width * c } else { 0 }],
+            },
             width,
             height,
             next: 0,
@@ -325,22 +396,45 @@ impl PngHeightRows {
 
     /// Appends the `width` heights of the next row to `out`.
     pub fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
-        let row = next_samples(&mut self.reader, &mut self.next, self.height, &self.path)?;
-        if self.sixteen {
-            for (d, b) in self.wide.iter_mut().zip(row.chunks_exact(2)) {
-                *d = u16::from_be_bytes([b[0], b[1]]);
-            }
-            self.extraction
-                .extend_samples(SampleSlice::U16(&self.wide), out);
-        } else {
-            self.extraction.extend_samples(SampleSlice::U8(row), out);
-        }
+        let row = next_samples(&mut self.source, &mut self.next, self.height, &self.path)?;
+        self.samples.extend(row, out);
         Ok(())
     }
 
     /// Decodes the next row without extracting heights (unfiltering needs every row before it).
     pub fn skip_row(&mut self) -> Result<()> {
-        next_samples(&mut self.reader, &mut self.next, self.height, &self.path).map(|_| ())
+        next_samples(&mut self.source, &mut self.next, self.height, &self.path).map(|_| ())
+    }
+
+    /// The most bytes the decoder holds besides what [`super::HeightRows::decode_bytes`]
+    /// counts for any PNG reader (its row buffers): for a split decode, the rows of the two
+    /// stages ([`png_split::RowUnfilter`]) and the filtered rows queued between them when they
+    /// run on two threads ([`png_split::QUEUED_MESSAGES`] messages and the two in hand).
+    pub(crate) fn split_bytes(&self) -> u64 {
+        match &self.source {
+            PngSource::Reader(_) => 0,
+            PngSource::Split(inflate, _) => {
+                let row = inflate.row_bytes() as u64;
+                let message = png_split::message_rows(inflate.row_bytes()) as u64 * row;
+                (2 * row).saturating_add((png_split::QUEUED_MESSAGES as u64 + 2) * message)
+            }
+        }
+    }
+
+    /// The two stages of a split decode, to run on two threads: the inflating of the filtered
+    /// rows (whose `finish` reads the file to its end) and their unfiltering into heights;
+    /// `Err(self)` for a file the `png` crate's `Reader` decodes. Call before any row is read.
+    pub(crate) fn into_stages(self) -> std::result::Result<(PngInflate, PngRowStage), Box<Self>> {
+        match self.source {
+            PngSource::Split(inflate, unfilter) if self.next == 0 => Ok((
+                *inflate,
+                PngRowStage {
+                    unfilter,
+                    samples: self.samples,
+                },
+            )),
+            source => Err(Box::new(PngHeightRows { source, ..self })),
+        }
     }
 
     /// The heights of rows `rows` (in the file's order), from a second decoder over the same open
@@ -382,13 +476,16 @@ impl PngHeightRows {
         while self.next < self.height {
             self.skip_row()?;
         }
-        self.reader.finish().map_err(|e| png_error(&self.path, e))
+        match self.source {
+            PngSource::Reader(mut reader) => reader.finish().map_err(|e| png_error(&self.path, e)),
+            PngSource::Split(inflate, _) => inflate.finish(),
+        }
     }
 }
 
-/// The samples of the next row of `reader`, row `*next` of `height`.
+/// The samples of the next row of `source`, row `*next` of `height`.
 fn next_samples<'a>(
-    reader: &'a mut png::Reader<BufReader<SharedFile>>,
+    source: &'a mut PngSource,
     next: &mut usize,
     height: usize,
     path: &Path,
@@ -396,12 +493,19 @@ fn next_samples<'a>(
     if *next >= height {
         return Err(unsupported(path, "PNG read past its last row"));
     }
-    let row = reader
-        .next_row()
-        .map_err(|e| png_error(path, e))?
-        .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?;
+    let row = match source {
+        PngSource::Reader(reader) => reader
+            .next_row()
+            .map_err(|e| png_error(path, e))?
+            .ok_or_else(|| unsupported(path, "PNG ends before its last row"))?
+            .data(),
+        PngSource::Split(inflate, unfilter) => {
+            let filtered = inflate.next_row()?;
+            unfilter.unfilter(filtered)?
+        }
+    };
     *next += 1;
-    Ok(row.data())
+    Ok(row)
 }
 
 /// The streaming PNG path of [`read_height`]; `None` when the file is not a non-interlaced PNG.

@@ -12,7 +12,7 @@ use super::{check_size, integer_samples, unsupported, IntegerSamples, Limits, Pn
 
 /// Room the PNG decoder gets for metadata chunks it keeps (eXIf, which it cannot skip; PLTE,
 /// tRNS and the like are small) beside its row buffers.
-const PNG_METADATA_BYTES: usize = 16 << 20;
+pub(super) const PNG_METADATA_BYTES: usize = 16 << 20;
 
 pub(super) fn png_error(path: &Path, err: png::DecodingError) -> Error {
     if let png::DecodingError::LimitsExceeded = err {

@@ -122,7 +122,9 @@ impl HeightRows {
     /// `max-memory` before the first row is read.
     pub fn decode_bytes(&self) -> u64 {
         match self {
-            HeightRows::Png(r) => (r.width() as u64).saturating_mul(32),
+            HeightRows::Png(r) => (r.width() as u64)
+                .saturating_mul(32)
+                .saturating_add(r.split_bytes()),
             HeightRows::Tiff(r) => r.rows.held_bytes(r.chunk_bytes),
             HeightRows::Exr(r) => r
                 .rows
