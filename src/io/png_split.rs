@@ -343,3 +343,331 @@ impl RowUnfilter {
         Ok(&self.prior)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The stages against the `png` crate's `Reader` as [`png_reader`] sets it up: the same
+    //! rows, byte for byte, for every filter type, colour type and depth the stages take, and
+    //! the same rows then the same error for damaged files.
+
+    use super::*;
+    use std::io::Write;
+
+    /// A seeded xorshift generator.
+    struct Rng(u64);
+
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn below(&mut self, n: usize) -> usize {
+            (self.next() % n as u64) as usize
+        }
+        fn bytes(&mut self, n: usize) -> Vec<u8> {
+            (0..n).map(|_| (self.next() >> 32) as u8).collect()
+        }
+    }
+
+    /// CRC-32 as PNG defines it (specification, annex D: the reflected polynomial 0xEDB88320).
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = 0xffff_ffffu32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 {
+                    (crc >> 1) ^ 0xedb8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+
+    fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut typed = kind.to_vec();
+        typed.extend_from_slice(data);
+        out.extend_from_slice(&typed);
+        out.extend_from_slice(&crc32(&typed).to_be_bytes());
+    }
+
+    /// A PNG whose zlib stream `zlib` is cut into IDAT chunks of the sizes `rng` draws (at
+    /// most `most` bytes), `tail` chunks after them, then IEND.
+    fn png_file(
+        (width, height, color, depth): (u32, u32, u8, u8),
+        zlib: &[u8],
+        rng: &mut Rng,
+        most: usize,
+        tail: &[(&[u8; 4], Vec<u8>)],
+    ) -> Vec<u8> {
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut ihdr = width.to_be_bytes().to_vec();
+        ihdr.extend_from_slice(&height.to_be_bytes());
+        ihdr.extend_from_slice(&[depth, color, 0, 0, 0]);
+        chunk(&mut out, b"IHDR", &ihdr);
+        let mut rest = zlib;
+        while !rest.is_empty() {
+            let n = (1 + rng.below(most)).min(rest.len());
+            chunk(&mut out, b"IDAT", &rest[..n]);
+            rest = &rest[n..];
+        }
+        for (kind, data) in tail {
+            chunk(&mut out, kind, data);
+        }
+        chunk(&mut out, b"IEND", &[]);
+        out
+    }
+
+    /// Rows read, then `Ok` or the error's text.
+    type Outcome = (Vec<Vec<u8>>, std::result::Result<(), String>);
+
+    fn reader_at(file: &Arc<fs::File>) -> BufReader<SharedFile> {
+        BufReader::with_capacity(
+            READ_BYTES,
+            SharedFile {
+                file: Arc::clone(file),
+                pos: 0,
+            },
+        )
+    }
+
+    fn by_reader(path: &Path) -> Outcome {
+        let file = Arc::new(fs::File::open(path).unwrap());
+        let mut rows = Vec::new();
+        let (mut reader, _) = match png_reader(reader_at(&file), path, &Limits::default(), None) {
+            Ok(r) => r,
+            Err(e) => return (rows, Err(e.to_string())),
+        };
+        for _ in 0..reader.info().height {
+            match reader.next_row() {
+                Ok(Some(row)) => rows.push(row.data().to_vec()),
+                Ok(None) => return (rows, Err("no row".into())),
+                Err(e) => return (rows, Err(png_error(path, e).to_string())),
+            }
+        }
+        let end = reader.finish().map_err(|e| png_error(path, e).to_string());
+        (rows, end)
+    }
+
+    fn by_stages(path: &Path) -> Outcome {
+        let file = Arc::new(fs::File::open(path).unwrap());
+        let limits = Limits::default();
+        let mut rows = Vec::new();
+        let info = match png_reader(reader_at(&file), path, &limits, None) {
+            Ok((reader, _)) => reader.info().clone(),
+            Err(e) => return (rows, Err(e.to_string())),
+        };
+        assert!(splits(&info), "{}", path.display());
+        let mut inflate = match PngInflate::open(Arc::clone(&file), path, &limits, &info) {
+            Ok(i) => i,
+            Err(e) => return (rows, Err(e.to_string())),
+        };
+        let bpp = info.bytes_per_pixel();
+        let mut unfilter = RowUnfilter::new(inflate.row_bytes(), bpp, path);
+        for _ in 0..info.height {
+            let row = inflate
+                .next_row()
+                .and_then(|filtered| unfilter.unfilter(filtered).map(<[u8]>::to_vec));
+            match row {
+                Ok(row) => rows.push(row),
+                Err(e) => return (rows, Err(e.to_string())),
+            }
+        }
+        (rows, inflate.finish().map_err(|e| e.to_string()))
+    }
+
+    fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
+        let path = dir.join(name);
+        fs::File::create(&path).unwrap().write_all(bytes).unwrap();
+        path
+    }
+
+    /// Samples of `n` bytes: noise, or a smooth ramp (where the encoder's filters predict well),
+    /// or long runs of one value.
+    fn samples(rng: &mut Rng, n: usize, kind: usize) -> Vec<u8> {
+        match kind {
+            0 => rng.bytes(n),
+            1 => (0..n).map(|i| ((i / 7) as u8).wrapping_mul(3)).collect(),
+            _ => (0..n)
+                .map(|i| if (i / 97) % 2 == 0 { 40 } else { 200 })
+                .collect(),
+        }
+    }
+
+    const COLOURS: [(png::ColorType, u8); 4] = [
+        (png::ColorType::Grayscale, 1),
+        (png::ColorType::GrayscaleAlpha, 2),
+        (png::ColorType::Rgb, 3),
+        (png::ColorType::Rgba, 4),
+    ];
+
+    #[test]
+    fn rows_are_the_readers_for_every_filter_colour_type_and_depth() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+        let filters = [
+            png::Filter::NoFilter,
+            png::Filter::Sub,
+            png::Filter::Up,
+            png::Filter::Avg,
+            png::Filter::Paeth,
+            png::Filter::Adaptive,
+        ];
+        let sizes = [(1, 1), (1, 6), (7, 1), (5, 3), (13, 9), (33, 17), (258, 5)];
+        let mut files = 0;
+        for (color, channels) in COLOURS {
+            for depth in [png::BitDepth::Eight, png::BitDepth::Sixteen] {
+                for filter in filters {
+                    for (k, &(w, h)) in sizes.iter().enumerate() {
+                        let bytes = w * h * usize::from(channels) * (depth as usize / 8);
+                        let data = samples(&mut rng, bytes, k % 3);
+                        let mut file = Vec::new();
+                        let mut encoder = png::Encoder::new(&mut file, w as u32, h as u32);
+                        encoder.set_color(color);
+                        encoder.set_depth(depth);
+                        encoder.set_filter(filter);
+                        let mut writer = encoder.write_header().unwrap();
+                        writer.write_image_data(&data).unwrap();
+                        writer.finish().unwrap();
+                        let path = write(dir.path(), "f.png", &file);
+                        let (rows, end) = by_stages(&path);
+                        assert_eq!(end, Ok(()));
+                        assert_eq!(
+                            rows.concat(),
+                            data,
+                            "{color:?} {depth:?} {filter:?} {w}x{h}"
+                        );
+                        assert_eq!((rows, end), by_reader(&path));
+                        files += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(files, 4 * 2 * 6 * 7);
+    }
+
+    /// Random filtered rows (any bytes are valid filtered data), each row's filter type drawn
+    /// from 0 to 4, so rows of different types follow each other.
+    fn mixed_filters(rng: &mut Rng, width: usize, height: usize, bpp: usize) -> Vec<u8> {
+        let mut raw = Vec::new();
+        for _ in 0..height {
+            raw.push(rng.below(5) as u8);
+            raw.extend(rng.bytes(width * bpp));
+        }
+        raw
+    }
+
+    #[test]
+    fn rows_of_mixed_filter_types_in_chunks_of_any_size_are_the_readers() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        for (color, channels) in COLOURS {
+            for depth in [8u8, 16] {
+                // A large case takes the buffer past the `Reader`'s compaction threshold.
+                for (w, h) in [(1, 1), (3, 1), (1, 4), (17, 11), (301, 131)] {
+                    let bpp = channels as usize * usize::from(depth / 8);
+                    let raw = mixed_filters(&mut rng, w, h, bpp);
+                    let zlib = fdeflate::compress_to_vec(&raw);
+                    let most = [7, 300, 70_000][rng.below(3)];
+                    let shape = (w as u32, h as u32, color as u8, depth);
+                    let file = png_file(shape, &zlib, &mut rng, most, &[]);
+                    let path = write(dir.path(), "m.png", &file);
+                    let reader = by_reader(&path);
+                    assert_eq!(reader.1, Ok(()));
+                    assert_eq!(reader.0.len(), h);
+                    assert_eq!(by_stages(&path), reader, "{color:?} {depth} {w}x{h}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn damaged_files_give_the_readers_rows_then_its_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = Rng(0x1234_5678_9abc_def1);
+        // 16-bit RGBA, 301 x 131: 315 KiB of filtered rows.
+        let (w, h, bpp) = (301usize, 131usize, 8usize);
+        let raw = mixed_filters(&mut rng, w, h, bpp);
+        let zlib = fdeflate::compress_to_vec(&raw);
+        let shape = (w as u32, h as u32, 6, 16);
+        let good = png_file(shape, &zlib, &mut rng, 20_000, &[]);
+        let mut cases: Vec<(String, Vec<u8>)> = Vec::new();
+        // Truncated anywhere: in the header, in every part of the image data, in IEND.
+        for k in 0..=40 {
+            let at = good.len() * k / 40;
+            cases.push((format!("cut at {at}"), good[..at].to_vec()));
+        }
+        for back in 1..=16 {
+            let at = good.len() - back;
+            cases.push((format!("cut at {at}"), good[..at].to_vec()));
+        }
+        // A flipped bit in the image data (the CRC catches it), or in a CRC.
+        for k in 1..8 {
+            let mut bytes = good.clone();
+            let at = 33 + (bytes.len() - 45) * k / 8;
+            bytes[at] ^= 0x10;
+            cases.push((format!("flip at {at}"), bytes));
+        }
+        // The Adler-32 wrong, every CRC right.
+        let mut zlib_bad = zlib.clone();
+        let end = zlib_bad.len() - 1;
+        zlib_bad[end] ^= 1;
+        cases.push((
+            "Adler-32".into(),
+            png_file(shape, &zlib_bad, &mut Rng(5), 20_000, &[]),
+        ));
+        // A filter type 5 in row 40; too few rows in the zlib stream; bytes after its end.
+        let mut raw_bad = raw.clone();
+        raw_bad[40 * (1 + w * bpp)] = 5;
+        let bad_filter = fdeflate::compress_to_vec(&raw_bad);
+        cases.push((
+            "filter type 5".into(),
+            png_file(shape, &bad_filter, &mut Rng(6), 20_000, &[]),
+        ));
+        let short = fdeflate::compress_to_vec(&raw[..raw.len() / 2]);
+        cases.push((
+            "half the rows".into(),
+            png_file(shape, &short, &mut Rng(7), 20_000, &[]),
+        ));
+        let mut long = zlib.clone();
+        long.extend_from_slice(&[1, 2, 3, 4, 5]);
+        cases.push((
+            "bytes after the stream".into(),
+            png_file(shape, &long, &mut Rng(8), 20_000, &[]),
+        ));
+        // Chunks after the image data: text (skipped), and an eXIf past the metadata limit.
+        let text = (b"tEXt", b"Comment\0after".to_vec());
+        cases.push((
+            "text after".into(),
+            png_file(shape, &zlib, &mut Rng(9), 20_000, &[text]),
+        ));
+        let exif = (b"eXIf", vec![0u8; PNG_METADATA_BYTES + 1]);
+        cases.push((
+            "large eXIf after".into(),
+            png_file(shape, &zlib, &mut Rng(10), 20_000, &[exif]),
+        ));
+        let mut kinds = std::collections::BTreeSet::new();
+        for (name, bytes) in cases {
+            let path = write(dir.path(), "d.png", &bytes);
+            let reader = by_reader(&path);
+            let stages = by_stages(&path);
+            assert_eq!(stages.0.len(), reader.0.len(), "{name}: rows");
+            assert!(stages.0 == reader.0, "{name}: row bytes");
+            assert_eq!(stages.1, reader.1, "{name}");
+            kinds.insert(
+                reader
+                    .1
+                    .err()
+                    .map(|e| e.split(':').next_back().unwrap().to_owned()),
+            );
+        }
+        // The cases reach several kinds of error, and success (the text chunk, the bytes after
+        // the stream).
+        assert!(kinds.len() >= 5, "{kinds:?}");
+        assert!(kinds.contains(&None));
+    }
+}
