@@ -1412,3 +1412,103 @@ fn density_two_counts_its_gradient_planes_and_output() {
         String::from_utf8_lossy(&kept.stderr)
     );
 }
+
+/// A 16-bit grey PNG made by hand: random filtered rows (any bytes are valid filtered data)
+/// whose filter types cycle through all five, one zlib stream in IDAT chunks of 700 bytes.
+fn hand_made_png(width: usize, height: usize, raw_edit: impl Fn(&mut Vec<u8>)) -> Vec<u8> {
+    let mut raw = Vec::new();
+    for y in 0..height {
+        raw.push((y % 5) as u8);
+        raw.extend((0..2 * width).map(|x| sample(x, y, 0, 7) as u8));
+    }
+    raw_edit(&mut raw);
+    let zlib = fdeflate::compress_to_vec(&raw);
+    let mut ihdr = (width as u32).to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&(height as u32).to_be_bytes());
+    ihdr.extend_from_slice(&[16, 0, 0, 0, 0]);
+    let mut file = b"\x89PNG\r\n\x1a\n".to_vec();
+    file.extend(png_chunk(b"IHDR", &ihdr));
+    for part in zlib.chunks(700) {
+        file.extend(png_chunk(b"IDAT", part));
+    }
+    file.extend(png_chunk(b"IEND", &[]));
+    file
+}
+
+/// Damaged 16-bit PNGs (the two-stage decode's inputs) fail through every decode stage and
+/// thread count with the whole-image decoder's error (the `png` crate's, frame at once), and
+/// leave no output nor temporary file; the undamaged file's output is the whole-image path's.
+#[test]
+fn damaged_pngs_fail_alike_through_every_decode_stage() {
+    use bumpbake::commands::DecodeStage;
+    let dir = temp_dir();
+    let (w, h) = (37, 61);
+    let good = hand_made_png(w, h, |_| {});
+    let mut cases: Vec<(&str, Vec<u8>)> = vec![
+        (
+            "filter type 7 in row 20",
+            hand_made_png(w, h, |raw| raw[20 * (1 + 2 * w)] = 7),
+        ),
+        ("cut at 30 %", good[..good.len() * 3 / 10].to_vec()),
+        ("cut at 70 %", good[..good.len() * 7 / 10].to_vec()),
+        ("cut before IEND", good[..good.len() - 12].to_vec()),
+    ];
+    // A flipped bit in the image data, caught by its chunk's CRC.
+    let mut flipped = good.clone();
+    flipped[33 + 8 + 300] ^= 4;
+    cases.push(("flipped bit", flipped));
+    // The zlib stream's Adler-32 wrong, the last IDAT's CRC made right.
+    let mut adler = good.clone();
+    let iend = adler.len() - 12;
+    let last_crc = iend - 4;
+    adler[last_crc - 1] ^= 1;
+    let length_at = (33..last_crc)
+        .rev()
+        .find(|&at| &adler[at + 4..at + 8] == b"IDAT")
+        .unwrap();
+    let crc = crc32(&adler[length_at + 4..last_crc]);
+    adler[last_crc..iend].copy_from_slice(&crc.to_be_bytes());
+    cases.push(("Adler-32", adler));
+    let input = dir.path().join("in.png");
+    let out = dir.path().join("out.png");
+    let options = options(Filter::Central4, EdgeMode::Clamp);
+    std::fs::write(&input, &good).unwrap();
+    let reference = dir.path().join("reference.png");
+    whole_image(&input, &reference, &options);
+    let expected = std::fs::read(&reference).unwrap();
+    std::fs::remove_file(&reference).unwrap();
+    let stages = [
+        DecodeStage::Inline,
+        DecodeStage::Thread,
+        DecodeStage::ThreadBeside,
+    ];
+    for stage in stages {
+        let tuning = StreamTuning {
+            decode: Some(stage),
+            ..streaming(Some(3))
+        };
+        height2normal_tuned(&input, &out, &options, &threads(2), &tuning).unwrap();
+        assert!(std::fs::read(&out).unwrap() == expected, "{stage:?}");
+        std::fs::remove_file(&out).unwrap();
+    }
+    for (name, bytes) in cases {
+        std::fs::write(&input, &bytes).unwrap();
+        let whole = io::read_image(&input, &Limits::default())
+            .expect_err(name)
+            .to_string();
+        for stage in stages {
+            for n in [1, 2, 3] {
+                for band in [Some(2), None] {
+                    let tuning = StreamTuning {
+                        decode: Some(stage),
+                        ..streaming(band)
+                    };
+                    let err = height2normal_tuned(&input, &out, &options, &threads(n), &tuning)
+                        .expect_err(name);
+                    assert_eq!(err.to_string(), whole, "{name}: {stage:?}, {n} threads");
+                    assert_eq!(files_in(dir.path()), ["in.png"], "{name}: {stage:?}");
+                }
+            }
+        }
+    }
+}
