@@ -7,6 +7,10 @@
 //! measured inside the child around the decode and the encode only (not its start nor its read
 //! of the precomputed normals); the CLI's is the wall time of the whole process, start-up
 //! included: the comparison leans against bumpbake, not for it.
+//!
+//! `BUMPBAKE_BENCH_BASE=/path/to/bumpbake` times another build (an earlier commit's) the same
+//! way, interleaved with the rest, in two more columns (its time, and its ratio to this build's
+//! floor).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -170,6 +174,10 @@ pub fn run() {
         .collect();
     // [config] -> (bumpbake ms, bumpbake MiB, floor ms, floor MiB) per repetition.
     let mut samples = vec![(vec![], vec![], vec![], vec![]); configs.len()];
+    // `BUMPBAKE_BENCH_BASE`: another `bumpbake` binary (an earlier build) timed the same way,
+    // interleaved with the rest, for a before / after column.
+    let base = std::env::var_os("BUMPBAKE_BENCH_BASE").map(PathBuf::from);
+    let mut base_ms = vec![Vec::new(); configs.len()];
     for _ in 0..runs {
         for (k, &(c, edge, threads)) in configs.iter().enumerate() {
             let case = &cases[c];
@@ -183,6 +191,23 @@ pub fn run() {
                 let text = String::from_utf8_lossy(&floor.stdout);
                 let mut f = text.split_whitespace().map(|x| x.parse::<f64>().unwrap());
                 let (floor_ms, floor_mib) = (f.next().unwrap(), f.next().unwrap());
+                let args = [
+                    "height2normal",
+                    s(&case.heights),
+                    "-o",
+                    s(&out),
+                    "--strength",
+                    "8",
+                    "--threads",
+                    threads,
+                    "--edge",
+                    edge,
+                ];
+                if let Some(base) = &base {
+                    let start = Instant::now();
+                    run_ok(Command::new(base).args(args));
+                    base_ms[k].push(start.elapsed().as_secs_f64() * 1e3);
+                }
                 let start = Instant::now();
                 let whole = run_ok(Command::new(bin()).args([
                     "height2normal",
@@ -207,36 +232,43 @@ pub fn run() {
             }
         }
     }
+    let mut columns = vec![
+        "map",
+        "edge",
+        "threads",
+        "bumpbake ms",
+        "floor ms",
+        "ratio",
+        "bumpbake peak MiB",
+        "floor peak MiB",
+    ];
+    if base.is_some() {
+        columns.extend(["base ms", "base ratio"]);
+    }
     let mut table = Table::new(
         &format!(
             "height2normal vs its floor: {n} x {n} 16-bit grey PNG -> 8-bit RGB PNG, central4, \
              strength 8, medians of {runs} interleaved runs"
         ),
-        &[
-            "map",
-            "edge",
-            "threads",
-            "bumpbake ms",
-            "floor ms",
-            "ratio",
-            "bumpbake peak MiB",
-            "floor peak MiB",
-        ],
+        &columns,
     );
-    for (&(c, edge, threads), (w, wm, f, fm)) in configs.iter().zip(samples) {
-        {
-            let (w, f) = (median(w), median(f));
-            table.row(vec![
-                cases[c].name.into(),
-                edge.into(),
-                threads.into(),
-                format!("{w:.0}"),
-                format!("{f:.0}"),
-                format!("{:.2}", w / f),
-                format!("{:.1}", median(wm)),
-                format!("{:.1}", median(fm)),
-            ]);
+    for ((&(c, edge, threads), (w, wm, f, fm)), b) in configs.iter().zip(samples).zip(base_ms) {
+        let (w, f) = (median(w), median(f));
+        let mut row = vec![
+            cases[c].name.into(),
+            edge.into(),
+            threads.into(),
+            format!("{w:.0}"),
+            format!("{f:.0}"),
+            format!("{:.2}", w / f),
+            format!("{:.1}", median(wm)),
+            format!("{:.1}", median(fm)),
+        ];
+        if !b.is_empty() {
+            let b = median(b);
+            row.extend([format!("{b:.0}"), format!("{:.2}", b / f)]);
         }
+        table.row(row);
     }
     table.print();
 }

@@ -73,17 +73,23 @@ pub(super) fn unfilter_row(
     Ok(())
 }
 
-/// PaethPredictor(a, b, c) (specification, 9.4) without branches. pa = |b - c| and b - 2c do not
-/// depend on a, the byte just reconstructed, so only pb = |a - c| and pc = |a + (b - 2c)|, the
-/// three comparisons and two selections are on the chain from one pixel to the next.
+/// PaethPredictor(a, b, c) (specification, 9.4) without branches: the comparisons become
+/// all-ones or all-zeros masks that select, so noise (where the choice is random) costs what a
+/// smooth map costs. pa = |b - c| and b - 2c do not depend on a, the byte just reconstructed,
+/// so only pb = |a - c|, pc = |a + (b - 2c)|, the comparisons and the two selections are on the
+/// chain from one pixel to the next. Measured on 2048 rows of 8192 random bytes (2 bytes a
+/// pixel, CPU time of the thread): 3.0 ns a byte, against 3.4 with `if`s and `&&`, which the
+/// compiler turned into branches.
 #[inline(always)]
 fn paeth_predictor(a: u8, b: u8, c: u8) -> u8 {
-    let (a, b, c) = (i16::from(a), i16::from(b), i16::from(c));
+    let (a, b, c) = (i32::from(a), i32::from(b), i32::from(c));
     let pa = (b - c).abs();
     let pb = (a - c).abs();
     let pc = (a + (b - 2 * c)).abs();
-    let b_or_c = if pb <= pc { b } else { c };
-    (if pa <= pb && pa <= pc { a } else { b_or_c }) as u8
+    let take_b = -i32::from(pb <= pc);
+    let b_or_c = (b & take_b) | (c & !take_b);
+    let take_a = -i32::from((pa <= pb) & (pa <= pc));
+    ((a & take_a) | (b_or_c & !take_a)) as u8
 }
 
 /// Paeth with `BPP` bytes a pixel known at compile time: the `BPP` lanes' a and c live in
