@@ -273,6 +273,22 @@ impl DecodeStage {
     /// workers, under a load of about 5, inline had measured best on 16-bit too: 0.33 against
     /// 0.37 s.)
     ///
+    /// A PNG that [`io::PngHeightRows`] decodes in two stages (grey, grey-alpha, RGB or RGBA, 8
+    /// or 16 bits, non-interlaced, no tRNS: the `png` crate inflates the filtered rows, bumpbake
+    /// unfilters them) runs them on two threads under [`DecodeStage::Thread`]: inflating on a
+    /// thread of its own, unfiltering and the height extraction on the decode thread, so
+    /// `--threads 2` keeps three threads busy, the inflating one beyond the count. With one
+    /// decode thread doing both, the smooth 16-bit map was decode-bound (a profile: 142 ms on
+    /// the decode thread against 117 on the worker); split, the three threads take about 55, 50
+    /// and 97 ms. Measured with a build that picks each arrangement (`height2normal`, 4096 x 4096
+    /// 16-bit sine, clamp, `--threads 2`, 15 interleaved runs under a load of about 3, best run,
+    /// which the other work on the machine disturbed least): at strength 1, both stages on the
+    /// decode thread 114 ms, on two threads 98, on two threads beside two workers 99, inflating
+    /// on its own thread with the unfiltering in the band producer on one worker 126 (two
+    /// threads) or two workers 104, the `Reader` on one decode thread (the build before) 137;
+    /// at strength 8, two threads beside one worker 103 ms, beside two workers 107, the build
+    /// before 136. One thread (and 8-bit inputs) still decode both stages inline.
+    ///
     /// `encoder_bound` (a ZIP-compressed OpenEXR output, whose deflating of 12 bytes a texel
     /// costs several times the decode) decodes inline too, so that every thread compresses:
     /// measured the same way to `.exr`, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine 0.25 /
@@ -816,7 +832,9 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// [`DECODE_QUEUE_BANDS`] bands ahead of the band of output that needs them, into a
 /// [`RowWindow`] that drops them once no later band reads them, so memory is O(width x band)
 /// whatever the map's height. Three stages overlap: decoding (inline in the band producer, or a
-/// thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]), the kernel and
+/// thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]; a PNG decoded in
+/// two stages splits that thread in two, inflating feeding unfiltering through a queue of
+/// [`io::PNG_QUEUED_MESSAGES`] messages of filtered rows), the kernel and
 /// the compression (the worker threads: for PNG the kernel of band k + 1 runs while band k is
 /// compressed; OpenEXR compresses a group's blocks on every worker while the next group is
 /// computed and the previous one written, `io::write_exr_bands`). The values are those

@@ -198,10 +198,12 @@ impl Seek for SharedFile {
 /// bit for bit those of the whole-image path. Holds one row of samples, never the map.
 ///
 /// Grey, grey-alpha, RGB and RGBA files of 8 or 16 bits without tRNS (the usual height maps)
-/// are decoded in two stages ([`super::png_split`]): the `png` crate inflates the filtered rows
-/// and bumpbake unfilters them ([`super::png_unfilter`]), so that [`super::HeightRows`]'s
-/// consumers may run the stages on two threads ([`PngHeightRows::into_stages`]); here both run
-/// one after the other, row by row. Other files go through the `png` crate's `Reader`.
+/// are decoded in two stages (`src/io/png_split.rs`): the `png` crate's `StreamingDecoder`
+/// inflates the filtered rows and bumpbake unfilters them (`src/io/png_unfilter.rs`, the five
+/// filters of the PNG specification, section 9), so that the streamed `height2normal` may run
+/// the stages on two threads; here both run one after the other, row by row. Other files go
+/// through the `png` crate's `Reader`. The rows, and the errors a damaged file gives, are the
+/// `Reader`'s (`png_split`'s tests compare them).
 pub struct PngHeightRows {
     source: PngSource,
     file: Arc<fs::File>,

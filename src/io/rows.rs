@@ -117,7 +117,8 @@ impl HeightRows {
 
     /// The most bytes the reader holds while streaming, decoders and buffers, including a second
     /// reader for [`HeightRows::rows_ahead`]: a PNG decoder's row buffers (16 bytes a texel,
-    /// twice), a TIFF's decoded chunk and its band of f32 heights (a strip, or a row of tiles),
+    /// twice, and for a PNG decoded in two stages their rows and the queue between them,
+    /// `PngHeightRows::split_bytes`), a TIFF's decoded chunk and its band of f32 heights (a strip, or a row of tiles),
     /// an OpenEXR block and its band, never the map. What the caller counts against
     /// `max-memory` before the first row is read.
     pub fn decode_bytes(&self) -> u64 {
