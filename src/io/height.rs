@@ -315,7 +315,7 @@ impl PngHeightRows {
             file: Arc::clone(&file),
             pos: 0,
         };
-        let mut buffered = BufReader::with_capacity(1 << 16, shared);
+        let mut buffered = BufReader::with_capacity(png_split::READ_BYTES, shared);
         let head = buffered.fill_buf().map_err(io_err)?;
         if !head.starts_with(b"\x89PNG\r\n\x1a\n") {
             return Ok(None);

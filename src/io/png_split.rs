@@ -221,8 +221,11 @@ impl PngInflate {
         if filled + GROWTH_BYTES > self.buffer.len() {
             self.buffer.resize(filled + GROWTH_BYTES, 0);
         }
-        // Never room past the frame's last byte.
-        if filled.saturating_add(self.remaining as usize) < self.buffer.len() {
+        // Never room past the frame's last byte (a frame larger than the address space, which
+        // only a 32-bit target sees, is never reached).
+        if self.remaining < usize::MAX as u64
+            && filled.saturating_add(self.remaining as usize) < self.buffer.len()
+        {
             self.buffer.truncate(filled + self.remaining as usize);
         }
         let mut region = self.region;
