@@ -163,7 +163,7 @@ pub fn run() {
     let out = dir.path().join("out.png");
     let floor_out = dir.path().join("floor.png");
     let me = std::env::current_exe().unwrap();
-    // `wrap` (the default: the whole-image path up to 8192 x 8192) and `clamp` (streamed).
+    // `wrap` (the default; it streams too, its first output rows computed last) and `clamp`.
     let edges = ["wrap", "clamp"];
     let configs: Vec<(usize, &str, &str)> = (0..cases.len())
         .flat_map(|c| {
