@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
-use crate::heights::dequantize::{dequantize, on_8bit_levels, Decision, Dequantize};
+use crate::heights::dequantize::{dequantize_owned, on_8bit_levels, Decision, Dequantize};
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
     Filter, HeightToNormals, NormalOptions, RowWindow,
@@ -289,10 +289,13 @@ impl DecodeStage {
     /// at strength 8, two threads beside one worker 103 ms, beside two workers 107, the build
     /// before 136. One thread (and 8-bit inputs) still decode both stages inline.
     ///
-    /// `encoder_bound` (a ZIP-compressed OpenEXR output, whose deflating of 12 bytes a texel
-    /// costs several times the decode) decodes inline too, so that every thread compresses:
-    /// measured the same way to `.exr`, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine 0.25 /
-    /// 0.32 / 0.30 s.
+    /// `encoder_bound` (an OpenEXR output: 12 bytes a texel, whose deflating costs several
+    /// times the decode, and whose writing alone, uncompressed, is about 0.1 s of the system's
+    /// copying at 4096 x 4096) decodes inline too, so that every thread compresses or writes:
+    /// measured the same way to `.exr`, ZIP, 16-bit noise 0.51 / 0.83 / 0.54 s, 16-bit sine
+    /// 0.25 / 0.32 / 0.30 s; `--exr-compression none` (medians of 7, an untimed `sync` before
+    /// each run), 16-bit noise 0.19 / 0.23 s and 16-bit sine 0.18 / 0.22 s inline / thread: with
+    /// a decode thread the one worker wrote, laid out and computed every group in turn.
     pub fn plan(
         run: &RunOptions,
         asked: Option<DecodeStage>,
@@ -413,8 +416,7 @@ pub fn height2normal_tuned(
                 let band_rows = tuning
                     .band_rows
                     .unwrap_or_else(|| target.band_rows(width, height));
-                let encoder_bound = matches!(target, StreamTarget::Exr(_))
-                    && run.write.exr_compression == io::ExrCompression::Zip;
+                let encoder_bound = matches!(target, StreamTarget::Exr(_));
                 let (decode, pool) =
                     DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
                 let shape = (width, height, pool.workers());
@@ -628,7 +630,9 @@ fn read_whole(
         .kernel(filter_bits, heights.width())
         .map_err(|e| e.with_path(input))?;
     let heights = if dequantized.applied {
-        run.install(|| Ok(dequantize(&heights, kernel.edge)))?
+        // The map is given up: the dequantiser works in its buffer (no second 64 MiB plane
+        // at 4096 x 4096).
+        run.install(|| Ok(dequantize_owned(heights, kernel.edge)))?
     } else {
         heights
     };
