@@ -273,6 +273,22 @@ impl DecodeStage {
     /// workers, under a load of about 5, inline had measured best on 16-bit too: 0.33 against
     /// 0.37 s.)
     ///
+    /// A PNG that [`io::PngHeightRows`] decodes in two stages (grey, grey-alpha, RGB or RGBA, 8
+    /// or 16 bits, non-interlaced, no tRNS: the `png` crate inflates the filtered rows, bumpbake
+    /// unfilters them) runs them on two threads under [`DecodeStage::Thread`]: inflating on a
+    /// thread of its own, unfiltering and the height extraction on the decode thread, so
+    /// `--threads 2` keeps three threads busy, the inflating one beyond the count. With one
+    /// decode thread doing both, the smooth 16-bit map was decode-bound (a profile: 142 ms on
+    /// the decode thread against 117 on the worker); split, the three threads take about 55, 50
+    /// and 97 ms. Measured with a build that picks each arrangement (`height2normal`, 4096 x 4096
+    /// 16-bit sine, clamp, `--threads 2`, 15 interleaved runs under a load of about 3, best run,
+    /// which the other work on the machine disturbed least): at strength 1, both stages on the
+    /// decode thread 114 ms, on two threads 98, on two threads beside two workers 99, inflating
+    /// on its own thread with the unfiltering in the band producer on one worker 126 (two
+    /// threads) or two workers 104, the `Reader` on one decode thread (the build before) 137;
+    /// at strength 8, two threads beside one worker 103 ms, beside two workers 107, the build
+    /// before 136. One thread (and 8-bit inputs) still decode both stages inline.
+    ///
     /// `encoder_bound` (an OpenEXR output: 12 bytes a texel, whose deflating costs several
     /// times the decode, and whose writing alone, uncompressed, is about 0.1 s of the system's
     /// copying at 4096 x 4096) decodes inline too, so that every thread compresses or writes:
@@ -821,7 +837,9 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// [`DECODE_QUEUE_BANDS`] bands ahead of the band of output that needs them, into a
 /// [`RowWindow`] that drops them once no later band reads them, so memory is O(width x band)
 /// whatever the map's height. Three stages overlap: decoding (inline in the band producer, or a
-/// thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]), the kernel and
+/// thread of its own feeding a bounded queue: `decode`, [`DecodeStage::plan`]; a PNG decoded in
+/// two stages splits that thread in two, inflating feeding unfiltering through a queue of
+/// [`io::PNG_QUEUED_MESSAGES`] messages of filtered rows), the kernel and
 /// the compression (the worker threads: for PNG the kernel of band k + 1 runs while band k is
 /// compressed; OpenEXR compresses a group's blocks on every worker while the next group is
 /// computed and the previous one written, `io::write_exr_bands`). The values are those
@@ -873,18 +891,30 @@ fn stream(
         } else {
             let (send, receive) =
                 std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
-            scope.spawn(move || {
-                let mut rows = rows;
-                for _ in 0..height {
-                    let mut row = Vec::with_capacity(width);
-                    let read = rows.read_row(&mut row).map(|()| row);
-                    let failed = read.is_err();
-                    if send.send(read).is_err() || failed {
-                        return;
-                    }
+            match split_png(rows) {
+                // A PNG decoded in two stages: inflating on a thread of its own, feeding
+                // filtered rows to the decode thread, which unfilters them into heights.
+                Ok((inflate, stage)) => {
+                    let (filtered_send, filtered) =
+                        std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
+                    scope.spawn(move || inflate_stage(inflate, height, filtered_send));
+                    scope.spawn(move || unfilter_stage(stage, (width, height), filtered, send));
                 }
-                let _ = send.send(rows.finish().map(|()| Vec::new()));
-            });
+                Err(rows) => {
+                    scope.spawn(move || {
+                        let mut rows = rows;
+                        for _ in 0..height {
+                            let mut row = Vec::with_capacity(width);
+                            let read = rows.read_row(&mut row).map(|()| row);
+                            let failed = read.is_err();
+                            if send.send(read).is_err() || failed {
+                                return;
+                            }
+                        }
+                        let _ = send.send(rows.finish().map(|()| Vec::new()));
+                    });
+                }
+            }
             RowFeed::Queue(receive)
         };
         let state = Mutex::new((feed, window, on_levels));
@@ -966,6 +996,92 @@ fn stream(
             other => other.map(|()| true),
         }
     })
+}
+
+/// The two stages of a PNG decoded in two ([`io::PngHeightRows::into_stages`]); `Err(rows)`
+/// for every other reader.
+fn split_png(
+    rows: io::HeightRows,
+) -> std::result::Result<(io::PngInflate, io::PngRowStage), io::HeightRows> {
+    match rows {
+        io::HeightRows::Png(png) => png.into_stages().map_err(io::HeightRows::Png),
+        other => Err(other),
+    }
+}
+
+/// The inflating stage of a split PNG decode: the `height` filtered rows, a few at a time
+/// (about 64 KiB a message), then the end of the file checked; a message is the first error.
+/// Stops when the receiver is gone.
+fn inflate_stage(
+    mut inflate: io::PngInflate,
+    height: usize,
+    send: std::sync::mpsc::SyncSender<Result<Vec<u8>>>,
+) {
+    let row_bytes = inflate.row_bytes();
+    let per_message = io::png_message_rows(row_bytes);
+    let mut left = height;
+    while left > 0 {
+        let rows = per_message.min(left);
+        let mut batch = Vec::with_capacity(rows * row_bytes);
+        let mut failed = None;
+        for _ in 0..rows {
+            match inflate.next_row() {
+                Ok(row) => batch.extend_from_slice(row),
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
+        }
+        // The rows before an error go first: the unfiltering stage may find an earlier one.
+        if !batch.is_empty() && send.send(Ok(batch)).is_err() {
+            return;
+        }
+        if let Some(e) = failed {
+            let _ = send.send(Err(e));
+            return;
+        }
+        left -= rows;
+    }
+    let _ = send.send(inflate.finish().map(|()| Vec::new()));
+}
+
+/// The unfiltering stage of a split PNG decode, on the decode thread: each filtered row from
+/// `filtered` becomes a row of heights on `send`, in order, as the one-thread decode thread
+/// sends them; the last message is the end of the file (checked by the inflating stage) or
+/// the first error in row order.
+fn unfilter_stage(
+    mut stage: io::PngRowStage,
+    (width, height): (usize, usize),
+    filtered: std::sync::mpsc::Receiver<Result<Vec<u8>>>,
+    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
+) {
+    let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
+    let mut rows_sent = 0;
+    while rows_sent < height {
+        let batch = match filtered.recv() {
+            Ok(Ok(batch)) if !batch.is_empty() => batch,
+            Ok(Ok(_)) | Err(_) => {
+                let _ = send.send(Err(stopped()));
+                return;
+            }
+            Ok(Err(e)) => {
+                let _ = send.send(Err(e));
+                return;
+            }
+        };
+        for filtered_row in batch.chunks_exact(stage.row_bytes()) {
+            let mut row = Vec::with_capacity(width);
+            let read = stage.read_row(filtered_row, &mut row).map(|()| row);
+            let failed = read.is_err();
+            if send.send(read).is_err() || failed {
+                return;
+            }
+            rows_sent += 1;
+        }
+    }
+    let end = filtered.recv().unwrap_or_else(|_| Err(stopped()));
+    let _ = send.send(end.map(|_| Vec::new()));
 }
 
 /// Whether the float normals for `output` go through the banded OpenEXR writer: an `.exr` at

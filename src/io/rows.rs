@@ -117,12 +117,15 @@ impl HeightRows {
 
     /// The most bytes the reader holds while streaming, decoders and buffers, including a second
     /// reader for [`HeightRows::rows_ahead`]: a PNG decoder's row buffers (16 bytes a texel,
-    /// twice), a TIFF's decoded chunk and its band of f32 heights (a strip, or a row of tiles),
+    /// twice, and for a PNG decoded in two stages their rows and the queue between them,
+    /// `PngHeightRows::split_bytes`), a TIFF's decoded chunk and its band of f32 heights (a strip, or a row of tiles),
     /// an OpenEXR block and its band, never the map. What the caller counts against
     /// `max-memory` before the first row is read.
     pub fn decode_bytes(&self) -> u64 {
         match self {
-            HeightRows::Png(r) => (r.width() as u64).saturating_mul(32),
+            HeightRows::Png(r) => (r.width() as u64)
+                .saturating_mul(32)
+                .saturating_add(r.split_bytes()),
             HeightRows::Tiff(r) => r.rows.held_bytes(r.chunk_bytes),
             HeightRows::Exr(r) => r
                 .rows
