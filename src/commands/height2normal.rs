@@ -622,7 +622,11 @@ fn read_whole(
     run: &RunOptions,
     limits: &io::Limits,
 ) -> Result<WholeMap> {
-    let (heights, source) = io::read_height(input, options.channel, limits)?;
+    let (heights, source) = if run.workers() >= 2 && !run.in_caller_pool {
+        read_height_split(input, options.channel, limits)?
+    } else {
+        io::read_height(input, options.channel, limits)?
+    };
     let dequantized = options
         .dequantize
         .decide(source.bits, || on_8bit_levels(heights.data()));
@@ -1007,6 +1011,55 @@ fn split_png(
         io::HeightRows::Png(png) => png.into_stages().map_err(io::HeightRows::Png),
         other => Err(other),
     }
+}
+
+/// [`io::read_height`] with a split PNG's two stages on two threads (inflating on a thread of
+/// its own, unfiltering into the map on the caller's): the whole-map read of a run with two
+/// threads or more (`read_whole`), whose work cannot start before the map is in (the
+/// dequantiser). Measured at 4096 x 4096, 16-bit noise, `--dequantize on`: see the README's
+/// dequantisation cost. Other files read as [`io::read_height`] reads them; the heights are
+/// the same bits either way (the same two stages, in turn there).
+fn read_height_split(
+    input: &Path,
+    channel: io::HeightChannel,
+    limits: &io::Limits,
+) -> Result<(HeightMap, crate::image::SourceInfo)> {
+    let Some(rows) = io::PngHeightRows::open(input, channel, limits)? else {
+        return io::read_height(input, channel, limits);
+    };
+    let (width, height) = (rows.width(), rows.height());
+    limits.check_whole(input, (width as u64, height as u64), 4, 0, "PNG height map")?;
+    let info = rows.info().clone();
+    let Ok((inflate, mut stage)) = rows.into_stages() else {
+        // A PNG the `png` crate's `Reader` decodes (palette, tRNS, ...): read as before.
+        return io::read_height(input, channel, limits);
+    };
+    let stopped = || crate::Error::InvalidOption("internal: the inflating stage stopped".into());
+    let mut data = Vec::with_capacity(width * height);
+    std::thread::scope(|scope| {
+        let (send, filtered) = std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
+        scope.spawn(move || inflate_stage(inflate, height, send));
+        // On an error `filtered` is dropped on return, so the inflating thread ends at its
+        // next send and the scope can join it.
+        let mut rows_read = 0;
+        while rows_read < height {
+            let batch = match filtered.recv() {
+                Ok(Ok(batch)) if !batch.is_empty() => batch,
+                Ok(Err(e)) => return Err(e),
+                Ok(Ok(_)) | Err(_) => return Err(stopped()),
+            };
+            for row in batch.chunks_exact(stage.row_bytes()) {
+                stage.read_row(row, &mut data)?;
+                rows_read += 1;
+            }
+        }
+        // The end of the file, checked by the inflating stage.
+        filtered
+            .recv()
+            .unwrap_or_else(|_| Err(stopped()))
+            .map(|_| ())
+    })?;
+    Ok((HeightMap::from_vec(width, height, data)?, info))
 }
 
 /// The inflating stage of a split PNG decode: the `height` filtered rows, a few at a time

@@ -381,3 +381,65 @@ fn preview_dequantizes_the_normals_it_computes() {
     assert!(auto.applied && !off.applied, "{auto:?} {off:?}");
     assert_ne!(auto_png, off_png);
 }
+
+/// The whole-map read under `--dequantize on` decodes a PNG in two stages on two threads from
+/// 2 threads on (inflating beside unfiltering) and in turn on one: the same bytes for 8- and
+/// 16-bit maps, and a file cut in half fails the same way on every count, leaving no file.
+#[test]
+fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
+    let dir = temp_dir();
+    let (w, h) = (203, 77);
+    let q8: Vec<u8> = (0..w * h)
+        .map(|i| (smooth(i % w, i / w) * 255.0).round() as u8)
+        .collect();
+    let q16: Vec<u16> = (0..w * h)
+        .map(|i| (smooth(i % w, i / w) * 65535.0).round() as u16 ^ (hash(i % w, i / w) as u16 & 7))
+        .collect();
+    for (name, samples) in [("h8.png", Samples::U8(q8)), ("h16.png", Samples::U16(q16))] {
+        let input = dir.path().join(name);
+        write_png(&input, w, h, samples);
+        let bytes_of = |t: usize| {
+            let out = dir.path().join(format!("n{t}.png"));
+            let report = height2normal(
+                &input,
+                &out,
+                &options(Dequantize::On, EdgeMode::Wrap),
+                &threads(t),
+            )
+            .unwrap();
+            assert!(report.dequantized.applied);
+            std::fs::read(&out).unwrap()
+        };
+        let one = bytes_of(1);
+        for t in [2, 3, 7] {
+            assert!(bytes_of(t) == one, "{name}: {t} threads");
+        }
+        let full = std::fs::read(&input).unwrap();
+        let cut = dir.path().join(format!("cut_{name}"));
+        std::fs::write(&cut, &full[..full.len() / 2]).unwrap();
+        let error_of = |t: usize| {
+            let out = dir.path().join(format!("cut{t}.png"));
+            let e = height2normal(
+                &cut,
+                &out,
+                &options(Dequantize::On, EdgeMode::Wrap),
+                &threads(t),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(!out.exists(), "{name}: {t} threads left an output");
+            e
+        };
+        let one = error_of(1);
+        assert!(one.contains("cut_"), "{one}");
+        for t in [2, 7] {
+            assert_eq!(error_of(t), one, "{name}: {t} threads");
+        }
+    }
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".bumpbake-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
