@@ -209,19 +209,7 @@ pub fn run() {
                     base_ms[k].push(start.elapsed().as_secs_f64() * 1e3);
                 }
                 let start = Instant::now();
-                let whole = run_ok(Command::new(bin()).args([
-                    "height2normal",
-                    s(&case.heights),
-                    "-o",
-                    s(&out),
-                    "--strength",
-                    "8",
-                    "--threads",
-                    threads,
-                    "--edge",
-                    edge,
-                    "--json",
-                ]));
+                let whole = run_ok(Command::new(bin()).args(args).arg("--json"));
                 let whole_ms = start.elapsed().as_secs_f64() * 1e3;
                 let v: serde_json::Value = serde_json::from_slice(&whole.stdout).unwrap();
                 let entry = &mut samples[k];
