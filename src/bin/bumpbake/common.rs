@@ -14,7 +14,8 @@ use clap::Args;
 /// Options that control how the work runs.
 #[derive(Args, Debug, Clone)]
 pub struct RunArgs {
-    /// Worker threads (0 = one per core). The output is identical for every count.
+    /// Worker threads (0 = one per core). The output is identical for every count. From 2 on, a
+    /// streamed 16-bit PNG input inflates on one thread more.
     #[arg(long, default_value_t = RunOptions::default().threads)]
     pub threads: usize,
     /// The most memory a run may allocate for images (512M, 4G, ...): each run computes what it
