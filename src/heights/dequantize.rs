@@ -523,16 +523,17 @@ const SMOOTH_BAND: usize = 256;
 /// (both pass quadratics, so they differ by the surface's departure from one over 17 texels
 /// and by noise: where they agree the wider one only averages more noise, where the surface
 /// curves steeply the narrower one stays), and keeps the smoothed value of a texel where it
-/// lies within `tuning.reject` codes of the texel's interval, the start elsewhere. Where the codes change by a code or more a texel the
-/// contours carry nothing (the start is the codes) and the texels' rounding errors are what
-/// the smoothing averages out (over 15 texels); where it lands far outside an interval it has
+/// lies within `tuning.reject` codes of the texel's interval, the start elsewhere. Where the
+/// codes change by a code or more a texel the contours carry nothing (the start is the codes)
+/// and the texels' rounding errors are what the smoothing averages out (over 15 texels);
+/// where it lands far outside an interval it has
 /// crossed a kink or a step (a brick's bevel), which it would round off, so those texels keep
 /// the start and the iterations after it smooth only what the intervals allow.
 ///
 /// In bands of [`SMOOTH_BAND`] rows, in place: a band smooths the rows it reads along the row
 /// into a ring of `2 m + 1` rows (`2 m + 3` and a second ring with both widths) as it goes
-/// down, and sums the ring's rows for each of its
-/// own; the `m` rows either side that other bands own are copied first ([`Window`]'s virtual
+/// down, and sums the ring's rows for each of its own; the `m` rows either side that other
+/// bands own are copied first ([`Window`]'s virtual
 /// rows), so every texel sees the start's values, and every sum is the same expression in the
 /// same order at every position (so the same bits whatever the bands or threads).
 fn smooth_start(
