@@ -623,7 +623,7 @@ fn read_whole(
     limits: &io::Limits,
 ) -> Result<WholeMap> {
     let (heights, source) = if run.workers() >= 2 && !run.in_caller_pool {
-        read_height_split(input, options.channel, limits)?
+        io::read_height_threaded(input, options.channel, limits)?
     } else {
         io::read_height(input, options.channel, limits)?
     };
@@ -901,22 +901,12 @@ fn stream(
                 Ok((inflate, stage)) => {
                     let (filtered_send, filtered) =
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
-                    scope.spawn(move || inflate_stage(inflate, height, filtered_send));
-                    scope.spawn(move || unfilter_stage(stage, (width, height), filtered, send));
+                    scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
+                    let rows = io::ReceivedRows::new(stage, filtered);
+                    scope.spawn(move || send_height_rows(rows, (width, height), send));
                 }
                 Err(rows) => {
-                    scope.spawn(move || {
-                        let mut rows = rows;
-                        for _ in 0..height {
-                            let mut row = Vec::with_capacity(width);
-                            let read = rows.read_row(&mut row).map(|()| row);
-                            let failed = read.is_err();
-                            if send.send(read).is_err() || failed {
-                                return;
-                            }
-                        }
-                        let _ = send.send(rows.finish().map(|()| Vec::new()));
-                    });
+                    scope.spawn(move || send_height_rows(rows, (width, height), send));
                 }
             }
             RowFeed::Queue(receive)
@@ -1013,128 +1003,50 @@ fn split_png(
     }
 }
 
-/// [`io::read_height`] with a split PNG's two stages on two threads (inflating on a thread of
-/// its own, unfiltering into the map on the caller's): the whole-map read of a run with two
-/// threads or more (`read_whole`), whose work cannot start before the map is in (the
-/// dequantiser). Measured at 4096 x 4096, 16-bit noise, `--dequantize on`: see the README's
-/// dequantisation cost. Other files read as [`io::read_height`] reads them; the heights are
-/// the same bits either way (the same two stages, in turn there).
-fn read_height_split(
-    input: &Path,
-    channel: io::HeightChannel,
-    limits: &io::Limits,
-) -> Result<(HeightMap, crate::image::SourceInfo)> {
-    let Some(rows) = io::PngHeightRows::open(input, channel, limits)? else {
-        return io::read_height(input, channel, limits);
-    };
-    let (width, height) = (rows.width(), rows.height());
-    limits.check_whole(input, (width as u64, height as u64), 4, 0, "PNG height map")?;
-    let info = rows.info().clone();
-    let Ok((inflate, mut stage)) = rows.into_stages() else {
-        // A PNG the `png` crate's `Reader` decodes (palette, tRNS, ...): read as before.
-        return io::read_height(input, channel, limits);
-    };
-    let stopped = || crate::Error::InvalidOption("internal: the inflating stage stopped".into());
-    let mut data = Vec::with_capacity(width * height);
-    std::thread::scope(|scope| {
-        let (send, filtered) = std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
-        scope.spawn(move || inflate_stage(inflate, height, send));
-        // On an error `filtered` is dropped on return, so the inflating thread ends at its
-        // next send and the scope can join it.
-        let mut rows_read = 0;
-        while rows_read < height {
-            let batch = match filtered.recv() {
-                Ok(Ok(batch)) if !batch.is_empty() => batch,
-                Ok(Err(e)) => return Err(e),
-                Ok(Ok(_)) | Err(_) => return Err(stopped()),
-            };
-            for row in batch.chunks_exact(stage.row_bytes()) {
-                stage.read_row(row, &mut data)?;
-                rows_read += 1;
-            }
-        }
-        // The end of the file, checked by the inflating stage.
-        filtered
-            .recv()
-            .unwrap_or_else(|_| Err(stopped()))
-            .map(|_| ())
-    })?;
-    Ok((HeightMap::from_vec(width, height, data)?, info))
+/// A reader the decode thread drives: [`io::HeightRows`], or the unfiltering end of a PNG
+/// decoded in two stages ([`io::ReceivedRows`]).
+trait DecodedRows {
+    /// Appends the heights of the next row to `out`.
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()>;
+    /// Checks the rest of the file after the last row.
+    fn finish(self) -> Result<()>;
 }
 
-/// The inflating stage of a split PNG decode: the `height` filtered rows, a few at a time
-/// (about 64 KiB a message), then the end of the file checked; a message is the first error.
-/// Stops when the receiver is gone.
-fn inflate_stage(
-    mut inflate: io::PngInflate,
-    height: usize,
-    send: std::sync::mpsc::SyncSender<Result<Vec<u8>>>,
-) {
-    let row_bytes = inflate.row_bytes();
-    let per_message = io::png_message_rows(row_bytes);
-    let mut left = height;
-    while left > 0 {
-        let rows = per_message.min(left);
-        let mut batch = Vec::with_capacity(rows * row_bytes);
-        let mut failed = None;
-        for _ in 0..rows {
-            match inflate.next_row() {
-                Ok(row) => batch.extend_from_slice(row),
-                Err(e) => {
-                    failed = Some(e);
-                    break;
-                }
-            }
-        }
-        // The rows before an error go first: the unfiltering stage may find an earlier one.
-        if !batch.is_empty() && send.send(Ok(batch)).is_err() {
-            return;
-        }
-        if let Some(e) = failed {
-            let _ = send.send(Err(e));
-            return;
-        }
-        left -= rows;
+impl DecodedRows for io::HeightRows {
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        io::HeightRows::read_row(self, out)
     }
-    let _ = send.send(inflate.finish().map(|()| Vec::new()));
+    fn finish(self) -> Result<()> {
+        io::HeightRows::finish(self)
+    }
 }
 
-/// The unfiltering stage of a split PNG decode, on the decode thread: each filtered row from
-/// `filtered` becomes a row of heights on `send`, in order, as the one-thread decode thread
-/// sends them; the last message is the end of the file (checked by the inflating stage) or
-/// the first error in row order.
-fn unfilter_stage(
-    mut stage: io::PngRowStage,
+impl DecodedRows for io::ReceivedRows {
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        io::ReceivedRows::read_row(self, out)
+    }
+    fn finish(self) -> Result<()> {
+        io::ReceivedRows::finish(self)
+    }
+}
+
+/// The decode thread: sends the `height` rows of `rows` (`width` heights each) on `send`, then
+/// the end of the file checked as an empty row; a message is the first error. Stops when the
+/// receiver is gone.
+fn send_height_rows(
+    mut rows: impl DecodedRows,
     (width, height): (usize, usize),
-    filtered: std::sync::mpsc::Receiver<Result<Vec<u8>>>,
     send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
 ) {
-    let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
-    let mut rows_sent = 0;
-    while rows_sent < height {
-        let batch = match filtered.recv() {
-            Ok(Ok(batch)) if !batch.is_empty() => batch,
-            Ok(Ok(_)) | Err(_) => {
-                let _ = send.send(Err(stopped()));
-                return;
-            }
-            Ok(Err(e)) => {
-                let _ = send.send(Err(e));
-                return;
-            }
-        };
-        for filtered_row in batch.chunks_exact(stage.row_bytes()) {
-            let mut row = Vec::with_capacity(width);
-            let read = stage.read_row(filtered_row, &mut row).map(|()| row);
-            let failed = read.is_err();
-            if send.send(read).is_err() || failed {
-                return;
-            }
-            rows_sent += 1;
+    for _ in 0..height {
+        let mut row = Vec::with_capacity(width);
+        let read = rows.read_row(&mut row).map(|()| row);
+        let failed = read.is_err();
+        if send.send(read).is_err() || failed {
+            return;
         }
     }
-    let end = filtered.recv().unwrap_or_else(|_| Err(stopped()));
-    let _ = send.send(end.map(|_| Vec::new()));
+    let _ = send.send(rows.finish().map(|()| Vec::new()));
 }
 
 /// Whether the float normals for `output` go through the banded OpenEXR writer: an `.exr` at

@@ -510,25 +510,140 @@ fn next_samples<'a>(
     Ok(row)
 }
 
+/// The inflating stage of a split PNG decode on a thread of its own: the `height` filtered
+/// rows, a few at a time (about 64 KiB a message, [`png_split::message_rows`]), then the end
+/// of the file checked (an empty message); a message is the first error. Stops when the
+/// receiver is gone. [`ReceivedRows`] is the other end.
+pub(crate) fn send_filtered_rows(
+    mut inflate: PngInflate,
+    height: usize,
+    send: std::sync::mpsc::SyncSender<Result<Vec<u8>>>,
+) {
+    let row_bytes = inflate.row_bytes();
+    let per_message = png_split::message_rows(row_bytes);
+    let mut left = height;
+    while left > 0 {
+        let rows = per_message.min(left);
+        let mut batch = Vec::with_capacity(rows * row_bytes);
+        let mut failed = None;
+        for _ in 0..rows {
+            match inflate.next_row() {
+                Ok(row) => batch.extend_from_slice(row),
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
+        }
+        // The rows before an error go first: the unfiltering stage may find an earlier one.
+        if !batch.is_empty() && send.send(Ok(batch)).is_err() {
+            return;
+        }
+        if let Some(e) = failed {
+            let _ = send.send(Err(e));
+            return;
+        }
+        left -= rows;
+    }
+    let _ = send.send(inflate.finish().map(|()| Vec::new()));
+}
+
+/// The unfiltering stage of a split PNG decode over the messages of [`send_filtered_rows`]
+/// running on another thread: rows of heights read as [`PngHeightRows`] reads them, in order.
+pub(crate) struct ReceivedRows {
+    stage: PngRowStage,
+    filtered: std::sync::mpsc::Receiver<Result<Vec<u8>>>,
+    /// The message in hand and where its next row starts.
+    batch: Vec<u8>,
+    at: usize,
+}
+
+/// What a stage sees when the other one ended without a word (it cannot: it always sends its
+/// last message or its error first).
+fn stage_stopped() -> Error {
+    Error::InvalidOption("internal: the inflating stage stopped".into())
+}
+
+impl ReceivedRows {
+    pub(crate) fn new(
+        stage: PngRowStage,
+        filtered: std::sync::mpsc::Receiver<Result<Vec<u8>>>,
+    ) -> Self {
+        ReceivedRows {
+            stage,
+            filtered,
+            batch: Vec::new(),
+            at: 0,
+        }
+    }
+
+    /// Appends the heights of the next row to `out`; the inflating stage's error if it found one
+    /// before this row.
+    pub(crate) fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        if self.at >= self.batch.len() {
+            self.batch = match self.filtered.recv() {
+                Ok(Ok(batch)) if !batch.is_empty() => batch,
+                Ok(Err(e)) => return Err(e),
+                Ok(Ok(_)) | Err(_) => return Err(stage_stopped()),
+            };
+            self.at = 0;
+        }
+        let end = self.at + self.stage.row_bytes();
+        let row = self.batch.get(self.at..end).ok_or_else(stage_stopped)?;
+        self.at = end;
+        self.stage.read_row(row, out)
+    }
+
+    /// The inflating stage's verdict on the rest of the file, after the last row.
+    pub(crate) fn finish(self) -> Result<()> {
+        self.filtered
+            .recv()
+            .unwrap_or_else(|_| Err(stage_stopped()))
+            .map(|_| ())
+    }
+}
+
 /// The streaming PNG path of [`read_height`]; `None` when the file is not a non-interlaced PNG.
+/// With `inflate_beside`, a PNG decoded in two stages inflates on a thread of its own while
+/// this one unfilters ([`read_height_threaded`]).
 fn read_png_height_streaming(
     path: &Path,
     channel: HeightChannel,
     limits: &Limits,
+    inflate_beside: bool,
 ) -> Result<Option<(HeightMap, SourceInfo)>> {
-    let Some(mut rows) = PngHeightRows::open(path, channel, limits)? else {
+    let Some(rows) = PngHeightRows::open(path, channel, limits)? else {
         return Ok(None);
     };
     let (width, height) = (rows.width(), rows.height());
     // The map's f32 heights (the rows are decoded one at a time).
     let size = (width as u64, height as u64);
     limits.check_whole(path, size, 4, 0, "PNG height map")?;
-    let mut data = Vec::with_capacity(width * height);
-    for _ in 0..height {
-        rows.read_row(&mut data)?;
-    }
     let info = rows.info().clone();
-    rows.finish()?;
+    let mut data = Vec::with_capacity(width * height);
+    let split = match inflate_beside {
+        true => rows.into_stages(),
+        false => Err(Box::new(rows)),
+    };
+    match split {
+        Ok((inflate, stage)) => std::thread::scope(|scope| {
+            let (send, filtered) = std::sync::mpsc::sync_channel(png_split::QUEUED_MESSAGES);
+            scope.spawn(move || send_filtered_rows(inflate, height, send));
+            // On an error `rows` is dropped on return, and with it the receiver, so the
+            // inflating thread ends at its next send and the scope can join it.
+            let mut rows = ReceivedRows::new(stage, filtered);
+            for _ in 0..height {
+                rows.read_row(&mut data)?;
+            }
+            rows.finish()
+        })?,
+        Err(mut rows) => {
+            for _ in 0..height {
+                rows.read_row(&mut data)?;
+            }
+            rows.finish()?;
+        }
+    }
     let heights = HeightMap::from_vec(width, height, data)?;
     Ok(Some((heights, info)))
 }
@@ -547,7 +662,29 @@ pub fn read_height(
     channel: HeightChannel,
     limits: &Limits,
 ) -> Result<(HeightMap, SourceInfo)> {
-    if let Some(streamed) = read_png_height_streaming(path, channel, limits)? {
+    read_height_with(path, channel, limits, false)
+}
+
+/// [`read_height`] keeping two threads busy: a PNG that [`PngHeightRows`] decodes in two
+/// stages inflates on a thread of its own while the caller's unfilters and extracts the
+/// heights (about 0.08 s instead of 0.13 to 0.15 s for a 4096 x 4096 16-bit map, README,
+/// "8-bit heights: dequantisation"). The same heights, bit for bit, and the same errors; other
+/// files read as [`read_height`] reads them. For callers whose next step needs the whole map.
+pub fn read_height_threaded(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+) -> Result<(HeightMap, SourceInfo)> {
+    read_height_with(path, channel, limits, true)
+}
+
+fn read_height_with(
+    path: &Path,
+    channel: HeightChannel,
+    limits: &Limits,
+    inflate_beside: bool,
+) -> Result<(HeightMap, SourceInfo)> {
+    if let Some(streamed) = read_png_height_streaming(path, channel, limits, inflate_beside)? {
         return Ok(streamed);
     }
     let image = read_image(path, &limits.with_caller_bytes_per_pixel(4))?;

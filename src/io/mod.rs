@@ -36,15 +36,15 @@ pub use fs::{
     check_output_set, defer_syncs, ensure_distinct, output_dir, remove_stale_temporaries,
     same_file, sync_deferred, write_all_or_none, write_atomically,
 };
-pub(crate) use height::PngRowStage;
-pub use height::{height_from_image, read_height, HeightChannel, PngHeightRows};
+pub use height::{
+    height_from_image, read_height, read_height_threaded, HeightChannel, PngHeightRows,
+};
+pub(crate) use height::{send_filtered_rows, PngRowStage, ReceivedRows};
 pub use limits::{physical_memory, ByteSize, Limits, FALLBACK_MAX_MEMORY};
 pub use other::write_tiff_rgb_bands;
 pub use png::write_png_rgb8_bands;
 pub use png_bands::{write_png_rgb_bands, PngBands};
-pub(crate) use png_split::{
-    message_rows as png_message_rows, PngInflate, QUEUED_MESSAGES as PNG_QUEUED_MESSAGES,
-};
+pub(crate) use png_split::{PngInflate, QUEUED_MESSAGES as PNG_QUEUED_MESSAGES};
 pub use rows::{ExrHeightRows, HeightRows, TiffHeightRows};
 pub use texture::{
     decode_blocks, decode_texture, encode_texture, mip_sizes, read_texture, texture_image,

@@ -384,7 +384,8 @@ fn preview_dequantizes_the_normals_it_computes() {
 
 /// The whole-map read under `--dequantize on` decodes a PNG in two stages on two threads from
 /// 2 threads on (inflating beside unfiltering) and in turn on one: the same bytes for 8- and
-/// 16-bit maps, and a file cut in half fails the same way on every count, leaving no file.
+/// 16-bit maps, and a file cut in half fails on every count with the whole-image decoder's
+/// error, leaving no file.
 #[test]
 fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
     let dir = temp_dir();
@@ -430,10 +431,13 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
             assert!(!out.exists(), "{name}: {t} threads left an output");
             e
         };
-        let one = error_of(1);
-        assert!(one.contains("cut_"), "{one}");
-        for t in [2, 7] {
-            assert_eq!(error_of(t), one, "{name}: {t} threads");
+        // The `png` crate's whole-image decoder, frame at once, is the reference.
+        let whole = io::read_image(&cut, &io::Limits::default())
+            .expect_err(name)
+            .to_string();
+        assert!(whole.contains("cut_"), "{whole}");
+        for t in [1, 2, 7] {
+            assert_eq!(error_of(t), whole, "{name}: {t} threads");
         }
     }
     let left: Vec<_> = std::fs::read_dir(dir.path())
