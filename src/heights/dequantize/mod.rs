@@ -43,6 +43,12 @@ use rayon::prelude::*;
 use super::EdgeMode;
 use crate::image::{Grid, HeightMap};
 
+mod stream;
+pub use stream::{CodeRule, OffCodes, RowDequantizer};
+
+/// The contour start's reach along a line, in texels (placeholder until the cap lands).
+pub const REACH: usize = 512;
+
 /// Whether to dequantise heights before differencing (`--dequantize`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Dequantize {
@@ -547,22 +553,10 @@ fn smooth_start(
     if w == 0 || h == 0 {
         return;
     }
-    let m = tuning.smooth;
-    let c = savitzky_golay_weights(m);
-    let wide = tuning.wide > 0.0;
-    let c_wide = savitzky_golay_weights(m + 1);
-    let threshold = if wide { tuning.wide / LEVELS } else { -1.0 };
-    let isa = Isa::detect();
-    let reach = tuning.reject / LEVELS;
-    // The rows the filters reach.
-    let m_all = if wide { m + 1 } else { m };
+    let smoother = Smoother::new(w, edge, tuning);
     let band_rows = SMOOTH_BAND.min(h);
     let windows: Vec<Window> = (0..h.div_ceil(band_rows))
-        .map(|b| {
-            let mut win = Window::new(b * band_rows, ((b + 1) * band_rows).min(h), h, 0, edge);
-            (win.a, win.b) = win.reaching(m_all);
-            win
-        })
+        .map(|b| smoother.window(b * band_rows, ((b + 1) * band_rows).min(h), h))
         .collect();
     let xs: &[f32] = x;
     let halos: Vec<Vec<f32>> = windows
@@ -576,72 +570,132 @@ fn smooth_start(
             halo
         })
         .collect();
-    let n = 2 * m_all + 1;
     x.par_chunks_mut(band_rows * w)
         .zip(halos.par_iter().zip(&windows))
         .for_each_init(
-            || SmoothScratch {
-                ring: vec![0.0; n * w],
-                ring_wide: vec![0.0; if wide { n * w } else { 0 }],
-                sum: vec![0.0; w],
-                sum_wide: vec![0.0; w],
-                lo: vec![0.0; w],
-                hi: vec![0.0; w],
-                taps: Vec::with_capacity(n),
-            },
+            || smoother.scratch(),
             |sc, (xb, (halo, win))| {
-                let slot = |v: isize| (v - win.a) as usize % n * w;
-                let mut next = win.a;
-                for y in win.r0..win.r1 {
-                    // The rows up to y + m (or the window's last) smoothed along the row: each
-                    // virtual row once, in order, so the ring holds y - m ..= y + m.
-                    while next <= (y + m_all as isize).min(win.b - 1) {
-                        let src = if (win.r0..win.r1).contains(&next) {
-                            &xb[(next - win.r0) as usize * w..][..w]
-                        } else {
-                            &halo[win.halo_index(next) * w..][..w]
-                        };
-                        let o = slot(next);
-                        smooth_row_isa(isa, src, &c, edge, &mut sc.ring[o..o + w]);
-                        if wide {
-                            smooth_row_isa(isa, src, &c_wide, edge, &mut sc.ring_wide[o..o + w]);
-                        }
-                        next += 1;
-                    }
-                    // Its taps: the row itself, then y - k and y + k for k = 1..=m.
-                    sc.taps.clear();
-                    sc.taps.push(slot(y));
-                    for k in 1..=m_all as isize {
-                        sc.taps.push(slot(win.neighbour(y, -k)));
-                        sc.taps.push(slot(win.neighbour(y, k)));
-                    }
-                    let base = win.row(y) * w;
-                    let out = &mut xb[(y - win.r0) as usize * w..][..w];
-                    let SmoothScratch {
-                        ring,
-                        ring_wide,
-                        sum,
-                        sum_wide,
-                        lo,
-                        hi,
-                        taps,
-                    } = sc;
-                    if wide {
-                        column_sum_isa(isa, ring_wide, taps, &c_wide, sum_wide);
-                    }
-                    smooth_column_isa(
-                        isa,
-                        ring,
-                        taps,
-                        &c,
-                        (reach, sum_wide, threshold),
-                        (bounds, base),
-                        (sum, lo, hi),
-                        out,
-                    );
-                }
+                smoother.band(sc, win, xb, halo, |y| (bounds, win.row(y) * w));
             },
         );
+}
+
+/// What every band of [`smooth_start`] shares: the filters' weights and thresholds.
+struct Smoother {
+    w: usize,
+    edge: EdgeMode,
+    isa: Isa,
+    c: Vec<f32>,
+    c_wide: Vec<f32>,
+    wide: bool,
+    threshold: f32,
+    reach: f32,
+    /// The rows the filters reach either side.
+    m_all: usize,
+}
+
+impl Smoother {
+    fn new(w: usize, edge: EdgeMode, tuning: &Tuning) -> Smoother {
+        let m = tuning.smooth;
+        let wide = tuning.wide > 0.0;
+        Smoother {
+            w,
+            edge,
+            isa: Isa::detect(),
+            c: savitzky_golay_weights(m),
+            c_wide: savitzky_golay_weights(m + 1),
+            wide,
+            threshold: if wide { tuning.wide / LEVELS } else { -1.0 },
+            reach: tuning.reject / LEVELS,
+            m_all: if wide { m + 1 } else { m },
+        }
+    }
+
+    /// The window of the band of rows `r0..r1` of an `h`-row map: its rows and the `m_all`
+    /// rows either side it reads (virtual rows under `wrap`).
+    fn window(&self, r0: usize, r1: usize, h: usize) -> Window {
+        let mut win = Window::new(r0, r1, h, 0, self.edge);
+        (win.a, win.b) = win.reaching(self.m_all);
+        win
+    }
+
+    fn scratch(&self) -> SmoothScratch {
+        let (n, w) = (2 * self.m_all + 1, self.w);
+        SmoothScratch {
+            ring: vec![0.0; n * w],
+            ring_wide: vec![0.0; if self.wide { n * w } else { 0 }],
+            sum: vec![0.0; w],
+            sum_wide: vec![0.0; w],
+            lo: vec![0.0; w],
+            hi: vec![0.0; w],
+            taps: Vec::with_capacity(n),
+        }
+    }
+
+    /// Smooths the band's rows `xb` (rows `win.r0..win.r1` of the start) in place; `halo` holds
+    /// the start's rows `win.a..win.r0` and `win.r1..win.b` (virtual rows, in order), and
+    /// `bounds_of(y)` the bounds of row `y` and the index of its first texel in them.
+    fn band<'b>(
+        &self,
+        sc: &mut SmoothScratch,
+        win: &Window,
+        xb: &mut [f32],
+        halo: &[f32],
+        bounds_of: impl Fn(isize) -> (Bounds<'b>, usize),
+    ) {
+        let (w, isa, edge, m_all, wide) = (self.w, self.isa, self.edge, self.m_all, self.wide);
+        let (c, c_wide) = (&self.c, &self.c_wide);
+        let n = 2 * m_all + 1;
+        let slot = |v: isize| (v - win.a) as usize % n * w;
+        let mut next = win.a;
+        for y in win.r0..win.r1 {
+            // The rows up to y + m (or the window's last) smoothed along the row: each
+            // virtual row once, in order, so the ring holds y - m ..= y + m.
+            while next <= (y + m_all as isize).min(win.b - 1) {
+                let src = if (win.r0..win.r1).contains(&next) {
+                    &xb[(next - win.r0) as usize * w..][..w]
+                } else {
+                    &halo[win.halo_index(next) * w..][..w]
+                };
+                let o = slot(next);
+                smooth_row_isa(isa, src, c, edge, &mut sc.ring[o..o + w]);
+                if wide {
+                    smooth_row_isa(isa, src, c_wide, edge, &mut sc.ring_wide[o..o + w]);
+                }
+                next += 1;
+            }
+            // Its taps: the row itself, then y - k and y + k for k = 1..=m.
+            sc.taps.clear();
+            sc.taps.push(slot(y));
+            for k in 1..=m_all as isize {
+                sc.taps.push(slot(win.neighbour(y, -k)));
+                sc.taps.push(slot(win.neighbour(y, k)));
+            }
+            let out = &mut xb[(y - win.r0) as usize * w..][..w];
+            let SmoothScratch {
+                ring,
+                ring_wide,
+                sum,
+                sum_wide,
+                lo,
+                hi,
+                taps,
+            } = sc;
+            if wide {
+                column_sum_isa(isa, ring_wide, taps, c_wide, sum_wide);
+            }
+            smooth_column_isa(
+                isa,
+                ring,
+                taps,
+                c,
+                (self.reach, sum_wide, self.threshold),
+                bounds_of(y),
+                (sum, lo, hi),
+                out,
+            );
+        }
+    }
 }
 
 /// A thread's rows for [`smooth_start`]: the ring of rows smoothed along the row, the column
@@ -1002,24 +1056,39 @@ unsafe fn contour_columns<T>(
     // Zipped slices (no index checks), the state packed like the plane.
     let mut state = vec![pack(FAR, FAR); n];
     for y in 1..h {
-        let lines = row(y).iter_mut().zip(codes(y - 1).iter().zip(codes(y)));
-        for (st, (r, (&p, &c))) in state.iter_mut().zip(lines) {
-            let (sl, su) = sweep_step(p, c, unpack(*st));
-            *st = pack(sl, su);
-            let (l, u) = unpack(*r);
-            *r = pack(l.min(sl), u.min(su));
-        }
+        down_row(&mut state, codes(y - 1), codes(y), row(y));
     }
     state.fill(pack(FAR, FAR));
     for y in (0..h).rev() {
         let cur = codes(y);
         if y + 1 < h {
-            for (st, (&p, &c)) in state.iter_mut().zip(codes(y + 1).iter().zip(cur)) {
-                let (sl, su) = sweep_step(p, c, unpack(*st));
-                *st = pack(sl, su);
-            }
+            up_row(&mut state, codes(y + 1), cur);
         }
         T::FINISH(isa, &state, row(y), cur);
+    }
+}
+
+/// One row of a sweep down the columns: `state` (the sweep's distances at the row above, one
+/// packed word a column) steps from the codes `prev` to `cur` ([`sweep_step`]), and the row's
+/// words `d` (its row sweeps' distances) are lowered to it. Always inlined, so that it is
+/// compiled for the loop that calls it (vector code).
+#[inline(always)]
+fn down_row<T: Copy + PartialOrd>(state: &mut [u32], prev: &[T], cur: &[T], d: &mut [u32]) {
+    for (st, (r, (&p, &c))) in state.iter_mut().zip(d.iter_mut().zip(prev.iter().zip(cur))) {
+        let (sl, su) = sweep_step(p, c, unpack(*st));
+        *st = pack(sl, su);
+        let (l, u) = unpack(*r);
+        *r = pack(l.min(sl), u.min(su));
+    }
+}
+
+/// One row of a sweep up the columns: `state` (at the row below) steps from the codes `next`
+/// to `cur`.
+#[inline(always)]
+fn up_row<T: Copy + PartialOrd>(state: &mut [u32], next: &[T], cur: &[T]) {
+    for (st, (&p, &c)) in state.iter_mut().zip(next.iter().zip(cur)) {
+        let (sl, su) = sweep_step(p, c, unpack(*st));
+        *st = pack(sl, su);
     }
 }
 
@@ -1425,6 +1494,7 @@ fn solve(
             k0,
             depth,
             isa,
+            code_rows: CodeRows::Map,
         };
         let mut y_bands: Vec<Option<&mut [f32]>> = if y.is_empty() {
             (0..bands).map(|_| None).collect()
@@ -1556,6 +1626,17 @@ struct Step<'a> {
     k0: usize,
     depth: usize,
     isa: Isa,
+    /// Where a row's codes sit in `bounds` when they are codes.
+    code_rows: CodeRows,
+}
+
+/// Where [`Step`] finds the codes of a virtual row `v` in its [`Bounds::Codes`].
+#[derive(Clone, Copy)]
+enum CodeRows {
+    /// The whole map's: row `win.row(v)`.
+    Map,
+    /// The window's own: virtual rows `win.a..win.b` in order (the streamed stage's).
+    Window,
 }
 
 impl Step<'_> {
@@ -1608,7 +1689,10 @@ impl Step<'_> {
                 // its reads, not on the divisions of `code_interval`).
                 let bounds = match self.bounds {
                     Bounds::Codes(c) => {
-                        let i = win.row(v) * w;
+                        let i = match self.code_rows {
+                            CodeRows::Map => win.row(v) * w,
+                            CodeRows::Window => (v - win.a) as usize * w,
+                        };
                         RowBounds::Codes(&c[i..i + w])
                     }
                     _ => RowBounds::Held(&rings.lo[b..b + w], &rings.hi[b..b + w]),
@@ -1752,6 +1836,8 @@ with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>]
 with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8]));
 with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32]));
 with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
+with_isa!(down_row_u8 => down_row::<u8>, (state: &mut [u32], prev: &[u8], cur: &[u8], d: &mut [u32]));
+with_isa!(up_row_u8 => up_row::<u8>, (state: &mut [u32], next: &[u8], cur: &[u8]));
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
 #[inline(always)]
