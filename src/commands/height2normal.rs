@@ -8,7 +8,9 @@ use std::sync::Mutex;
 use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
-use crate::heights::dequantize::{dequantize_owned, on_8bit_levels, Decision, Dequantize};
+use crate::heights::dequantize::{
+    dequantize_owned, on_8bit_levels, CodeRule, Decision, Dequantize, LevelsSeen, RowDequantizer,
+};
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
     Filter, HeightToNormals, NormalOptions, RowWindow,
@@ -240,6 +242,59 @@ pub struct StreamTuning {
     /// Where the rows are decoded; `None`: [`DecodeStage::plan`]'s choice. The bytes written do
     /// not depend on it.
     pub decode: Option<DecodeStage>,
+    /// Reads the whole map even where the run would stream (the bytes are the same: tests
+    /// compare the two paths).
+    pub whole: bool,
+}
+
+/// What a streamed run does with the heights: dequantise them (by which codes), and what it
+/// watches for on the way.
+#[derive(Clone, Copy, Debug)]
+struct StreamPlan {
+    dequantize: Option<CodeRule>,
+    watch: Watch,
+}
+
+/// What a streamed pass watches the input's codes for, to be redone with another plan if it
+/// finds it: the output of a pass that finds it is dropped before it is kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Watch {
+    Nothing,
+    /// A 16-bit input under `auto`, not dequantised: redone dequantised if every code is on the
+    /// 8-bit levels.
+    Levels,
+    /// A 16-bit input under `on`, dequantised by `round(255 h)`: redone by the shifted codes if
+    /// it was widened from 8 bits by a shift ([`LevelsSeen::rule`]).
+    Shift,
+}
+
+impl StreamPlan {
+    /// The first pass's plan for an input of `bits` bits a sample under `dequantize`, or why it
+    /// does not stream.
+    fn for_input(
+        dequantize: Dequantize,
+        bits: u32,
+    ) -> std::result::Result<StreamPlan, &'static str> {
+        let plan = |dequantize, watch| Ok(StreamPlan { dequantize, watch });
+        match (dequantize, bits) {
+            (Dequantize::Off, _) | (Dequantize::Auto, 17..) => plan(None, Watch::Nothing),
+            (_, ..=8) => plan(Some(CodeRule::Levels), Watch::Nothing),
+            (Dequantize::Auto, _) => plan(None, Watch::Levels),
+            (Dequantize::On, ..=16) => plan(Some(CodeRule::Levels), Watch::Shift),
+            (Dequantize::On, _) => Err(
+                "dequantize on a float input needs the whole map (its codes may fall outside 0 to 255)",
+            ),
+        }
+    }
+}
+
+/// How a streamed pass ended.
+enum Streamed {
+    /// The output is written.
+    Kept,
+    /// The watch found what it watched for: nothing is written, the map wants a pass
+    /// dequantised by these codes.
+    Redo(CodeRule),
 }
 
 /// Where the streamed path decodes its height rows ([`StreamTuning::decode`]).
@@ -301,9 +356,12 @@ impl DecodeStage {
         asked: Option<DecodeStage>,
         source_bits: u32,
         encoder_bound: bool,
+        dequantizing: bool,
     ) -> (DecodeStage, RunOptions) {
         let threads = run.workers();
-        let inline = threads <= 1 || run.in_caller_pool || source_bits <= 8 || encoder_bound;
+        let inline = threads <= 1
+            || run.in_caller_pool
+            || (!dequantizing && (source_bits <= 8 || encoder_bound));
         let stage = asked.unwrap_or(if inline {
             DecodeStage::Inline
         } else {
@@ -321,28 +379,55 @@ impl DecodeStage {
 }
 
 /// Where [`stream`]'s band producer takes its next height row from.
-enum RowFeed {
+enum RowFeed<'a> {
     /// A decode thread's bounded queue.
     Queue(std::sync::mpsc::Receiver<Result<Vec<f32>>>),
     /// The reader itself, decoded on the spot: `read` rows of `height` so far; after the last,
     /// one more call checks the end of the file (`finish`) and yields an empty row, as the
     /// queue's last message.
     Inline {
-        rows: Option<io::HeightRows>,
+        rows: Option<InlineRows<'a>>,
         read: usize,
         height: usize,
+        width: usize,
     },
 }
 
-impl RowFeed {
+/// What [`RowFeed::Inline`] reads: the file's rows, or those rows dequantised.
+enum InlineRows<'a> {
+    Plain(io::HeightRows),
+    Dequantized(Dequantized<'a, io::HeightRows>),
+}
+
+impl DecodedRows for InlineRows<'_> {
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        match self {
+            InlineRows::Plain(rows) => rows.read_row(out),
+            InlineRows::Dequantized(rows) => rows.read_row(out),
+        }
+    }
+    fn finish(self) -> Result<()> {
+        match self {
+            InlineRows::Plain(rows) => DecodedRows::finish(rows),
+            InlineRows::Dequantized(rows) => rows.finish(),
+        }
+    }
+}
+
+impl RowFeed<'_> {
     fn next(&mut self) -> Result<Vec<f32>> {
         let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
         match self {
             RowFeed::Queue(receive) => receive.recv().unwrap_or_else(|_| Err(stopped())),
-            RowFeed::Inline { rows, read, height } => {
+            RowFeed::Inline {
+                rows,
+                read,
+                height,
+                width,
+            } => {
                 if *read < *height {
                     let source = rows.as_mut().ok_or_else(stopped)?;
-                    let mut row = Vec::with_capacity(source.width());
+                    let mut row = Vec::with_capacity(*width);
                     source.read_row(&mut row)?;
                     *read += 1;
                     Ok(row)
@@ -351,6 +436,70 @@ impl RowFeed {
                     Ok(Vec::new())
                 }
             }
+        }
+    }
+}
+
+/// A reader's rows through the streamed dequantiser ([`RowDequantizer`]): rows
+/// `late..height`, then `0..late` (its late rows). Under [`Watch::Shift`] it also watches the
+/// input's codes: if the map turns out widened from 8 bits by a shift, the end of the file
+/// fails and `shifted` says why (the caller streams it again by the shifted codes).
+struct Dequantized<'a, R> {
+    rows: R,
+    stage: RowDequantizer,
+    read: usize,
+    input: Vec<f32>,
+    seen: LevelsSeen,
+    shifted: Option<&'a std::sync::atomic::AtomicBool>,
+}
+
+impl<'a, R: DecodedRows> Dequantized<'a, R> {
+    fn new(
+        rows: R,
+        stage: RowDequantizer,
+        shifted: Option<&'a std::sync::atomic::AtomicBool>,
+    ) -> Self {
+        Dequantized {
+            rows,
+            stage,
+            read: 0,
+            input: Vec::new(),
+            seen: LevelsSeen::default(),
+            shifted,
+        }
+    }
+}
+
+impl<R: DecodedRows> DecodedRows for Dequantized<'_, R> {
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        loop {
+            if self.stage.pop_into(out) {
+                return Ok(());
+            }
+            self.input.clear();
+            self.rows.read_row(&mut self.input)?;
+            if self.shifted.is_some() {
+                self.seen.see(&self.input);
+            }
+            self.stage.push(&self.input).map_err(|off| {
+                crate::Error::InvalidOption(format!(
+                    "internal: row {} has a height whose 8-bit code is not 0 to 255",
+                    off.row
+                ))
+            })?;
+            self.read += 1;
+        }
+    }
+    fn finish(self) -> Result<()> {
+        self.rows.finish()?;
+        match self.shifted {
+            Some(flag) if self.seen.rule() == CodeRule::Shifted => {
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                Err(crate::Error::InvalidOption(
+                    "the 16-bit codes are an 8-bit map widened by a shift".into(),
+                ))
+            }
+            _ => Ok(()),
         }
     }
 }
@@ -388,59 +537,98 @@ pub fn height2normal_tuned(
     } else {
         options.needs_whole_map()
     };
-    if let (Some(target), true, None) = (target, options.density == 1.0, options.needs_whole_map())
-    {
-        let opened = io::HeightRows::open_or_why(input, options.channel, &run.limits)?;
-        if let Err(why) = opened {
-            not_streamed = Some(why);
-        }
-        if let Ok(rows) = opened {
+    if let (Some(target), true, None, false) = (
+        target,
+        options.density == 1.0,
+        options.needs_whole_map(),
+        tuning.whole,
+    ) {
+        // A second pass when the first finds that the map's codes want another plan (a 16-bit
+        // map on the 8-bit levels under `auto`, or one widened by a shift under `on`).
+        let mut redo: Option<CodeRule> = None;
+        loop {
+            let opened = io::HeightRows::open_or_why(input, options.channel, &run.limits)?;
+            let rows = match opened {
+                Ok(rows) => rows,
+                Err(why) => {
+                    not_streamed = Some(why);
+                    break;
+                }
+            };
             let (width, height) = (rows.width(), rows.height());
             let source = rows.info().clone();
-            // Dequantising needs the whole map (its contour start sweeps whole rows and columns). Under
-            // `auto` a 16-bit map streams and its codes are checked on the way; if every one
-            // turns out to be on the 8-bit levels (multiples of 257 or 256), the streamed output
-            // is dropped before it is kept and the map is read whole below.
-            let may_dequantize = match options.dequantize {
-                Dequantize::Off => false,
-                Dequantize::On => true,
-                Dequantize::Auto => source.bits <= 8,
+            let plan = match redo {
+                Some(rule) => Ok(StreamPlan {
+                    dequantize: Some(rule),
+                    watch: Watch::Nothing,
+                }),
+                None => StreamPlan::for_input(options.dequantize, source.bits),
             };
-            let watch_levels = options.dequantize == Dequantize::Auto && source.bits == 16;
-            let kernel = options
-                .kernel(source.bits, width)
-                .map_err(|e| e.with_path(input))?;
-            not_streamed = Some(
-                "dequantize needs the whole map (its contour start sweeps whole rows and columns)",
-            );
-            if !may_dequantize {
-                let band_rows = tuning
-                    .band_rows
-                    .unwrap_or_else(|| target.band_rows(width, height));
-                let encoder_bound = matches!(target, StreamTarget::Exr(_));
-                let (decode, pool) =
-                    DecodeStage::plan(run, tuning.decode, source.bits, encoder_bound);
-                let shape = (width, height, pool.workers());
-                let needed = stream_bytes(shape, band_rows, &kernel, target)
-                    .saturating_add(rows.decode_bytes());
-                let what = format!(
-                    "streaming this {width} x {height} {} height map",
-                    source.format.name().to_uppercase()
+            let plan = match plan {
+                Ok(plan) => plan,
+                Err(why) => {
+                    not_streamed = Some(why);
+                    break;
+                }
+            };
+            if plan.dequantize.is_some()
+                && options.edge == EdgeMode::Wrap
+                && !matches!(target, StreamTarget::Png(..))
+            {
+                not_streamed = Some(
+                    "dequantize under wrap streams to PNG only (a TIFF or OpenEXR is written top \
+                     first, and the first rows' dequantised heights need the last rows)",
                 );
-                run.limits.check_memory(input, needed.into(), what)?;
-                let streamed = pool.install(|| {
-                    stream(
-                        rows,
-                        &kernel,
-                        target,
-                        output,
-                        &run.write,
-                        (band_rows, decode),
-                        watch_levels,
-                    )
-                })?;
-                if streamed {
-                    let dequantized = options.dequantize.decide(source.bits, || false);
+                break;
+            }
+            let dequantized = match plan.dequantize {
+                Some(_) => options.dequantize.decide(source.bits, || true),
+                None => options.dequantize.decide(source.bits, || false),
+            };
+            let filter_bits = if dequantized.applied { 16 } else { source.bits };
+            let kernel = options
+                .kernel(filter_bits, width)
+                .map_err(|e| e.with_path(input))?;
+            let band_rows = tuning
+                .band_rows
+                .unwrap_or_else(|| target.band_rows(width, height));
+            let encoder_bound = matches!(target, StreamTarget::Exr(_));
+            let (decode, pool) = DecodeStage::plan(
+                run,
+                tuning.decode,
+                source.bits,
+                encoder_bound,
+                plan.dequantize.is_some(),
+            );
+            let shape = (width, height, pool.workers());
+            let mut needed =
+                stream_bytes(shape, band_rows, &kernel, target).saturating_add(rows.decode_bytes());
+            if plan.dequantize.is_some() {
+                needed = needed.saturating_add(RowDequantizer::bytes(width, height, kernel.edge));
+            }
+            let what = format!(
+                "streaming this {width} x {height} {} height map{}",
+                source.format.name().to_uppercase(),
+                if plan.dequantize.is_some() {
+                    ", dequantised"
+                } else {
+                    ""
+                }
+            );
+            run.limits.check_memory(input, needed.into(), what)?;
+            let streamed = pool.install(|| {
+                stream(
+                    rows,
+                    &kernel,
+                    target,
+                    output,
+                    &run.write,
+                    (band_rows, decode),
+                    plan,
+                )
+            })?;
+            match streamed {
+                Streamed::Kept => {
                     return Ok(Height2NormalReport {
                         width,
                         height,
@@ -454,9 +642,7 @@ pub fn height2normal_tuned(
                         pick: None,
                     });
                 }
-                not_streamed = Some(
-                    "dequantize needs the whole map: the 16-bit codes are on the 8-bit levels",
-                );
+                Streamed::Redo(rule) => redo = Some(rule),
             }
         }
     }
@@ -736,7 +922,7 @@ pub fn write_normal_png(
         bits: sample_bits(bits),
         band_rows: png_band_rows(width, height, bits),
         // As the streamed path writes them, so the bytes are the same.
-        top_rows_last: RowWindow::rows_computed_last(height, options),
+        top_rows_last: RowWindow::rows_computed_last(height, options, 0),
     };
     io::write_png_rgb_bands(path, layout, write.png_compression, |rows, out| {
         normal_rows_png(heights, options, bits, channels, rows.start, out);
@@ -857,9 +1043,15 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// open file; a TIFF or OpenEXR input reads just the chunks that hold them).
 /// A decode error at any point stops the run with no output file.
 ///
-/// With `watch_levels` (a 16-bit input under dequantize `auto`) every row is checked for codes
-/// off the 8-bit levels; if the map has none, the output is dropped before it is kept and the
-/// result is `Ok(false)`: the caller dequantises the whole map instead.
+/// Under `plan.dequantize` the rows go through the streamed dequantiser
+/// ([`RowDequantizer`], on the decode thread when there is one): under `wrap` its first rows
+/// come last, and the normal rows that read them are computed after all the others (a PNG's
+/// first rows, stored uncompressed: the caller streams dequantised `wrap` maps to PNG only).
+///
+/// Under [`Watch::Levels`] (a 16-bit input under dequantize `auto`) every row is checked for
+/// codes off the 8-bit levels; if the map has none, the output is dropped before it is kept and
+/// the result is [`Streamed::Redo`]: the caller streams it again, dequantised. Under
+/// [`Watch::Shift`] the same if the map turns out widened by a shift.
 fn stream(
     rows: io::HeightRows,
     kernel: &NormalOptions,
@@ -867,30 +1059,59 @@ fn stream(
     output: &Path,
     write: &WriteOptions,
     (band_rows, decode): (usize, DecodeStage),
-    watch_levels: bool,
-) -> Result<bool> {
+    plan: StreamPlan,
+) -> Result<Streamed> {
     let (width, height) = (rows.width(), rows.height());
-    let mut window = RowWindow::new(width, height, kernel);
-    let mut on_levels = watch_levels;
+    let dequantizer = plan
+        .dequantize
+        .map(|rule| RowDequantizer::new(width, height, kernel.edge, rule));
+    let late = dequantizer.as_ref().map_or(0, RowDequantizer::late_rows);
+    let mut window = RowWindow::new(width, height, kernel).with_late_rows(late);
+    let watching = plan.watch == Watch::Levels;
+    let mut seen = LevelsSeen::default();
+    // Set by the dequantiser's reader when [`Watch::Shift`] finds a shifted map.
+    let shifted = std::sync::atomic::AtomicBool::new(false);
+    let shift_watch = (plan.watch == Watch::Shift).then_some(&shifted);
     if !matches!(target, StreamTarget::Png(..)) {
         let last = window.last_rows();
         if !last.is_empty() {
             let heights = rows.rows_ahead(last)?;
-            on_levels = on_levels && on_8bit_levels(&heights);
+            if watching {
+                seen.see(&heights);
+            }
             window.set_last_rows(heights);
         }
     }
+    let dequant_pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(if decode == DecodeStage::Inline || dequantizer.is_none() {
+            1
+        } else {
+            rayon::current_num_threads() + 1
+        })
+        .build()
+        .map_err(|e| {
+            Error::InvalidOption(format!("cannot start the dequantiser's threads: {e}"))
+        })?;
     std::thread::scope(|scope| {
         // The decode stage ([`DecodeStage`]): in the band producer itself, or a thread of its
         // own ahead of the kernel by at most `DECODE_QUEUE_BANDS` bands of rows (a bounded
         // queue), so inflating overlaps both the kernel and compression. Each message is a row;
         // the last is the end of the file checked (`finish`), or the first error. If the writer
         // stops first, the queue's receiver is dropped and the thread ends at its next send.
+        // The dequantiser's bands run side by side on threads of its own (one more than the
+        // workers beside it): its stages are most of a dequantised run's work.
+        let dequant_pool = &dequant_pool;
         let feed = if decode == DecodeStage::Inline {
             RowFeed::Inline {
-                rows: Some(rows),
+                rows: Some(match dequantizer {
+                    Some(stage) => {
+                        InlineRows::Dequantized(Dequantized::new(rows, stage, shift_watch))
+                    }
+                    None => InlineRows::Plain(rows),
+                }),
                 read: 0,
                 height,
+                width,
             }
         } else {
             let (send, receive) =
@@ -903,24 +1124,44 @@ fn stream(
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
                     scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
                     let rows = io::ReceivedRows::new(stage, filtered);
-                    scope.spawn(move || send_height_rows(rows, (width, height), send));
+                    match dequantizer {
+                        Some(dq) => {
+                            let rows = Dequantized::new(rows, dq, shift_watch);
+                            scope.spawn(move || {
+                                dequant_pool
+                                    .install(|| send_height_rows(rows, (width, height), send))
+                            })
+                        }
+                        None => scope.spawn(move || send_height_rows(rows, (width, height), send)),
+                    };
                 }
                 Err(rows) => {
-                    scope.spawn(move || send_height_rows(rows, (width, height), send));
+                    match dequantizer {
+                        Some(dq) => {
+                            let rows = Dequantized::new(rows, dq, shift_watch);
+                            scope.spawn(move || {
+                                dequant_pool
+                                    .install(|| send_height_rows(rows, (width, height), send))
+                            })
+                        }
+                        None => scope.spawn(move || send_height_rows(rows, (width, height), send)),
+                    };
                 }
             }
             RowFeed::Queue(receive)
         };
-        let state = Mutex::new((feed, window, on_levels));
+        let state = Mutex::new((feed, window, seen));
         let next = |feed: &mut RowFeed| feed.next();
         // Brings the window to the rows output rows `band` read, then runs `compute` on it.
         let with_rows = |band: std::ops::Range<usize>, compute: &mut dyn FnMut(&RowWindow)| {
             let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
-            let (feed, window, on_levels) = &mut *guard;
+            let (feed, window, seen) = &mut *guard;
             window.release(band.clone());
             while window.pushed() < window.rows_needed(band.clone()) {
                 let row = next(feed)?;
-                *on_levels = *on_levels && on_8bit_levels(&row);
+                if watching {
+                    seen.see(&row);
+                }
                 window.push_row(|v| {
                     v.extend_from_slice(&row);
                     Ok::<(), crate::Error>(())
@@ -931,10 +1172,20 @@ fn stream(
             // the output is kept. Only a PNG's rows computed last follow.
             if band.end == height {
                 for _ in window.pushed()..height {
-                    next(feed)?;
+                    let row = next(feed)?;
+                    if watching {
+                        seen.see(&row);
+                    }
+                    if late > 0 {
+                        // Late rows the first rows, computed last, read.
+                        window.push_row(|v| {
+                            v.extend_from_slice(&row);
+                            Ok::<(), crate::Error>(())
+                        })?;
+                    }
                 }
                 next(feed)?;
-                if *on_levels {
+                if watching && seen.on_levels() {
                     // Every code is on the 8-bit levels: not the output `auto` wants.
                     return Err(crate::error::Error::InvalidOption(
                         "the 16-bit codes are all on the 8-bit levels".into(),
@@ -951,7 +1202,7 @@ fn stream(
                     height,
                     bits: sample_bits(bits),
                     band_rows,
-                    top_rows_last: RowWindow::rows_computed_last(height, kernel),
+                    top_rows_last: RowWindow::rows_computed_last(height, kernel, late),
                 };
                 io::write_png_rgb_bands(output, layout, write.png_compression, |band, out| {
                     let start = band.start;
@@ -984,10 +1235,13 @@ fn stream(
                 )
             }
         };
-        let (_, _, on_levels) = state.into_inner().unwrap_or_else(|e| e.into_inner());
+        let (_, _, seen) = state.into_inner().unwrap_or_else(|e| e.into_inner());
         match result {
-            Err(_) if on_levels => Ok(false),
-            other => other.map(|()| true),
+            Err(_) if watching && seen.on_levels() => Ok(Streamed::Redo(seen.rule())),
+            Err(_) if shifted.load(std::sync::atomic::Ordering::Relaxed) => {
+                Ok(Streamed::Redo(CodeRule::Shifted))
+            }
+            other => other.map(|()| Streamed::Kept),
         }
     })
 }

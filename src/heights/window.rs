@@ -27,6 +27,9 @@ pub struct RowWindow {
     /// Rows `0..head_rows`, kept for the whole run.
     head: Vec<f32>,
     head_rows: usize,
+    /// Rows `0..late` are pushed after row `height - 1` (a streamed dequantiser's first rows
+    /// under `wrap`, [`RowWindow::with_late_rows`]); they live in the head only.
+    late: usize,
     /// Rows `tail_start..height`, supplied up front by [`RowWindow::set_last_rows`] (`wrap`
     /// outputs that must be written top first); `tail_start == height` without them.
     tail: Vec<f32>,
@@ -54,8 +57,9 @@ impl RowWindow {
             height,
             radius,
             edge: options.edge,
-            head: Vec::with_capacity(head_rows * width),
+            head: vec![0.0; head_rows * width],
             head_rows,
+            late: 0,
             tail: Vec::new(),
             tail_start: height,
             rows: Vec::new(),
@@ -64,14 +68,36 @@ impl RowWindow {
         }
     }
 
+    /// The window of a stream whose first `late` rows come after all the others (under
+    /// `wrap`, a streamed dequantiser's: [`crate::heights::dequantize::RowDequantizer`]): rows
+    /// are pushed in the order `late..height`, then `0..late`. The output rows that read
+    /// them are the first [`RowWindow::rows_computed_last`] (computed after every other) and the
+    /// last `r`, which a stream computes last anyway. `late` is 0 under the other edge modes.
+    pub fn with_late_rows(mut self, late: usize) -> RowWindow {
+        assert!(
+            late == 0 || self.edge == EdgeMode::Wrap,
+            "late rows under wrap only"
+        );
+        assert!(late < self.height || late == 0, "late rows of the map");
+        if late > 0 {
+            self.late = late;
+            self.lo = late;
+            self.head_rows = (late + 2 * self.radius + 1).min(self.height);
+            self.head = vec![0.0; self.head_rows * self.width];
+        }
+        self
+    }
+
     /// How many of the first output rows of a `height`-row map under `options` a stream computes
-    /// after all the others: under `wrap`, rows `0..r` read the map's last rows, and row `r` is
-    /// kept with them (a PNG filters each row against the one above, and row r - 1 comes last),
-    /// so `r + 1`; 0 for the other edge modes, for a point stencil, and for maps of at most
-    /// `2 r + 1` rows (whose every row a band of them holds anyway).
-    pub fn rows_computed_last(height: usize, options: &NormalOptions) -> usize {
+    /// after all the others, when its first `late` rows come last ([`RowWindow::with_late_rows`]):
+    /// under `wrap`, rows `0..r` read the map's last rows, and row `r` is kept with them (a PNG
+    /// filters each row against the one above, and row r - 1 comes last), so `r + 1`, and the
+    /// `late` rows before them; 0 for the other edge modes, and, without late rows, for a point
+    /// stencil and for maps of at most `2 r + 1` rows (whose every row a band of them holds).
+    pub fn rows_computed_last(height: usize, options: &NormalOptions, late: usize) -> usize {
         let r = options.filter.stencil().row_radius();
         match options.edge {
+            EdgeMode::Wrap if late > 0 => (late + r + 1).min(height),
             EdgeMode::Wrap if r > 0 && height > 2 * r + 1 => r + 1,
             _ => 0,
         }
@@ -92,6 +118,10 @@ impl RowWindow {
     /// Supplies the heights of [`RowWindow::last_rows`] (raster order) before the first band,
     /// so bands can go strictly top to bottom.
     pub fn set_last_rows(&mut self, heights: Vec<f32>) {
+        assert_eq!(
+            self.late, 0,
+            "a stream with late rows computes its first rows last"
+        );
         let rows = self.last_rows();
         assert_eq!(heights.len(), rows.len() * self.width, "last rows");
         self.tail_start = rows.start;
@@ -115,11 +145,41 @@ impl RowWindow {
             self.width,
             "a row is `width` heights"
         );
-        if self.pushed < self.head_rows {
-            self.head.extend_from_slice(&self.rows[start..]);
+        let y = self.row_of_push(self.pushed);
+        if y < self.head_rows {
+            let w = self.width;
+            self.head[y * w..(y + 1) * w].copy_from_slice(&self.rows[start..]);
+        }
+        if y < self.late {
+            // A late row lives in the head only.
+            self.rows.truncate(start);
         }
         self.pushed += 1;
         Ok(())
+    }
+
+    /// The map row of the `k`-th row pushed (rows `late..height`, then `0..late`).
+    fn row_of_push(&self, k: usize) -> usize {
+        let early = self.height - self.late;
+        if k < early {
+            self.late + k
+        } else {
+            k - early
+        }
+    }
+
+    /// How many rows are pushed once map row `y` is.
+    fn pushes_for(&self, y: usize) -> usize {
+        if y >= self.late {
+            y - self.late + 1
+        } else {
+            self.height - self.late + y + 1
+        }
+    }
+
+    /// The row after the last window row pushed.
+    fn window_end(&self) -> usize {
+        self.late + self.pushed.min(self.height - self.late)
     }
 
     /// The smallest and largest row that output rows `band` read from the window (not from the
@@ -138,6 +198,22 @@ impl RowWindow {
 
     /// How many rows must have been pushed before output rows `band` can be computed.
     pub fn rows_needed(&self, band: Range<usize>) -> usize {
+        if self.late > 0 {
+            // The last push of any row the band reads (a late row: all of them).
+            let r = self.radius as isize;
+            return (band.start as isize - r..band.end as isize + r)
+                .map(|i| self.edge.resolve(i, self.height))
+                .filter(|&j| j < self.tail_start)
+                .map(|j| self.pushes_for(j))
+                .max()
+                .unwrap_or(0)
+                .max(if band.is_empty() {
+                    0
+                } else {
+                    self.head_rows - self.late
+                })
+                .min(self.height);
+        }
         let from_window = self.window_span(&band).map_or(0, |(_, hi)| hi + 1);
         // The first rows come through the window too.
         let head = if band.is_empty() { 0 } else { self.head_rows };
@@ -151,7 +227,7 @@ impl RowWindow {
         let Some((lo, _)) = self.window_span(&band) else {
             return;
         };
-        let drop = lo.min(self.pushed).saturating_sub(self.lo);
+        let drop = lo.min(self.window_end()).saturating_sub(self.lo);
         if drop > 0 {
             self.rows.drain(..drop * self.width);
             self.lo += drop;
@@ -176,7 +252,7 @@ impl HeightRows for RowWindow {
     #[inline]
     fn row(&self, y: usize) -> &[f32] {
         let w = self.width;
-        if (self.lo..self.pushed).contains(&y) {
+        if (self.lo..self.window_end()).contains(&y) {
             let i = (y - self.lo) * w;
             &self.rows[i..i + w]
         } else if y < self.head_rows {

@@ -44,7 +44,7 @@ use super::EdgeMode;
 use crate::image::{Grid, HeightMap};
 
 mod stream;
-pub use stream::{CodeRule, OffCodes, RowDequantizer};
+pub use stream::{CodeRule, OffCodes, RowDequantizer, BLOCK};
 
 /// The contour start's reach along a line, in texels (placeholder until the cap lands).
 pub const REACH: usize = 512;
@@ -142,6 +142,60 @@ pub fn shifted_codes(heights: &[f32]) -> Option<Vec<u8>> {
             .map(|&h| (code(h) / 256.0) as u8)
             .collect()
     })
+}
+
+/// What [`on_8bit_levels`] and [`shifted_codes`] find, gathered row by row (a streamed input:
+/// [`LevelsSeen::see`] every row, then ask).
+#[derive(Clone, Copy, Debug)]
+pub struct LevelsSeen {
+    levels: bool,
+    shift: bool,
+    by_257: bool,
+}
+
+impl Default for LevelsSeen {
+    fn default() -> Self {
+        LevelsSeen {
+            levels: true,
+            shift: true,
+            by_257: true,
+        }
+    }
+}
+
+impl LevelsSeen {
+    /// Takes a row of 16-bit heights (`c / 65535`).
+    pub fn see(&mut self, heights: &[f32]) {
+        if !self.levels && !self.shift {
+            return;
+        }
+        for &h in heights {
+            let c = round_half_away(h * 65535.0);
+            let in_range = (0.0..=65535.0).contains(&c);
+            let (on_256, on_257) = (
+                (c as u32).is_multiple_of(256),
+                (c as u32).is_multiple_of(257),
+            );
+            self.levels &= in_range && (on_256 || on_257);
+            self.shift &= c <= 65280.0 && in_range && on_256;
+            self.by_257 &= on_257;
+        }
+    }
+
+    /// [`on_8bit_levels`] of every row seen.
+    pub fn on_levels(&self) -> bool {
+        self.levels
+    }
+
+    /// The codes [`dequantize`] takes for the rows seen: [`shifted_codes`] where it gives them,
+    /// `round(255 h)` otherwise.
+    pub fn rule(&self) -> CodeRule {
+        if self.shift && !self.by_257 {
+            CodeRule::Shifted
+        } else {
+            CodeRule::Levels
+        }
+    }
 }
 
 impl fmt::Display for Dequantize {

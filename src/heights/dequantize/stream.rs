@@ -43,9 +43,13 @@ pub enum CodeRule {
 
 /// Rows `lo..end` of a plane, contiguous, and its first `head` rows kept for the whole run
 /// (`wrap` reads them at the end; they may also be filled late, [`Rolling::put_head`]).
+/// Dropped rows are skipped, not moved: the rows left are moved to the front only once they
+/// are at most half of the buffer, so a row is moved about once and the buffer's pages stay.
 struct Rolling<T> {
     w: usize,
     lo: usize,
+    /// Where row `lo` starts in `data`.
+    off: usize,
     data: Vec<T>,
     head: Vec<T>,
     head_rows: usize,
@@ -57,6 +61,7 @@ impl<T: Copy + Default> Rolling<T> {
         Rolling {
             w,
             lo: first,
+            off: 0,
             data: Vec::new(),
             head: vec![T::default(); head_rows * w],
             head_rows,
@@ -65,7 +70,19 @@ impl<T: Copy + Default> Rolling<T> {
 
     /// The row after the last pushed.
     fn end(&self) -> usize {
-        self.lo + self.data.len() / self.w.max(1)
+        self.lo + (self.data.len() - self.off) / self.w.max(1)
+    }
+
+    /// `n` rows more, their values `fill`'s (which gets them zeroed); rows of the head get a
+    /// copy.
+    fn push_with(&mut self, n: usize, fill: impl FnOnce(&mut [T])) {
+        let (at, y0) = (self.data.len(), self.end());
+        self.data.resize(at + n * self.w, T::default());
+        fill(&mut self.data[at..]);
+        for y in y0..(y0 + n).min(self.head_rows) {
+            let i = at + (y - y0) * self.w;
+            self.head[y * self.w..(y + 1) * self.w].copy_from_slice(&self.data[i..i + self.w]);
+        }
     }
 
     fn push(&mut self, row: &[T]) {
@@ -85,7 +102,7 @@ impl<T: Copy + Default> Rolling<T> {
     fn rows(&self, a: usize, b: usize) -> &[T] {
         let w = self.w;
         if a >= self.lo && b <= self.end() {
-            &self.data[(a - self.lo) * w..(b - self.lo) * w]
+            &self.data[self.off + (a - self.lo) * w..self.off + (b - self.lo) * w]
         } else {
             assert!(b <= self.head_rows, "rows {a}..{b} are held");
             &self.head[a * w..b * w]
@@ -96,18 +113,18 @@ impl<T: Copy + Default> Rolling<T> {
         self.rows(y, y + 1)
     }
 
-    fn row_mut(&mut self, y: usize) -> &mut [T] {
-        let w = self.w;
-        let i = (y - self.lo) * w;
-        &mut self.data[i..i + w]
-    }
-
     /// Forgets the rows below `y` (the head stays).
     fn drop_below(&mut self, y: usize) {
         let n = y.min(self.end()).saturating_sub(self.lo);
-        if n > 0 {
-            self.data.drain(..n * self.w);
-            self.lo += n;
+        if n == 0 {
+            return;
+        }
+        self.off += n * self.w;
+        self.lo += n;
+        if 2 * self.off >= self.data.len() {
+            self.data.copy_within(self.off.., 0);
+            self.data.truncate(self.data.len() - self.off);
+            self.off = 0;
         }
     }
 }
@@ -129,26 +146,37 @@ pub struct RowDequantizer {
     /// Rows pushed.
     pushed: usize,
     codes: Rolling<u8>,
-    /// The rows' and the sweep down's distances of the rows whose start is not computed yet.
+    /// Per texel the rows' and the sweep down's distances, which become the start's bits once
+    /// its block is finished: rows below `started` hold the start (its head, under wrap, too).
     d: Rolling<u32>,
+    started: usize,
     /// The sweep down's state at the last row swept.
     down: Vec<u32>,
     /// Rows pushed, not yet swept along the row (a chunk of `LANES` goes at once).
     swept: usize,
-    row_scratch: RowScratch<u8>,
-    start: Rolling<f32>,
     smooth: Rolling<f32>,
-    smooth_scratch: SmoothScratch,
-    rings: Rings,
+    /// Scratch the parallel bands borrow ([`Stash::lease`]).
+    smooth_scratch: Stash<SmoothScratch>,
+    rings: Stash<Rings>,
+    row_scratch: Stash<RowScratch<u8>>,
     /// The next row to smooth and to solve (rows below `late` wait for the end under `wrap`).
     next_smooth: usize,
     next_final: usize,
+    /// Bands of finished rows, and the rows of the first already given out.
     ready: VecDeque<Vec<f32>>,
+    given: usize,
     /// Under `wrap`: whether the first smoothed rows and the first output rows are done.
     late_smoothed: bool,
     late_done: bool,
     /// Maps too short to stream: every row, dequantised whole at the end.
     whole: Option<Vec<f32>>,
+}
+
+/// The start's bits (`f32::to_bits`) as heights.
+fn as_f32(bits: &[u32]) -> &[f32] {
+    // SAFETY: `f32` and `u32` have one size and alignment, and every bit pattern is an `f32`
+    // (the one `f32::from_bits` gives).
+    unsafe { std::slice::from_raw_parts(bits.as_ptr().cast::<f32>(), bits.len()) }
 }
 
 /// A height whose code is not 0 to 255 (a float input): the streamed stage takes 8- and
@@ -198,18 +226,19 @@ impl RowDequantizer {
             late: if whole.is_some() { 0 } else { late },
             pushed: 0,
             codes: Rolling::new(width, 0, head),
-            d: Rolling::new(width, 0, 0),
+            d: Rolling::new(width, 0, head),
+            started: 0,
             down: vec![pack(FAR, FAR); width],
             swept: 0,
-            row_scratch: RowScratch::default(),
-            start: Rolling::new(width, 0, head),
             smooth: Rolling::new(width, if wrap { smoother.m_all } else { 0 }, head),
-            smooth_scratch: smoother.scratch(),
-            rings: Rings::new(width, iterations.max(1)),
+            smooth_scratch: Stash::default(),
+            rings: Stash::default(),
+            row_scratch: Stash::default(),
             next_smooth: if wrap { smoother.m_all } else { 0 },
             next_final: late,
             smoother,
             ready: VecDeque::new(),
+            given: 0,
             late_smoothed: false,
             late_done: false,
             whole,
@@ -274,16 +303,26 @@ impl RowDequantizer {
             return Err(OffCodes { row });
         }
         self.codes.push(&codes);
-        if self.pushed - self.swept == LANES || self.pushed == self.h {
+        if self.pushed - self.swept == SWEPT_ROWS || self.pushed == self.h {
             self.sweep_rows();
         }
         self.advance();
         Ok(())
     }
 
-    /// The next dequantised row, if one is ready.
-    pub fn pop(&mut self) -> Option<Vec<f32>> {
-        self.ready.pop_front()
+    /// Appends the next dequantised row to `out`, if one is ready (and says whether it did).
+    pub fn pop_into(&mut self, out: &mut Vec<f32>) -> bool {
+        let w = self.w;
+        let Some(band) = self.ready.front() else {
+            return false;
+        };
+        out.extend_from_slice(&band[self.given * w..(self.given + 1) * w]);
+        self.given += 1;
+        if self.given * w >= band.len() {
+            self.ready.pop_front();
+            self.given = 0;
+        }
+        true
     }
 
     /// A map too short to stream, dequantised whole (the same function as the whole-map path).
@@ -298,33 +337,37 @@ impl RowDequantizer {
             return Err(OffCodes { row: last });
         }
         let out = dequantize_owned(map, self.edge);
-        for row in out.data().chunks(self.w.max(1)) {
-            self.ready.push_back(row.to_vec());
+        if self.w > 0 {
+            self.ready.push_back(out.into_vec());
         }
         Ok(())
     }
 
-    /// The row sweeps and the sweep down of the rows pushed since the last call.
+    /// The row sweeps (`LANES` rows a task) and the sweep down of the rows pushed since the
+    /// last call, written in the distances' plane.
     fn sweep_rows(&mut self) {
-        let (w, a, b) = (self.w, self.swept, self.pushed);
-        let mut d = vec![std::mem::MaybeUninit::<u32>::uninit(); (b - a) * w];
+        let (w, a, b, isa) = (self.w, self.swept, self.pushed, self.isa);
         let rows = <u8 as Code>::ROWS;
-        rows(
-            self.isa,
-            &mut d,
-            self.codes.rows(a, b),
-            w,
-            &mut self.row_scratch,
-        );
-        // SAFETY: the row sweeps write every word of their rows.
-        let d: Vec<u32> = d.into_iter().map(|v| unsafe { v.assume_init() }).collect();
-        for (y, mut row) in (a..b).zip(d.chunks(w).map(<[u32]>::to_vec)) {
-            if y > 0 {
-                let (prev, cur) = (self.codes.row(y - 1), self.codes.row(y));
-                down_row_u8(self.isa, &mut self.down, prev, cur, &mut row);
+        let (codes, stash, down) = (&self.codes, &self.row_scratch, &mut self.down);
+        self.d.push_with(b - a, |d| {
+            // SAFETY: a `u32` and a `MaybeUninit<u32>` have one layout, and the row sweeps only
+            // write (every word of their rows).
+            let uninit = unsafe {
+                std::slice::from_raw_parts_mut(
+                    d.as_mut_ptr().cast::<std::mem::MaybeUninit<u32>>(),
+                    d.len(),
+                )
+            };
+            uninit
+                .par_chunks_mut(LANES * w)
+                .zip(codes.rows(a, b).par_chunks(LANES * w))
+                .for_each(|(d, q)| rows(isa, d, q, w, &mut stash.lease(RowScratch::default)));
+            for (y, row) in (a..b).zip(d.chunks_mut(w)) {
+                if y > 0 {
+                    down_row_u8(isa, down, codes.row(y - 1), codes.row(y), row);
+                }
             }
-            self.d.push(&row);
-        }
+        });
         self.swept = b;
     }
 
@@ -334,7 +377,7 @@ impl RowDequantizer {
         let wrap = self.edge == EdgeMode::Wrap;
         // Start blocks: rows s0..s1 are final once the rows REACH below them are swept.
         loop {
-            let s0 = self.start.end();
+            let s0 = self.started;
             if s0 == h {
                 break;
             }
@@ -346,7 +389,7 @@ impl RowDequantizer {
             self.start_block(s0, s1, e);
         }
         // Smoothed rows: those whose rows m below have a start (all of them at the end).
-        let started = self.start.end();
+        let started = self.started;
         let smooth_to = if started == h {
             h
         } else {
@@ -385,100 +428,189 @@ impl RowDequantizer {
             .min(self.next_smooth)
             .min(self.next_final.saturating_sub(reach));
         self.codes.drop_below(keep_codes);
-        self.start.drop_below(self.next_smooth.saturating_sub(m));
+        self.d.drop_below(self.next_smooth.saturating_sub(m));
         self.smooth
             .drop_below(self.next_final.saturating_sub(reach));
     }
 
     /// The start of rows `s0..s1` (a block): the sweep up from row `e` (REACH rows below, or the
     /// map's last), the block's rows finished on the way (`finish_row`, which caps every
-    /// distance at the reach), then their words become the start's rows.
+    /// distance at the reach), then their words become the start's rows. In strips of columns
+    /// (the sweep is independent column by column).
     fn start_block(&mut self, s0: usize, s1: usize, e: usize) {
-        let mut state = vec![pack(FAR, FAR); self.w];
+        let (w, isa) = (self.w, self.isa);
+        let strips = w.div_ceil(STRIP);
+        // Each strip's slices of the block's rows.
+        let mut parts: Vec<Vec<&mut [u32]>> = (0..strips).map(|_| Vec::new()).collect();
+        let lo = self.d.lo;
+        let off = self.d.off;
+        let block = &mut self.d.data[off + (s0 - lo) * w..off + (s1 - lo) * w];
+        for row in block.chunks_mut(w) {
+            for (part, strip) in parts.iter_mut().zip(row.chunks_mut(STRIP)) {
+                part.push(strip);
+            }
+        }
+        let codes = &self.codes;
         let finish = <u8 as Code>::FINISH;
-        for y in (s0..=e).rev() {
-            if y < e {
-                up_row_u8(
-                    self.isa,
-                    &mut state,
-                    self.codes.row(y + 1),
-                    self.codes.row(y),
-                );
+        parts.into_par_iter().enumerate().for_each(|(k, mut rows)| {
+            let (x0, x1) = (k * STRIP, ((k + 1) * STRIP).min(w));
+            let mut state = vec![pack(FAR, FAR); x1 - x0];
+            for y in (s0..=e).rev() {
+                let cur = &codes.row(y)[x0..x1];
+                if y < e {
+                    up_row_u8(isa, &mut state, &codes.row(y + 1)[x0..x1], cur);
+                }
+                if y < s1 {
+                    finish(isa, &state, rows[y - s0], cur);
+                }
             }
-            if y < s1 {
-                finish(self.isa, &state, self.d.row_mut(y), self.codes.row(y));
-            }
+        });
+        for y in s0..s1.min(self.d.head_rows) {
+            let row = self.d.row(y).to_vec();
+            self.d.put_head(y, &row);
         }
-        for y in s0..s1 {
-            let row: Vec<f32> = self.d.row(y).iter().map(|&v| f32::from_bits(v)).collect();
-            self.start.push(&row);
-        }
-        self.d.drop_below(s1);
+        self.started = s1;
     }
 
-    /// Smooths rows `r0..r1` of the start into the smoothed plane, in bands (the first rows
-    /// under wrap go to its head, the others are pushed in order).
+    /// Smooths rows `r0..r1` of the start into the smoothed plane, in bands of
+    /// [`STREAM_BAND`] rows side by side (the first rows under wrap go to its head, the others
+    /// are pushed in order).
     fn smooth_rows(&mut self, r0: usize, r1: usize) {
-        let w = self.w;
-        let mut a = r0;
-        while a < r1 {
-            let b = (a + SMOOTH_BAND).min(r1);
-            let win = self.smoother.window(a, b, self.h);
-            let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
-            for v in (win.a..win.r0).chain(win.r1..win.b) {
-                halo.extend_from_slice(self.start.row(win.row(v)));
-            }
-            let mut xb = self.start.rows(a, b).to_vec();
-            let codes = self.codes.rows(a, b);
-            self.smoother
-                .band(&mut self.smooth_scratch, &win, &mut xb, &halo, |y| {
-                    (Bounds::Codes(codes), (y as usize - a) * w)
+        let (w, h) = (self.w, self.h);
+        let (d, codes, smoother, stash) =
+            (&self.d, &self.codes, &self.smoother, &self.smooth_scratch);
+        let start = |a: usize, b: usize| as_f32(d.rows(a, b));
+        let smooth = |out: &mut [f32]| {
+            out.par_chunks_mut(STREAM_BAND * w)
+                .enumerate()
+                .for_each(|(k, xb)| {
+                    let a = r0 + k * STREAM_BAND;
+                    let b = a + xb.len() / w;
+                    let win = smoother.window(a, b, h);
+                    let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
+                    for v in (win.a..win.r0).chain(win.r1..win.b) {
+                        let r = win.row(v);
+                        halo.extend_from_slice(start(r, r + 1));
+                    }
+                    xb.copy_from_slice(start(a, b));
+                    let rows = codes.rows(a, b);
+                    let mut sc = stash.lease(|| smoother.scratch());
+                    smoother.band(&mut sc, &win, xb, &halo, |y| {
+                        (Bounds::Codes(rows), (y as usize - a) * w)
+                    });
                 });
-            for (y, row) in (a..b).zip(xb.chunks(w)) {
-                if y < self.smooth.lo {
-                    self.smooth.put_head(y, row);
-                } else {
-                    self.smooth.push(row);
-                }
+        };
+        if r0 < self.smooth.lo {
+            // Under wrap, the first rows, late: into the head.
+            let mut xb = vec![0.0; (r1 - r0) * w];
+            smooth(&mut xb);
+            for (y, row) in (r0..r1).zip(xb.chunks(w)) {
+                self.smooth.put_head(y, row);
             }
-            a = b;
+        } else {
+            self.smooth.push_with(r1 - r0, smooth);
         }
     }
 
-    /// Solves rows `r0..r1` from the smoothed plane, in bands, and queues them.
+    /// Solves rows `r0..r1` from the smoothed plane, in bands of [`BAND_ROWS`] side by side,
+    /// and queues them.
     fn solve_rows(&mut self, r0: usize, r1: usize) {
-        let (w, h) = (self.w, self.h);
+        let (w, h, edge, isa) = (self.w, self.h, self.edge, self.isa);
         let depth = self.tuning.iterations_at(0);
-        let mut a = r0;
-        while a < r1 {
-            let b = (a + BAND_ROWS).min(r1);
-            let mut xb = self.smooth.rows(a, b).to_vec();
-            if depth > 0 {
-                let win = Window::new(a, b, h, depth, self.edge);
-                let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
-                for v in (win.a..win.r0).chain(win.r1..win.b) {
-                    halo.extend_from_slice(self.smooth.row(win.row(v)));
-                }
-                let mut codes = Vec::with_capacity(((win.b - win.a) as usize) * w);
-                for v in win.a..win.b {
-                    codes.extend_from_slice(self.codes.row(win.row(v)));
-                }
-                let step = Step {
-                    w,
-                    h,
-                    edge: self.edge,
-                    bounds: Bounds::Codes(&codes),
-                    tuning: &self.tuning,
-                    tau: step_size(&self.tuning),
-                    k0: 0,
-                    depth,
-                    isa: self.isa,
-                    code_rows: CodeRows::Window,
-                };
-                step.advance_band(&win, &mut xb, None, &halo, &mut self.rings);
-            }
-            self.ready.extend(xb.chunks(w.max(1)).map(<[f32]>::to_vec));
-            a = b;
+        let mut out = self.smooth.rows(r0, r1).to_vec();
+        let (smooth, codes, tuning, stash) = (&self.smooth, &self.codes, &self.tuning, &self.rings);
+        if depth > 0 && w > 0 {
+            out.par_chunks_mut(BAND_ROWS * w)
+                .enumerate()
+                .for_each(|(k, xb)| {
+                    let a = r0 + k * BAND_ROWS;
+                    let win = Window::new(a, a + xb.len() / w, h, depth, edge);
+                    let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
+                    for v in (win.a..win.r0).chain(win.r1..win.b) {
+                        halo.extend_from_slice(smooth.row(win.row(v)));
+                    }
+                    let mut window_codes = Vec::with_capacity(((win.b - win.a) as usize) * w);
+                    for v in win.a..win.b {
+                        window_codes.extend_from_slice(codes.row(win.row(v)));
+                    }
+                    let step = Step {
+                        w,
+                        h,
+                        edge,
+                        bounds: Bounds::Codes(&window_codes),
+                        tuning,
+                        tau: step_size(tuning),
+                        k0: 0,
+                        depth,
+                        isa,
+                        code_rows: CodeRows::Window,
+                    };
+                    let mut rings = stash.lease(|| Rings::new(w, depth));
+                    step.advance_band(&win, xb, None, &halo, &mut rings);
+                });
+        }
+        if !out.is_empty() {
+            self.ready.push_back(out);
+        }
+    }
+}
+
+/// Rows pushed before their row sweeps run (in tasks of `LANES` rows side by side).
+const SWEPT_ROWS: usize = 4 * LANES;
+
+/// Rows of a band of the streamed smoothing: a batch of [`BLOCK`] rows is smoothed in bands
+/// side by side. Each band smooths its halo's `2 (m + 1)` rows along the row too (12 % more
+/// than its own at 136 rows).
+pub const STREAM_BAND: usize = 128;
+
+/// Values the tasks of a parallel loop borrow and give back, so that each thread's scratch is
+/// made once per run, not once per task.
+struct Stash<T>(std::sync::Mutex<Vec<T>>);
+
+impl<T> Default for Stash<T> {
+    fn default() -> Self {
+        Stash(std::sync::Mutex::new(Vec::new()))
+    }
+}
+
+impl<T> Stash<T> {
+    /// A value from the stash, or a new one from `make`; back in the stash when dropped.
+    fn lease(&self, make: impl FnOnce() -> T) -> Lease<'_, T> {
+        let item = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        Lease {
+            stash: self,
+            item: Some(item.unwrap_or_else(make)),
+        }
+    }
+}
+
+/// A value borrowed from a [`Stash`].
+struct Lease<'a, T> {
+    stash: &'a Stash<T>,
+    item: Option<T>,
+}
+
+impl<T> std::ops::Deref for Lease<'_, T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.item.as_ref().expect("leased")
+    }
+}
+
+impl<T> std::ops::DerefMut for Lease<'_, T> {
+    fn deref_mut(&mut self) -> &mut T {
+        self.item.as_mut().expect("leased")
+    }
+}
+
+impl<T> Drop for Lease<'_, T> {
+    fn drop(&mut self) {
+        if let Some(item) = self.item.take() {
+            self.stash
+                .0
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(item);
         }
     }
 }
@@ -518,9 +650,10 @@ mod tests {
         let mut out = Vec::new();
         for row in map.data().chunks(w) {
             dq.push(row).unwrap();
-            while let Some(r) = dq.pop() {
+            let mut r = Vec::new();
+            while dq.pop_into(&mut r) {
                 assert_eq!(r.len(), w);
-                out.push(r);
+                out.push(std::mem::take(&mut r));
             }
         }
         assert_eq!(out.len(), h, "every row came out");
