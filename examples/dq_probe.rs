@@ -5,13 +5,18 @@ fn main() {
     let data: Vec<f32> = (0..n * n)
         .map(|i| {
             let (x, y) = ((i % n) as f32, (i / n) as f32);
-            let v = 0.5 + 0.25 * (6.2831 * 2.0 * x / n as f32).sin() + 0.2 * (6.2831 * 3.0 * y / n as f32).sin();
+            let v = 0.5
+                + 0.25 * (6.2831 * 2.0 * x / n as f32).sin()
+                + 0.2 * (6.2831 * 3.0 * y / n as f32).sin();
             (v * 255.0).round() / 255.0
         })
         .collect();
     let map = bumpbake::image::Grid::from_vec(n, n, data).unwrap();
     for threads in [std::env::args().nth(1).map_or(2, |a| a.parse().unwrap())] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let t = std::time::Instant::now();
         let rows = pool.install(|| {
             let mut dq = RowDequantizer::new(n, n, EdgeMode::Wrap, CodeRule::Levels);
@@ -19,7 +24,9 @@ fn main() {
             let mut k = 0;
             for row in map.data().chunks(n) {
                 dq.push(row).unwrap();
-                while dq.pop_into(&mut out) { k += 1; }
+                while dq.pop_into(&mut out) {
+                    k += 1;
+                }
                 out.clear();
             }
             k
@@ -27,6 +34,11 @@ fn main() {
         let ts = t.elapsed();
         let t = std::time::Instant::now();
         let whole = pool.install(|| dequantize(&map, EdgeMode::Wrap));
-        println!("threads {threads}: stream {:?} ({rows} rows), whole {:?} {}", ts, t.elapsed(), whole.width());
+        println!(
+            "threads {threads}: stream {:?} ({rows} rows), whole {:?} {}",
+            ts,
+            t.elapsed(),
+            whole.width()
+        );
     }
 }

@@ -9,7 +9,8 @@ use super::{NormalLayout, RunOptions};
 use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
 use crate::heights::dequantize::{
-    dequantize_owned, on_8bit_levels, CodeRule, Decision, Dequantize, LevelsSeen, RowDequantizer,
+    dequantize_owned, on_8bit_levels, CodeRule, ContourStage, Decision, Dequantize, LevelsSeen,
+    OffCodes, RowDequantizer, SmoothStage, StartBlock,
 };
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
@@ -440,56 +441,24 @@ impl RowFeed<'_> {
     }
 }
 
-/// A reader's rows through the streamed dequantiser ([`RowDequantizer`]): rows
-/// `late..height`, then `0..late` (its late rows). Under [`Watch::Shift`] it also watches the
-/// input's codes: if the map turns out widened from 8 bits by a shift, the end of the file
-/// fails and `shifted` says why (the caller streams it again by the shifted codes).
-struct Dequantized<'a, R> {
+/// A reader whose rows are watched under [`Watch::Shift`]: if the map turns out widened from 8
+/// bits by a shift, the end of the file fails and `shifted` says why (the caller streams it
+/// again by the shifted codes).
+struct Watched<'a, R> {
     rows: R,
-    stage: RowDequantizer,
-    read: usize,
-    input: Vec<f32>,
     seen: LevelsSeen,
     shifted: Option<&'a std::sync::atomic::AtomicBool>,
 }
 
-impl<'a, R: DecodedRows> Dequantized<'a, R> {
-    fn new(
-        rows: R,
-        stage: RowDequantizer,
-        shifted: Option<&'a std::sync::atomic::AtomicBool>,
-    ) -> Self {
-        Dequantized {
-            rows,
-            stage,
-            read: 0,
-            input: Vec::new(),
-            seen: LevelsSeen::default(),
-            shifted,
+impl<R: DecodedRows> Watched<'_, R> {
+    fn read_row(&mut self, input: &mut Vec<f32>) -> Result<()> {
+        self.rows.read_row(input)?;
+        if self.shifted.is_some() {
+            self.seen.see(input);
         }
+        Ok(())
     }
-}
 
-impl<R: DecodedRows> DecodedRows for Dequantized<'_, R> {
-    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
-        loop {
-            if self.stage.pop_into(out) {
-                return Ok(());
-            }
-            self.input.clear();
-            self.rows.read_row(&mut self.input)?;
-            if self.shifted.is_some() {
-                self.seen.see(&self.input);
-            }
-            self.stage.push(&self.input).map_err(|off| {
-                crate::Error::InvalidOption(format!(
-                    "internal: row {} has a height whose 8-bit code is not 0 to 255",
-                    off.row
-                ))
-            })?;
-            self.read += 1;
-        }
-    }
     fn finish(self) -> Result<()> {
         self.rows.finish()?;
         match self.shifted {
@@ -501,6 +470,59 @@ impl<R: DecodedRows> DecodedRows for Dequantized<'_, R> {
             }
             _ => Ok(()),
         }
+    }
+}
+
+/// A reader's rows through the streamed dequantiser ([`RowDequantizer`]) on one thread: rows
+/// `late..height`, then `0..late` (its late rows).
+struct Dequantized<'a, R> {
+    rows: Watched<'a, R>,
+    stage: RowDequantizer,
+    input: Vec<f32>,
+}
+
+impl<'a, R: DecodedRows> Dequantized<'a, R> {
+    fn new(
+        rows: R,
+        stage: RowDequantizer,
+        shifted: Option<&'a std::sync::atomic::AtomicBool>,
+    ) -> Self {
+        Dequantized {
+            rows: Watched {
+                rows,
+                seen: LevelsSeen::default(),
+                shifted,
+            },
+            stage,
+            input: Vec::new(),
+        }
+    }
+
+    /// The watched reader and the dequantiser's two stages, to run on two threads; itself for
+    /// a map the dequantiser takes whole.
+    #[allow(clippy::type_complexity)]
+    fn into_stages(self) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage), Self> {
+        if !self.stage.streams() {
+            return Err(self);
+        }
+        let (contour, smooth) = self.stage.into_stages().expect("a streamed map");
+        Ok((self.rows, contour, smooth))
+    }
+}
+
+impl<R: DecodedRows> DecodedRows for Dequantized<'_, R> {
+    fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        loop {
+            if self.stage.pop_into(out) {
+                return Ok(());
+            }
+            self.input.clear();
+            self.rows.read_row(&mut self.input)?;
+            self.stage.push(&self.input).map_err(off_codes)?;
+        }
+    }
+    fn finish(self) -> Result<()> {
+        self.rows.finish()
     }
 }
 
@@ -1082,25 +1104,15 @@ fn stream(
             window.set_last_rows(heights);
         }
     }
-    let dequant_pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(if decode == DecodeStage::Inline || dequantizer.is_none() {
-            1
-        } else {
-            rayon::current_num_threads() + 1
-        })
-        .build()
-        .map_err(|e| {
-            Error::InvalidOption(format!("cannot start the dequantiser's threads: {e}"))
-        })?;
     std::thread::scope(|scope| {
         // The decode stage ([`DecodeStage`]): in the band producer itself, or a thread of its
         // own ahead of the kernel by at most `DECODE_QUEUE_BANDS` bands of rows (a bounded
         // queue), so inflating overlaps both the kernel and compression. Each message is a row;
         // the last is the end of the file checked (`finish`), or the first error. If the writer
         // stops first, the queue's receiver is dropped and the thread ends at its next send.
-        // The dequantiser's bands run side by side on threads of its own (one more than the
-        // workers beside it): its stages are most of a dequantised run's work.
-        let dequant_pool = &dequant_pool;
+        // A dequantised stream runs the dequantiser's two stages on two threads: the contour
+        // stage on the decode thread (its blocks into a queue of one), the smoothing stage on a
+        // thread of its own feeding the rows' queue (`spawn_dequantized`).
         let feed = if decode == DecodeStage::Inline {
             RowFeed::Inline {
                 rows: Some(match dequantizer {
@@ -1124,28 +1136,10 @@ fn stream(
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
                     scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
                     let rows = io::ReceivedRows::new(stage, filtered);
-                    match dequantizer {
-                        Some(dq) => {
-                            let rows = Dequantized::new(rows, dq, shift_watch);
-                            scope.spawn(move || {
-                                dequant_pool
-                                    .install(|| send_height_rows(rows, (width, height), send))
-                            })
-                        }
-                        None => scope.spawn(move || send_height_rows(rows, (width, height), send)),
-                    };
+                    spawn_decode(scope, rows, dequantizer, shift_watch, (width, height), send);
                 }
                 Err(rows) => {
-                    match dequantizer {
-                        Some(dq) => {
-                            let rows = Dequantized::new(rows, dq, shift_watch);
-                            scope.spawn(move || {
-                                dequant_pool
-                                    .install(|| send_height_rows(rows, (width, height), send))
-                            })
-                        }
-                        None => scope.spawn(move || send_height_rows(rows, (width, height), send)),
-                    };
+                    spawn_decode(scope, rows, dequantizer, shift_watch, (width, height), send);
                 }
             }
             RowFeed::Queue(receive)
@@ -1244,6 +1238,119 @@ fn stream(
             other => other.map(|()| Streamed::Kept),
         }
     })
+}
+
+/// The decode thread of [`stream`] over `rows`: the heights into `send`, or, under a
+/// dequantiser, its contour stage on this thread and its smoothing stage on another, the rows
+/// into `send` from there (a map too short for the stages is dequantised whole on this one).
+fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
+    scope: &'scope std::thread::Scope<'scope, 'env>,
+    rows: R,
+    dequantizer: Option<RowDequantizer>,
+    shift_watch: Option<&'scope std::sync::atomic::AtomicBool>,
+    (width, height): (usize, usize),
+    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
+) {
+    let Some(dq) = dequantizer else {
+        scope.spawn(move || send_height_rows(rows, (width, height), send));
+        return;
+    };
+    let rows = Dequantized::new(rows, dq, shift_watch);
+    match rows.into_stages() {
+        Err(rows) => {
+            scope.spawn(move || send_height_rows(rows, (width, height), send));
+        }
+        Ok((rows, contour, smooth)) => {
+            // One block in the queue: the smoothing stage works on one while the contour stage
+            // finishes the next.
+            let (blocks, received) = std::sync::mpsc::sync_channel::<Result<Option<StartBlock>>>(1);
+            scope.spawn(move || send_start_blocks(rows, contour, height, blocks));
+            // The smoothing stage's bands side by side on as many threads as the run's
+            // (beside the workers: the stage is most of a dequantised run's work).
+            let threads = rayon::current_num_threads() + 1;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .ok();
+            scope.spawn(move || match pool {
+                Some(pool) => pool.install(|| send_smoothed_rows(smooth, received, width, send)),
+                None => send_smoothed_rows(smooth, received, width, send),
+            });
+        }
+    }
+}
+
+/// The smoothing stage over the contour stage's blocks: its rows into `send`, then the end of
+/// the file checked (an empty row), or the first error.
+fn send_smoothed_rows(
+    mut smooth: SmoothStage,
+    received: std::sync::mpsc::Receiver<Result<Option<StartBlock>>>,
+    width: usize,
+    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
+) {
+    for message in received {
+        let block = match message {
+            Ok(Some(block)) => block,
+            Ok(None) => {
+                debug_assert!(smooth.done(), "every row came out");
+                let _ = send.send(Ok(Vec::new()));
+                return;
+            }
+            Err(e) => {
+                let _ = send.send(Err(e));
+                return;
+            }
+        };
+        smooth.push(block);
+        loop {
+            let mut row = Vec::with_capacity(width);
+            if !smooth.pop_into(&mut row) {
+                break;
+            }
+            if send.send(Ok(row)).is_err() {
+                return;
+            }
+        }
+    }
+}
+
+/// The contour stage over `rows`: its blocks into `blocks`, then the end of the file checked
+/// (`Ok(None)`), or the first error.
+fn send_start_blocks<R: DecodedRows>(
+    mut rows: Watched<'_, R>,
+    mut contour: ContourStage,
+    height: usize,
+    blocks: std::sync::mpsc::SyncSender<Result<Option<StartBlock>>>,
+) {
+    let mut input = Vec::new();
+    let mut stopped = false;
+    for _ in 0..height {
+        input.clear();
+        let pushed = rows.read_row(&mut input).and_then(|()| {
+            contour
+                .push(&input, &mut |block| {
+                    stopped |= blocks.send(Ok(Some(block))).is_err();
+                })
+                .map_err(off_codes)
+        });
+        if let Err(e) = pushed {
+            let _ = blocks.send(Err(e));
+            return;
+        }
+        if stopped {
+            return;
+        }
+    }
+    let _ = blocks.send(rows.finish().map(|()| None));
+}
+
+/// The error of a height the dequantiser cannot code (the streamed path takes integer inputs
+/// only, so this is a bug).
+fn off_codes(off: OffCodes) -> crate::Error {
+    crate::Error::InvalidOption(format!(
+        "internal: row {} has a height whose 8-bit code is not 0 to 255",
+        off.row
+    ))
 }
 
 /// The two stages of a PNG decoded in two ([`io::PngHeightRows::into_stages`]); `Err(rows)`

@@ -44,7 +44,9 @@ use super::EdgeMode;
 use crate::image::{Grid, HeightMap};
 
 mod stream;
-pub use stream::{CodeRule, OffCodes, RowDequantizer, BLOCK};
+pub use stream::{
+    CodeRule, ContourStage, OffCodes, RowDequantizer, SmoothStage, StartBlock, BLOCK,
+};
 
 /// The contour start's reach along a line, in texels (placeholder until the cap lands).
 pub const REACH: usize = 512;
