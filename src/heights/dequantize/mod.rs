@@ -220,6 +220,9 @@ pub struct Tuning {
     /// `smooth`, it is taken instead (then kept and clamped as above; [`smooth_start`]); 0:
     /// never.
     pub wide: f32,
+    /// How far, in texels, the contour start looks for a crossing along a row or a column
+    /// ([`REACH`]; `usize::MAX`: as far as the line goes, the method before the reach).
+    pub reach: usize,
 }
 
 impl Tuning {
@@ -257,6 +260,7 @@ impl Default for Tuning {
             smooth: 7,
             reject: 0.2,
             wide: 0.05,
+            reach: REACH,
         }
     }
 }
@@ -320,7 +324,7 @@ fn contour_method(
     solver: Solver,
 ) -> Vec<f32> {
     let fine = Bounds::Codes(codes);
-    let mut x = contour_start_in(codes, width, height, plane);
+    let mut x = contour_start_in(codes, width, height, plane, tuning.reach);
     refine_start(&mut x, width, height, fine, edge, tuning);
     solver(
         &mut x,
@@ -390,7 +394,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
             .par_iter()
             .map(|&v| round_half_away(v * LEVELS))
             .collect();
-        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height));
+        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height), tuning.reach);
         refine_start(&mut x, width, height, fine, edge, tuning);
         x
     } else {
@@ -713,6 +717,22 @@ fn smooth_column(
 /// 32767 texels or more.
 const FAR: u16 = u16::MAX;
 
+/// How far, in texels, the contour start looks for a crossing ([`Tuning::reach`]): a crossing
+/// more than `2 REACH` half-texels from a texel along its row or column counts as none
+/// ([`finish_row`]). Along a column the `k`-th row up or down from a texel is `2 k - 1`
+/// half-texels from it, so the start at `(x, y)` depends on the codes of row `y` from
+/// `x - REACH` to `x + REACH` and of column `x` from `y - REACH` to `y + REACH` only, and a
+/// streamed stage can build a row of it from a window of `2 REACH + 1` rows of codes. Measured
+/// (`docs/numerics.md`, "Dequantisation"): the bench's fields give the same bits at every reach
+/// from 128 on, and only terraces wider than the reach change.
+pub const REACH: usize = 512;
+
+/// [`REACH`]'s distance in half-texels, the largest a crossing may lie at: `2 reach`, or
+/// `FAR - 1` (every distance the sweeps measure) for a reach beyond them.
+fn reach_limit(reach: usize) -> u16 {
+    reach.saturating_mul(2).min(usize::from(FAR - 1)) as u16
+}
+
 /// One step of a sweep along a line of codes, from `prev` to its neighbour `cur`: `lo` and
 /// `up` are the distances (in half-texels) to the last crossing seen if it went to a lower (or
 /// higher) code than the current run's, [`FAR`] otherwise. A change of code puts the crossing
@@ -825,7 +845,7 @@ fn unpack(v: u32) -> (u16, u16) {
 /// start's bits.
 #[cfg(test)]
 fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
-    contour_start_in(q, w, h, fresh_plane(w * h))
+    contour_start_in(q, w, h, fresh_plane(w * h), REACH)
 }
 
 /// An empty vector with room for `n` words, asked for huge pages ([`huge_pages`]).
@@ -835,8 +855,15 @@ fn fresh_plane(n: usize) -> Vec<u32> {
     plane
 }
 
-/// [`contour_start`] built in `d`, an empty vector with room for `w h` words.
-fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Vec<f32> {
+/// [`contour_start`] built in `d`, an empty vector with room for `w h` words, crossings seen
+/// up to `reach` texels away ([`REACH`], [`reach_limit`]).
+fn contour_start_in<T: Code>(
+    q: &[T],
+    w: usize,
+    h: usize,
+    mut d: Vec<u32>,
+    reach: usize,
+) -> Vec<f32> {
     let columns = T::COLUMNS;
     let isa = Isa::detect();
     if w == 0 || h == 0 {
@@ -855,11 +882,12 @@ fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Ve
     unsafe { d.set_len(w * h) };
     // Columns, in strips: sweeps down, then up; the last writes the start's bits.
     let plane = Plane(d.as_mut_ptr());
+    let limit = reach_limit(reach);
     (0..w.div_ceil(STRIP)).into_par_iter().for_each(|s| {
         let (x0, x1) = (s * STRIP, ((s + 1) * STRIP).min(w));
         // The strips' columns x0..x1 are disjoint, within the plane's w * h words, which live
         // until the loop ends.
-        columns(isa, plane, q, (w, h), x0..x1)
+        columns(isa, plane, q, (w, h), x0..x1, limit)
     });
     d.into_iter().map(f32::from_bits).collect()
 }
@@ -977,7 +1005,8 @@ fn contour_rows_scalar<T: Copy + PartialOrd>(
 }
 
 /// The column sweeps of [`contour_start`] over the columns `cols` of the `w` x `h` plane: down,
-/// then up, the last writing the start's bits.
+/// then up, the last writing the start's bits (distances over `limit` half-texels dropped:
+/// [`finish_row`]).
 ///
 /// # Safety
 ///
@@ -989,6 +1018,7 @@ unsafe fn contour_columns<T>(
     q: &[T],
     (w, h): (usize, usize),
     cols: std::ops::Range<usize>,
+    limit: u16,
 ) where
     T: Code,
 {
@@ -1019,19 +1049,26 @@ unsafe fn contour_columns<T>(
                 *st = pack(sl, su);
             }
         }
-        T::FINISH(isa, &state, row(y), cur);
+        T::FINISH(isa, &state, row(y), cur, limit);
     }
 }
 
 /// The start's bits of one row of a strip of [`contour_columns`] from the sweep up's `state`
-/// and the words `r` (the rows' and the sweep down's distances): a function of its own
+/// and the words `r` (the rows' and the sweep down's distances): [`between`] of the nearest
+/// crossings of each kind, a distance over `limit` half-texels taken as none ([`FAR`]; the
+/// reach, [`REACH`]). Dropping the far ones after the minimum over the four directions is
+/// dropping them in each direction before it (the drop keeps the order of the distances it
+/// leaves and puts the others above them all), so the start at a texel depends on the codes
+/// within the reach along its row and column only ([`REACH`]). A function of its own
 /// ([`with_isa`]), so that its slices are known apart and the loop is vector code (inlined
 /// into the sweeps, it ran as scalar code behind a check of their overlap).
 #[inline(always)]
-fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T]) {
+fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T], limit: u16) {
+    // A select, not a branch: the loop stays vector code (a compare and a blend a lane).
+    let reached = |d: u16| if d > limit { FAR } else { d };
     for (st, (r, &c)) in state.iter().zip(r.iter_mut().zip(cur)) {
         let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
-        *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
+        *r = between(c.into(), reached(l.min(sl)), reached(u.min(su))).to_bits();
     }
 }
 
@@ -1042,25 +1079,25 @@ trait Code: Copy + PartialOrd + Into<f32> + Sync {
     /// The row sweeps of `LANES` rows compiled for the processor.
     const ROWS: Rows<Self>;
     /// [`finish_row`] compiled for the processor.
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self]);
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self], u16);
 }
 
 /// The row sweeps of a chunk of rows: `(isa, plane rows, codes, w, scratch)`.
 type Rows<T> = fn(Isa, &mut [std::mem::MaybeUninit<u32>], &[T], usize, &mut RowScratch<T>);
 
-/// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns)`.
-type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
+/// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns, limit)`.
+type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>, u16);
 
 impl Code for u8 {
     const COLUMNS: Columns<u8> = columns_u8;
     const ROWS: Rows<u8> = rows_u8;
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8]) = finish_u8;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8], u16) = finish_u8;
 }
 
 impl Code for f32 {
     const COLUMNS: Columns<f32> = columns_f32;
     const ROWS: Rows<f32> = rows_f32;
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32]) = finish_f32;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32], u16) = finish_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
@@ -1745,12 +1782,12 @@ with_isa!(smooth_column_isa => smooth_column, (
     rows: (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32]
 ));
-with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
-with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
+with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>, limit: u16));
+with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>, limit: u16));
 with_isa!(rows_u8 => contour_rows::<u8>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[u8], w: usize, scratch: &mut RowScratch<u8>));
 with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[f32], w: usize, scratch: &mut RowScratch<f32>));
-with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8]));
-with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32]));
+with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8], limit: u16));
+with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32], limit: u16));
 with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
@@ -1760,12 +1797,13 @@ fn contour_columns_safe<T>(
     q: &[T],
     size: (usize, usize),
     cols: std::ops::Range<usize>,
+    limit: u16,
 ) where
     T: Code,
 {
     // SAFETY: only `contour_start` makes a `Plane`, over its own `w * h` words, and gives each
     // strip its own columns.
-    unsafe { contour_columns(plane, q, size, cols) }
+    unsafe { contour_columns(plane, q, size, cols, limit) }
 }
 
 /// The codes `round(255 h)` of `heights` into `out`, and whether every one fits 0..=255 (a
@@ -2578,5 +2616,125 @@ mod tests {
         // A constant map: the middle of every interval.
         let flat = contour_start(&[77u8; 12], 4, 3);
         assert!(flat.iter().all(|&v| v == 77.0 / LEVELS), "{flat:?}");
+    }
+
+    #[test]
+    fn the_start_of_a_row_sees_the_rows_within_the_reach_only() {
+        // Two maps that agree on rows y0 - REACH ..= y0 + REACH and differ everywhere else
+        // (the codes of other salts): row y0 of the start must not move. In the window, some
+        // columns hold one code (no crossing within the reach, so without the reach they would
+        // see the first change outside it, a code away), others a code per row or hashed codes.
+        let (w, r) = (70, REACH);
+        let y0 = r + 9;
+        let h = y0 + r + 1 + 6;
+        let window = y0 - r..=y0 + r;
+        let map = |salt: u32| -> Vec<u8> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if window.contains(&y) {
+                        match x % 4 {
+                            0 | 1 => 100 + (x % 3) as u8,
+                            2 => (y % 200) as u8,
+                            _ => hash(i, 5) as u8 % 8 + 40,
+                        }
+                    } else {
+                        // Outside: a code or two off the window's codes, so a crossing ends
+                        // every constant column just past the reach.
+                        match hash(i / 3, salt) % 3 {
+                            0 => 99 + (x % 3) as u8,
+                            1 => 102 + (x % 3) as u8,
+                            _ => hash(i, salt) as u8,
+                        }
+                    }
+                })
+                .collect()
+        };
+        let row = |s: &[f32]| bits(&s[y0 * w..(y0 + 1) * w]);
+        let starts: Vec<Vec<u32>> = [1, 2, 3]
+            .iter()
+            .map(|&salt| row(&contour_start(&map(salt), w, h)))
+            .collect();
+        assert_eq!(starts[0], starts[1]);
+        assert_eq!(starts[0], starts[2]);
+        // The test has teeth: without the reach, the same maps' rows y0 differ.
+        let unbounded = |salt: u32| {
+            row(&contour_start_in(
+                &map(salt),
+                w,
+                h,
+                fresh_plane(w * h),
+                usize::MAX,
+            ))
+        };
+        assert_ne!(unbounded(1), unbounded(2));
+        // A row more than REACH rows away is outside: changing only row y0 + REACH + 1 (or
+        // y0 - REACH - 1) from a constant column's code to one code above moves nothing.
+        for far in [y0 + r + 1, y0 - r - 1] {
+            let base: Vec<u8> = vec![100; w * h];
+            let mut moved = base.clone();
+            moved[far * w..(far + 1) * w].fill(101);
+            assert_eq!(
+                row(&contour_start(&base, w, h)),
+                row(&contour_start(&moved, w, h)),
+                "row {far}"
+            );
+            // ... which the unbounded start sees (a falling dome instead of the middle).
+            let without =
+                |q: &[u8]| row(&contour_start_in(q, w, h, fresh_plane(w * h), usize::MAX));
+            assert_ne!(without(&base), without(&moved), "row {far}, unbounded");
+        }
+    }
+
+    #[test]
+    fn a_crossing_within_the_reach_counts_at_its_distance() {
+        // Along a line through texel c of code 10: the nearest change down the line k texels
+        // away to code 9 (a crossing 2 k - 1 half-texels away) and up the line REACH - 3
+        // texels away to code 11 (2 REACH - 7). Within the reach (k <= REACH) the start is the
+        // linear interpolation (10 - 1/2 + l / (l + u)) / 255 between the two crossings; one
+        // texel farther the lower crossing is out of reach and the start is the falling dome
+        // (10 - 1/2 + 1 - u / (u + DOME)) / 255 of an upper crossing only (`between`'s
+        // formulas, written out). Along a column and, transposed, along a row (which the
+        // reach bounds the same way), 3 lines side by side.
+        let r = REACH;
+        let up = r - 3;
+        let c = r + 2;
+        let n = c + r + 4;
+        let lines = 3;
+        for k in [1, r - 1, r, r + 1, r + 2] {
+            let code = |t: usize| -> u8 {
+                if t + k <= c {
+                    9
+                } else if t >= c + up {
+                    11
+                } else {
+                    10
+                }
+            };
+            let (l, u) = ((2 * k - 1) as f32, (2 * up - 1) as f32);
+            let want = if k <= r {
+                (10.0 - 0.5 + l / (l + u)) / LEVELS
+            } else {
+                (10.0 - 0.5 + (1.0 - u / (u + DOME))) / LEVELS
+            };
+            let columns: Vec<u8> = (0..lines * n).map(|i| code(i / lines)).collect();
+            let rows: Vec<u8> = (0..lines * n).map(|i| code(i % n)).collect();
+            let down = contour_start(&columns, lines, n);
+            let along = contour_start(&rows, n, lines);
+            for j in 0..lines {
+                assert_eq!(
+                    down[c * lines + j].to_bits(),
+                    want.to_bits(),
+                    "k {k}, column {j}: {} against {want}",
+                    down[c * lines + j]
+                );
+                assert_eq!(
+                    along[j * n + c].to_bits(),
+                    want.to_bits(),
+                    "k {k}, row {j}: {} against {want}",
+                    along[j * n + c]
+                );
+            }
+        }
     }
 }
