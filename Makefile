@@ -24,10 +24,14 @@ bench-gpu: build
 	scripts/bench-gpu.sh
 
 # The dequantisation tables alone (README, "8-bit heights: dequantisation"); more candidates with
-# BUMPBAKE_DEQ_METHODS="tf:6:8:0.5:central4:contours7,tf:40/40:8:0.5:central4,..." (prior m/t, f
-# for momentum : iterations, fine/level 1/... : levels : step : filter [: contoursM, the contour
-# start smoothed over 2 M + 1 texels (method 2), or cubic; else the pyramid]; the older
-# prior:fine:coarse:levels:step:filter form still parses), BUMPBAKE_DEQ_SIZE.
+# BUMPBAKE_DEQ_METHODS="tf:6:8:0.5:central4:contours7+0.05,tf:40/40:8:0.5:central4,..." (prior m/t,
+# f for momentum : iterations, fine/level 1/... : levels : step : filter [: contoursM, the contour
+# start smoothed over 2 M + 1 texels (method 2), or contoursM+T, with 2 M + 3 texels taken where
+# that lands within T codes of 2 M + 1 (the default is contours7+0.05), or cubic; else the
+# pyramid]; the older prior:fine:coarse:levels:step:filter form still parses),
+# BUMPBAKE_DEQ_REJECT, BUMPBAKE_DEQ_SIZE; BUMPBAKE_DEQ_REACH="128,512,max" (the contour start's
+# reach in texels) and BUMPBAKE_DEQ_GENTLE=4096 (gentle fields with terraces wider than it;
+# docs/numerics.md, "Dequantisation").
 bench-dequantize:
 	BUMPBAKE_BENCH_ONLY=dequantize $(CARGO) bench --bench bench
 

@@ -14,7 +14,7 @@ use super::normal2height::{heights_of, normalise, Normal2HeightOptions};
 use super::RunOptions;
 use crate::codec::{Convention, Defects, OnDegenerate};
 use crate::error::{Error, Result};
-use crate::heights::dequantize::{dequantize, on_8bit_levels, Decision, Dequantize};
+use crate::heights::dequantize::{dequantize_owned, on_8bit_levels, Decision, Dequantize};
 use crate::heights::{EdgeMode, Filter, NormalOptions};
 use crate::image::Grid;
 use crate::io::{self, HeightChannel, OutputFormat};
@@ -227,8 +227,14 @@ fn load_textures(
         }
         _ => None,
     };
+    // The height field the renderer samples is the heights as read (a copy), taken first so
+    // that the dequantiser can have the map itself.
+    let height = match &heights {
+        Some((h, _)) => HeightField::new(h, options.depth),
+        None => HeightField::flat(0.5),
+    };
     let mut dequantized = None;
-    let normal = match (&files.normal, &heights) {
+    let normal = match (&files.normal, heights) {
         (Some(path), _) => {
             let image = normal_image.as_ref().ok_or_else(|| {
                 Error::InvalidOption("internal error: normal map not read".into())
@@ -239,10 +245,10 @@ fn load_textures(
             let bits = bits.unwrap_or(32);
             let decision = options.dequantize.decide(bits, || on_8bit_levels(h.data()));
             dequantized = Some(decision);
-            let smooth;
+            // The map is not needed after this: `dequantize_owned` works in its buffer (the
+            // same bits as `dequantize`, without a second plane).
             let h = if decision.applied {
-                smooth = run.install(|| Ok(dequantize(h, options.edge)))?;
-                &smooth
+                run.install(|| Ok(dequantize_owned(h, options.edge)))?
             } else {
                 h
             };
@@ -254,17 +260,13 @@ fn load_textures(
                 ..NormalOptions::default()
             };
             let path = files.height.as_deref().unwrap_or(Path::new(""));
-            normals_from_height(h, &kernel).map_err(|e| e.with_path(path))?
+            normals_from_height(&h, &kernel).map_err(|e| e.with_path(path))?
         }
         (None, None) => Texture::constant(Vec3::Z),
     };
     let color = match &files.color {
         Some(path) => color_texture(&io::read_image(path, &limits)?),
         None => checker_texture(),
-    };
-    let height = match &heights {
-        Some((h, _)) => HeightField::new(h, options.depth),
-        None => HeightField::flat(0.5),
     };
     Ok(LoadedTextures {
         textures: Textures {
