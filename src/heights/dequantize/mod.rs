@@ -19,7 +19,8 @@
 //! wide terraces become ramps between their contour lines (the surface
 //! crosses `(q + 1/2) / 255` about half-way between a texel of code `q` and one of a higher
 //! code, so a texel gets the linear interpolation between the nearest crossings along its row
-//! and column), the rounding noise where every texel has its own code is averaged by a
+//! and column, looked for within [`REACH`] texels so that the start depends on a bounded window
+//! of rows, as a streamed stage needs), the rounding noise where every texel has its own code is averaged by a
 //! 15-tap Savitzky-Golay smoothing (17 taps where the two agree within a twentieth of a code)
 //! kept only where it stays within a fifth of a code of the
 //! interval (so not across kinks and steps), and 6 projected FISTA steps of
@@ -719,12 +720,18 @@ const FAR: u16 = u16::MAX;
 
 /// How far, in texels, the contour start looks for a crossing ([`Tuning::reach`]): a crossing
 /// more than `2 REACH` half-texels from a texel along its row or column counts as none
-/// ([`finish_row`]). Along a column the `k`-th row up or down from a texel is `2 k - 1`
-/// half-texels from it, so the start at `(x, y)` depends on the codes of row `y` from
-/// `x - REACH` to `x + REACH` and of column `x` from `y - REACH` to `y + REACH` only, and a
-/// streamed stage can build a row of it from a window of `2 REACH + 1` rows of codes. Measured
-/// (`docs/numerics.md`, "Dequantisation"): the bench's fields give the same bits at every reach
-/// from 128 on, and only terraces wider than the reach change.
+/// (`finish_row`). The crossing between the texels `k` and `k - 1` steps from a texel along a
+/// line is `2 k - 1` half-texels from it, so it counts for `k <= REACH`, and the start at
+/// `(x, y)` depends only on the codes of row `y` from `x - REACH` to `x + REACH` and of column
+/// `x` from `y - REACH` to `y + REACH`: a streamed stage (rows top to bottom) can build a row of
+/// it from a window of `2 REACH + 1` rows of codes. Without a reach the start depended on
+/// whole rows and columns. Measured (`make bench-dequantize` with `BUMPBAKE_DEQ_REACH` and
+/// `BUMPBAKE_DEQ_GENTLE`; `docs/numerics.md`, "Dequantisation", "The contour start's reach"):
+/// the bench's 1024 x 1024 fields keep their bits at 512 and 1024 (256 changes the Gaussian's
+/// flat tail, 128 the bricks' mean by 0.001 degrees); only terraces wider than the reach change,
+/// on gentle 4096 x 4096 fields their plateaus wider than 2 x 512 texels, where the step of half
+/// a code at which the far crossing leaves the reach costs up to 1.6 to 2.2 degrees at strength
+/// 100 (against 0.3 and 1.7 without a reach), nothing visible at 30.
 pub const REACH: usize = 512;
 
 /// [`REACH`]'s distance in half-texels, the largest a crossing may lie at: `2 reach`, or
@@ -770,7 +777,9 @@ const DOME: f32 = 5.0;
 /// `(q - 1/2 + t) / 255` with `t = lo / (lo + up)`, linear between the crossings. With one kind
 /// of crossing only (a local maximum or minimum along both axes), `t = lo / (lo + DOME)` (or
 /// `1 - up / (up + DOME)`, [`DOME`]): a dome that rises from the rim; with none, the middle of
-/// the interval.
+/// the interval. The distances are those within the reach ([`REACH`], [`finish_row`]): a
+/// plateau wider than the reach reads as a dome near its rims and as one with no crossing
+/// (the middle) farther in.
 #[inline(always)]
 fn between(q: f32, lo: u16, up: u16) -> f32 {
     let (l, u) = (f32::from(lo), f32::from(up));
@@ -840,8 +849,8 @@ fn unpack(v: u32) -> (u16, u16) {
 /// are equally spaced, so the start is exact on a plane up to the half-way placement, and
 /// linear interpolation between contour lines elsewhere; wide terraces, where any stencil sees
 /// steps and flats, become ramps. The map's border ends every line (no crossing beyond it).
-/// Every texel is a function of the codes of its row and column only, so the result does not
-/// depend on the thread count. The distances live in one word a texel, which then holds the
+/// Crossings count within [`REACH`] texels. Every texel is a function of the codes of its row
+/// and column within the reach only, so the result does not depend on the thread count. The distances live in one word a texel, which then holds the
 /// start's bits.
 #[cfg(test)]
 fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
