@@ -19,7 +19,8 @@
 //! wide terraces become ramps between their contour lines (the surface
 //! crosses `(q + 1/2) / 255` about half-way between a texel of code `q` and one of a higher
 //! code, so a texel gets the linear interpolation between the nearest crossings along its row
-//! and column), the rounding noise where every texel has its own code is averaged by a
+//! and column, looked for within [`REACH`] texels so that the start depends on a bounded window
+//! of rows, as a streamed stage needs), the rounding noise where every texel has its own code is averaged by a
 //! 15-tap Savitzky-Golay smoothing (17 taps where the two agree within a twentieth of a code)
 //! kept only where it stays within a fifth of a code of the
 //! interval (so not across kinks and steps), and 6 projected FISTA steps of
@@ -282,6 +283,9 @@ pub struct Tuning {
     /// `smooth`, it is taken instead (then kept and clamped as above; [`smooth_start`]); 0:
     /// never.
     pub wide: f32,
+    /// How far, in texels, the contour start looks for a crossing along a row or a column
+    /// ([`REACH`]; `usize::MAX`: as far as the line goes, the method before the reach).
+    pub reach: usize,
 }
 
 impl Tuning {
@@ -319,6 +323,7 @@ impl Default for Tuning {
             smooth: 7,
             reject: 0.2,
             wide: 0.05,
+            reach: REACH,
         }
     }
 }
@@ -382,7 +387,7 @@ fn contour_method(
     solver: Solver,
 ) -> Vec<f32> {
     let fine = Bounds::Codes(codes);
-    let mut x = contour_start_in(codes, width, height, plane);
+    let mut x = contour_start_in(codes, width, height, plane, tuning.reach);
     refine_start(&mut x, width, height, fine, edge, tuning);
     solver(
         &mut x,
@@ -452,7 +457,7 @@ fn pyramid(heights: &HeightMap, edge: EdgeMode, tuning: &Tuning, solver: Solver)
             .par_iter()
             .map(|&v| round_half_away(v * LEVELS))
             .collect();
-        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height));
+        let mut x = contour_start_in(&q, width, height, fresh_plane(width * height), tuning.reach);
         refine_start(&mut x, width, height, fine, edge, tuning);
         x
     } else {
@@ -823,6 +828,28 @@ fn smooth_column(
 /// 32767 texels or more.
 const FAR: u16 = u16::MAX;
 
+/// How far, in texels, the contour start looks for a crossing ([`Tuning::reach`]): a crossing
+/// more than `2 REACH` half-texels from a texel along its row or column counts as none
+/// (`finish_row`). The crossing between the texels `k` and `k - 1` steps from a texel along a
+/// line is `2 k - 1` half-texels from it, so it counts for `k <= REACH`, and the start at
+/// `(x, y)` depends only on the codes of row `y` from `x - REACH` to `x + REACH` and of column
+/// `x` from `y - REACH` to `y + REACH`: a streamed stage (rows top to bottom) can build a row of
+/// it from a window of `2 REACH + 1` rows of codes. Without a reach the start depended on
+/// whole rows and columns. Measured (`make bench-dequantize` with `BUMPBAKE_DEQ_REACH` and
+/// `BUMPBAKE_DEQ_GENTLE`; `docs/numerics.md`, "Dequantisation", "The contour start's reach"):
+/// the bench's 1024 x 1024 fields keep their bits at 512 and 1024 (256 changes the Gaussian's
+/// flat tail, 128 the bricks' mean by 0.001 degrees); only terraces wider than the reach change,
+/// on gentle 4096 x 4096 fields their plateaus wider than 2 x 512 texels, where the step of half
+/// a code at which the far crossing leaves the reach costs up to 1.6 to 2.2 degrees at strength
+/// 100 (against 0.3 and 1.7 without a reach), nothing visible at 30.
+pub const REACH: usize = 512;
+
+/// [`REACH`]'s distance in half-texels, the largest a crossing may lie at: `2 reach`, or
+/// `FAR - 1` (every distance the sweeps measure) for a reach beyond them.
+fn reach_limit(reach: usize) -> u16 {
+    reach.saturating_mul(2).min(usize::from(FAR - 1)) as u16
+}
+
 /// One step of a sweep along a line of codes, from `prev` to its neighbour `cur`: `lo` and
 /// `up` are the distances (in half-texels) to the last crossing seen if it went to a lower (or
 /// higher) code than the current run's, [`FAR`] otherwise. A change of code puts the crossing
@@ -860,7 +887,9 @@ const DOME: f32 = 5.0;
 /// `(q - 1/2 + t) / 255` with `t = lo / (lo + up)`, linear between the crossings. With one kind
 /// of crossing only (a local maximum or minimum along both axes), `t = lo / (lo + DOME)` (or
 /// `1 - up / (up + DOME)`, [`DOME`]): a dome that rises from the rim; with none, the middle of
-/// the interval.
+/// the interval. The distances are those within the reach ([`REACH`], [`finish_row`]): a
+/// plateau wider than the reach reads as a dome near its rims and as one with no crossing
+/// (the middle) farther in.
 #[inline(always)]
 fn between(q: f32, lo: u16, up: u16) -> f32 {
     let (l, u) = (f32::from(lo), f32::from(up));
@@ -930,12 +959,12 @@ fn unpack(v: u32) -> (u16, u16) {
 /// are equally spaced, so the start is exact on a plane up to the half-way placement, and
 /// linear interpolation between contour lines elsewhere; wide terraces, where any stencil sees
 /// steps and flats, become ramps. The map's border ends every line (no crossing beyond it).
-/// Every texel is a function of the codes of its row and column only, so the result does not
-/// depend on the thread count. The distances live in one word a texel, which then holds the
+/// Crossings count within [`REACH`] texels. Every texel is a function of the codes of its row
+/// and column within the reach only, so the result does not depend on the thread count. The distances live in one word a texel, which then holds the
 /// start's bits.
 #[cfg(test)]
 fn contour_start<T: Code>(q: &[T], w: usize, h: usize) -> Vec<f32> {
-    contour_start_in(q, w, h, fresh_plane(w * h))
+    contour_start_in(q, w, h, fresh_plane(w * h), REACH)
 }
 
 /// An empty vector with room for `n` words, asked for huge pages ([`huge_pages`]).
@@ -945,8 +974,15 @@ fn fresh_plane(n: usize) -> Vec<u32> {
     plane
 }
 
-/// [`contour_start`] built in `d`, an empty vector with room for `w h` words.
-fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Vec<f32> {
+/// [`contour_start`] built in `d`, an empty vector with room for `w h` words, crossings seen
+/// up to `reach` texels away ([`REACH`], [`reach_limit`]).
+fn contour_start_in<T: Code>(
+    q: &[T],
+    w: usize,
+    h: usize,
+    mut d: Vec<u32>,
+    reach: usize,
+) -> Vec<f32> {
     let columns = T::COLUMNS;
     let isa = Isa::detect();
     if w == 0 || h == 0 {
@@ -965,11 +1001,12 @@ fn contour_start_in<T: Code>(q: &[T], w: usize, h: usize, mut d: Vec<u32>) -> Ve
     unsafe { d.set_len(w * h) };
     // Columns, in strips: sweeps down, then up; the last writes the start's bits.
     let plane = Plane(d.as_mut_ptr());
+    let limit = reach_limit(reach);
     (0..w.div_ceil(STRIP)).into_par_iter().for_each(|s| {
         let (x0, x1) = (s * STRIP, ((s + 1) * STRIP).min(w));
         // The strips' columns x0..x1 are disjoint, within the plane's w * h words, which live
         // until the loop ends.
-        columns(isa, plane, q, (w, h), x0..x1)
+        columns(isa, plane, q, (w, h), x0..x1, limit)
     });
     d.into_iter().map(f32::from_bits).collect()
 }
@@ -1087,7 +1124,8 @@ fn contour_rows_scalar<T: Copy + PartialOrd>(
 }
 
 /// The column sweeps of [`contour_start`] over the columns `cols` of the `w` x `h` plane: down,
-/// then up, the last writing the start's bits.
+/// then up, the last writing the start's bits (distances over `limit` half-texels dropped:
+/// [`finish_row`]).
 ///
 /// # Safety
 ///
@@ -1099,6 +1137,7 @@ unsafe fn contour_columns<T>(
     q: &[T],
     (w, h): (usize, usize),
     cols: std::ops::Range<usize>,
+    limit: u16,
 ) where
     T: Code,
 {
@@ -1120,7 +1159,7 @@ unsafe fn contour_columns<T>(
         if y + 1 < h {
             up_row(&mut state, codes(y + 1), cur);
         }
-        T::FINISH(isa, &state, row(y), cur);
+        T::FINISH(isa, &state, row(y), cur, limit);
     }
 }
 
@@ -1149,14 +1188,21 @@ fn up_row<T: Copy + PartialOrd>(state: &mut [u32], next: &[T], cur: &[T]) {
 }
 
 /// The start's bits of one row of a strip of [`contour_columns`] from the sweep up's `state`
-/// and the words `r` (the rows' and the sweep down's distances): a function of its own
+/// and the words `r` (the rows' and the sweep down's distances): [`between`] of the nearest
+/// crossings of each kind, a distance over `limit` half-texels taken as none ([`FAR`]; the
+/// reach, [`REACH`]). Dropping the far ones after the minimum over the four directions is
+/// dropping them in each direction before it (the drop keeps the order of the distances it
+/// leaves and puts the others above them all), so the start at a texel depends on the codes
+/// within the reach along its row and column only ([`REACH`]). A function of its own
 /// ([`with_isa`]), so that its slices are known apart and the loop is vector code (inlined
 /// into the sweeps, it ran as scalar code behind a check of their overlap).
 #[inline(always)]
-fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T]) {
+fn finish_row<T: Copy + Into<f32>>(state: &[u32], r: &mut [u32], cur: &[T], limit: u16) {
+    // A select, not a branch: the loop stays vector code (a compare and a blend a lane).
+    let reached = |d: u16| if d > limit { FAR } else { d };
     for (st, (r, &c)) in state.iter().zip(r.iter_mut().zip(cur)) {
         let ((sl, su), (l, u)) = (unpack(*st), unpack(*r));
-        *r = between(c.into(), l.min(sl), u.min(su)).to_bits();
+        *r = between(c.into(), reached(l.min(sl)), reached(u.min(su))).to_bits();
     }
 }
 
@@ -1167,25 +1213,25 @@ trait Code: Copy + PartialOrd + Into<f32> + Sync {
     /// The row sweeps of `LANES` rows compiled for the processor.
     const ROWS: Rows<Self>;
     /// [`finish_row`] compiled for the processor.
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self]);
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[Self], u16);
 }
 
 /// The row sweeps of a chunk of rows: `(isa, plane rows, codes, w, scratch)`.
 type Rows<T> = fn(Isa, &mut [std::mem::MaybeUninit<u32>], &[T], usize, &mut RowScratch<T>);
 
-/// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns)`.
-type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>);
+/// The column sweeps of one strip: `(isa, plane, codes, (w, h), columns, limit)`.
+type Columns<T> = fn(Isa, Plane, &[T], (usize, usize), std::ops::Range<usize>, u16);
 
 impl Code for u8 {
     const COLUMNS: Columns<u8> = columns_u8;
     const ROWS: Rows<u8> = rows_u8;
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8]) = finish_u8;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[u8], u16) = finish_u8;
 }
 
 impl Code for f32 {
     const COLUMNS: Columns<f32> = columns_f32;
     const ROWS: Rows<f32> = rows_f32;
-    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32]) = finish_f32;
+    const FINISH: fn(Isa, &[u32], &mut [u32], &[f32], u16) = finish_f32;
 }
 
 /// The 8-bit codes `round(255 h)` of `heights`, or `None` when one falls outside 0..=255: a
@@ -1885,12 +1931,12 @@ with_isa!(smooth_column_isa => smooth_column, (
     rows: (&mut [f32], &mut [f32], &mut [f32]),
     out: &mut [f32]
 ));
-with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>));
-with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>));
+with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>, limit: u16));
+with_isa!(columns_f32 => contour_columns_safe::<f32>, (plane: Plane, q: &[f32], size: (usize, usize), cols: std::ops::Range<usize>, limit: u16));
 with_isa!(rows_u8 => contour_rows::<u8>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[u8], w: usize, scratch: &mut RowScratch<u8>));
 with_isa!(rows_f32 => contour_rows::<f32>, (d: &mut [std::mem::MaybeUninit<u32>], q: &[f32], w: usize, scratch: &mut RowScratch<f32>));
-with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8]));
-with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32]));
+with_isa!(finish_u8 => finish_row::<u8>, (state: &[u32], r: &mut [u32], cur: &[u8], limit: u16));
+with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &[f32], limit: u16));
 with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 with_isa!(down_row_u8 => down_row::<u8>, (state: &mut [u32], prev: &[u8], cur: &[u8], d: &mut [u32]));
 with_isa!(up_row_u8 => up_row::<u8>, (state: &mut [u32], next: &[u8], cur: &[u8]));
@@ -1902,12 +1948,13 @@ fn contour_columns_safe<T>(
     q: &[T],
     size: (usize, usize),
     cols: std::ops::Range<usize>,
+    limit: u16,
 ) where
     T: Code,
 {
     // SAFETY: only `contour_start` makes a `Plane`, over its own `w * h` words, and gives each
     // strip its own columns.
-    unsafe { contour_columns(plane, q, size, cols) }
+    unsafe { contour_columns(plane, q, size, cols, limit) }
 }
 
 /// The codes `round(255 h)` of `heights` into `out`, and whether every one fits 0..=255 (a
@@ -2720,5 +2767,125 @@ mod tests {
         // A constant map: the middle of every interval.
         let flat = contour_start(&[77u8; 12], 4, 3);
         assert!(flat.iter().all(|&v| v == 77.0 / LEVELS), "{flat:?}");
+    }
+
+    #[test]
+    fn the_start_of_a_row_sees_the_rows_within_the_reach_only() {
+        // Two maps that agree on rows y0 - REACH ..= y0 + REACH and differ everywhere else
+        // (the codes of other salts): row y0 of the start must not move. In the window, some
+        // columns hold one code (no crossing within the reach, so without the reach they would
+        // see the first change outside it, a code away), others a code per row or hashed codes.
+        let (w, r) = (70, REACH);
+        let y0 = r + 9;
+        let h = y0 + r + 1 + 6;
+        let window = y0 - r..=y0 + r;
+        let map = |salt: u32| -> Vec<u8> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if window.contains(&y) {
+                        match x % 4 {
+                            0 | 1 => 100 + (x % 3) as u8,
+                            2 => (y % 200) as u8,
+                            _ => hash(i, 5) as u8 % 8 + 40,
+                        }
+                    } else {
+                        // Outside: a code or two off the window's codes, so a crossing ends
+                        // every constant column just past the reach.
+                        match hash(i / 3, salt) % 3 {
+                            0 => 99 + (x % 3) as u8,
+                            1 => 102 + (x % 3) as u8,
+                            _ => hash(i, salt) as u8,
+                        }
+                    }
+                })
+                .collect()
+        };
+        let row = |s: &[f32]| bits(&s[y0 * w..(y0 + 1) * w]);
+        let starts: Vec<Vec<u32>> = [1, 2, 3]
+            .iter()
+            .map(|&salt| row(&contour_start(&map(salt), w, h)))
+            .collect();
+        assert_eq!(starts[0], starts[1]);
+        assert_eq!(starts[0], starts[2]);
+        // The test has teeth: without the reach, the same maps' rows y0 differ.
+        let unbounded = |salt: u32| {
+            row(&contour_start_in(
+                &map(salt),
+                w,
+                h,
+                fresh_plane(w * h),
+                usize::MAX,
+            ))
+        };
+        assert_ne!(unbounded(1), unbounded(2));
+        // A row more than REACH rows away is outside: changing only row y0 + REACH + 1 (or
+        // y0 - REACH - 1) from a constant column's code to one code above moves nothing.
+        for far in [y0 + r + 1, y0 - r - 1] {
+            let base: Vec<u8> = vec![100; w * h];
+            let mut moved = base.clone();
+            moved[far * w..(far + 1) * w].fill(101);
+            assert_eq!(
+                row(&contour_start(&base, w, h)),
+                row(&contour_start(&moved, w, h)),
+                "row {far}"
+            );
+            // ... which the unbounded start sees (a falling dome instead of the middle).
+            let without =
+                |q: &[u8]| row(&contour_start_in(q, w, h, fresh_plane(w * h), usize::MAX));
+            assert_ne!(without(&base), without(&moved), "row {far}, unbounded");
+        }
+    }
+
+    #[test]
+    fn a_crossing_within_the_reach_counts_at_its_distance() {
+        // Along a line through texel c of code 10: the nearest change down the line k texels
+        // away to code 9 (a crossing 2 k - 1 half-texels away) and up the line REACH - 3
+        // texels away to code 11 (2 REACH - 7). Within the reach (k <= REACH) the start is the
+        // linear interpolation (10 - 1/2 + l / (l + u)) / 255 between the two crossings; one
+        // texel farther the lower crossing is out of reach and the start is the falling dome
+        // (10 - 1/2 + 1 - u / (u + DOME)) / 255 of an upper crossing only (`between`'s
+        // formulas, written out). Along a column and, transposed, along a row (which the
+        // reach bounds the same way), 3 lines side by side.
+        let r = REACH;
+        let up = r - 3;
+        let c = r + 2;
+        let n = c + r + 4;
+        let lines = 3;
+        for k in [1, r - 1, r, r + 1, r + 2] {
+            let code = |t: usize| -> u8 {
+                if t + k <= c {
+                    9
+                } else if t >= c + up {
+                    11
+                } else {
+                    10
+                }
+            };
+            let (l, u) = ((2 * k - 1) as f32, (2 * up - 1) as f32);
+            let want = if k <= r {
+                (10.0 - 0.5 + l / (l + u)) / LEVELS
+            } else {
+                (10.0 - 0.5 + (1.0 - u / (u + DOME))) / LEVELS
+            };
+            let columns: Vec<u8> = (0..lines * n).map(|i| code(i / lines)).collect();
+            let rows: Vec<u8> = (0..lines * n).map(|i| code(i % n)).collect();
+            let down = contour_start(&columns, lines, n);
+            let along = contour_start(&rows, n, lines);
+            for j in 0..lines {
+                assert_eq!(
+                    down[c * lines + j].to_bits(),
+                    want.to_bits(),
+                    "k {k}, column {j}: {} against {want}",
+                    down[c * lines + j]
+                );
+                assert_eq!(
+                    along[j * n + c].to_bits(),
+                    want.to_bits(),
+                    "k {k}, row {j}: {} against {want}",
+                    along[j * n + c]
+                );
+            }
+        }
     }
 }
