@@ -49,9 +49,6 @@ pub use stream::{
     CodeRule, ContourStage, OffCodes, RowDequantizer, SmoothStage, StartBlock, BLOCK,
 };
 
-/// The contour start's reach along a line, in texels (placeholder until the cap lands).
-pub const REACH: usize = 512;
-
 /// Whether to dequantise heights before differencing (`--dequantize`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Dequantize {

@@ -236,6 +236,9 @@ pub struct ContourStage {
     scratch: RowScratch<u8>,
     /// The next block to finish.
     next: usize,
+    /// The contour start's reach ([`Tuning::reach`]) and its limit in half-texels.
+    reach: usize,
+    limit: u16,
 }
 
 impl ContourStage {
@@ -253,6 +256,8 @@ impl ContourStage {
             down: vec![pack(FAR, FAR); width],
             scratch: RowScratch::default(),
             next: 0,
+            reach: Tuning::default().reach,
+            limit: reach_limit(Tuning::default().reach),
         }
     }
 
@@ -294,7 +299,7 @@ impl ContourStage {
         // Block `next` is final once the rows REACH below it are swept.
         while self.next * BLOCK < self.h {
             let (s0, s1) = (self.next * BLOCK, ((self.next + 1) * BLOCK).min(self.h));
-            let e = (s1 - 1 + REACH).min(self.h - 1);
+            let e = s1.saturating_add(self.reach - 1).min(self.h - 1);
             if self.swept <= e {
                 break;
             }
@@ -352,6 +357,7 @@ impl ContourStage {
                     &state,
                     self.d.rows_mut(y, y + 1),
                     self.codes.row(y),
+                    self.limit,
                 );
             }
         }
@@ -822,8 +828,27 @@ mod tests {
             (1, 200),
             (3, BAND - 1),
         ];
-        for &(w, h) in &sizes {
-            let map = codes_map(w, h, (w * h) as u32);
+        // Terraces taller than the reach: the sweeps' distances are capped (a code a 700 rows,
+        // a column of another code, a bump).
+        let gentle = |w: usize, h: usize| {
+            let data = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let mut q = 80 + y / 700 + usize::from(x == w / 2);
+                    if (900..905).contains(&y) && x < 3 {
+                        q += 2;
+                    }
+                    q as f32 / 255.0
+                })
+                .collect();
+            Grid::from_vec(w, h, data).unwrap()
+        };
+        let maps = sizes
+            .iter()
+            .map(|&(w, h)| codes_map(w, h, (w * h) as u32))
+            .chain([gentle(11, 2600), gentle(6, 1500)]);
+        for map in maps {
+            let (w, h) = (map.width(), map.height());
             for edge in [EdgeMode::Wrap, EdgeMode::Clamp, EdgeMode::Mirror] {
                 let whole = dequantize(&map, edge);
                 let rows = streamed(&map, edge, CodeRule::Levels);
