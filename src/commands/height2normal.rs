@@ -397,7 +397,7 @@ enum RowFeed<'a> {
 /// What [`RowFeed::Inline`] reads: the file's rows, or those rows dequantised.
 enum InlineRows<'a> {
     Plain(io::HeightRows),
-    Dequantized(Dequantized<'a, io::HeightRows>),
+    Dequantized(Box<Dequantized<'a, io::HeightRows>>),
 }
 
 impl DecodedRows for InlineRows<'_> {
@@ -410,7 +410,7 @@ impl DecodedRows for InlineRows<'_> {
     fn finish(self) -> Result<()> {
         match self {
             InlineRows::Plain(rows) => DecodedRows::finish(rows),
-            InlineRows::Dequantized(rows) => rows.finish(),
+            InlineRows::Dequantized(rows) => (*rows).finish(),
         }
     }
 }
@@ -501,9 +501,11 @@ impl<'a, R: DecodedRows> Dequantized<'a, R> {
     /// The watched reader and the dequantiser's two stages, to run on two threads; itself for
     /// a map the dequantiser takes whole.
     #[allow(clippy::type_complexity)]
-    fn into_stages(self) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage), Self> {
+    fn into_stages(
+        self,
+    ) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage), Box<Self>> {
         if !self.stage.streams() {
-            return Err(self);
+            return Err(Box::new(self));
         }
         let (contour, smooth) = self.stage.into_stages().expect("a streamed map");
         Ok((self.rows, contour, smooth))
@@ -559,6 +561,9 @@ pub fn height2normal_tuned(
     } else {
         options.needs_whole_map()
     };
+    if tuning.whole && not_streamed.is_none() {
+        not_streamed = Some("the whole map was asked for (StreamTuning::whole)");
+    }
     if let (Some(target), true, None, false) = (
         target,
         options.density == 1.0,
@@ -694,7 +699,13 @@ pub fn height2normal_tuned(
         (Storage::Unorm(bits), _) if png => {
             // The kernel overlaps PNG compression, band by band.
             run.install(|| {
-                write_normal_png(&heights, &kernel, bits, channels, output, &run.write)
+                // The rows a dequantised stream computes last, last too: the same bytes.
+                let late = if dequantized.applied {
+                    RowDequantizer::late_rows_for(width, height, kernel.edge)
+                } else {
+                    0
+                };
+                write_normal_png(&heights, &kernel, bits, channels, output, &run.write, late)
             })?;
             (sample_bits(bits), channel_count(channels))
         }
@@ -912,7 +923,7 @@ pub fn write_normal_png_rgb8(
     path: &std::path::Path,
     write: &WriteOptions,
 ) -> Result<()> {
-    write_normal_png(heights, options, Bits::Eight, Channels::Rgb, path, write)
+    write_normal_png(heights, options, Bits::Eight, Channels::Rgb, path, write, 0)
 }
 
 /// Computes the normal map of `heights` in `bits` x `channels` and writes it to the PNG file
@@ -922,6 +933,10 @@ pub fn write_normal_png_rgb8(
 /// are those of [`encode_normal_image`] written by [`crate::io::write_image`] (a two-channel map
 /// widened to RGB with blue 0); the bytes do not depend on the thread count. Density other than
 /// 1 and the spectral filter compute the whole map first (their gradient planes span the map).
+///
+/// `late`: the first rows a stream of these heights gives last (a dequantised stream under
+/// `wrap`, [`RowDequantizer::late_rows_for`]; 0 otherwise), so that the file is the one the
+/// streamed path writes, byte for byte (those rows and the stencil's are stored uncompressed).
 pub fn write_normal_png(
     heights: &HeightMap,
     options: &NormalOptions,
@@ -929,6 +944,7 @@ pub fn write_normal_png(
     channels: Channels,
     path: &std::path::Path,
     write: &WriteOptions,
+    late: usize,
 ) -> Result<()> {
     options.validate()?;
     check_finite_heights(heights)?;
@@ -944,7 +960,7 @@ pub fn write_normal_png(
         bits: sample_bits(bits),
         band_rows: png_band_rows(width, height, bits),
         // As the streamed path writes them, so the bytes are the same.
-        top_rows_last: RowWindow::rows_computed_last(height, options, 0),
+        top_rows_last: RowWindow::rows_computed_last(height, options, late),
     };
     io::write_png_rgb_bands(path, layout, write.png_compression, |rows, out| {
         normal_rows_png(heights, options, bits, channels, rows.start, out);
@@ -1116,9 +1132,11 @@ fn stream(
         let feed = if decode == DecodeStage::Inline {
             RowFeed::Inline {
                 rows: Some(match dequantizer {
-                    Some(stage) => {
-                        InlineRows::Dequantized(Dequantized::new(rows, stage, shift_watch))
-                    }
+                    Some(stage) => InlineRows::Dequantized(Box::new(Dequantized::new(
+                        rows,
+                        stage,
+                        shift_watch,
+                    ))),
                     None => InlineRows::Plain(rows),
                 }),
                 read: 0,
@@ -1258,7 +1276,7 @@ fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
     let rows = Dequantized::new(rows, dq, shift_watch);
     match rows.into_stages() {
         Err(rows) => {
-            scope.spawn(move || send_height_rows(rows, (width, height), send));
+            scope.spawn(move || send_height_rows(*rows, (width, height), send));
         }
         Ok((rows, contour, smooth)) => {
             // One block in the queue: the smoothing stage works on one while the contour stage

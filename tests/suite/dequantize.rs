@@ -5,7 +5,9 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
-use bumpbake::commands::{height2normal, Height2NormalOptions, RunOptions, Strength};
+use bumpbake::commands::{
+    height2normal, height2normal_tuned, Height2NormalOptions, RunOptions, StreamTuning, Strength,
+};
 use bumpbake::heights::dequantize::{dequantize, Dequantize};
 use bumpbake::io::{self};
 use bumpbake::{height_to_normals, EdgeMode, Filter, Grid, HeightMap, NormalOptions, OutputImage};
@@ -300,7 +302,7 @@ fn an_8bit_map_saved_as_16bit_is_dequantized_like_the_8bit_map() {
                     height2normal(input, &out, &options(Dequantize::Auto, edge), &threads(n))
                         .unwrap();
                 assert!(report.dequantized.applied, "{}", input.display());
-                assert!(report.not_streamed.is_some());
+                assert_eq!(report.not_streamed, None, "{}", input.display());
                 assert_eq!(
                     std::fs::read(&out).unwrap(),
                     expected,
@@ -382,10 +384,10 @@ fn preview_dequantizes_the_normals_it_computes() {
     assert_ne!(auto_png, off_png);
 }
 
-/// The whole-map read under `--dequantize on` decodes a PNG in two stages on two threads from
-/// 2 threads on (inflating beside unfiltering) and in turn on one: the same bytes for 8- and
-/// 16-bit maps, and a file cut in half fails on every count with the whole-image decoder's
-/// error, leaving no file.
+/// A map too short for the streamed dequantiser's bands (77 rows) is dequantised whole inside the
+/// stream, whose PNG is decoded in two stages on two threads from 2 threads on (inflating
+/// beside unfiltering) and in turn on one: the same bytes for 8- and 16-bit maps, and a file cut
+/// in half fails on every count with the whole-image decoder's error, leaving no file.
 #[test]
 fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
     let dir = temp_dir();
@@ -438,6 +440,89 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
         assert!(whole.contains("cut_"), "{whole}");
         for t in [1, 2, 7] {
             assert_eq!(error_of(t), whole, "{name}: {t} threads");
+        }
+    }
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".bumpbake-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+/// The streamed dequantiser (maps of many blocks and bands, 8-bit, 16-bit on the 8-bit levels
+/// by replication and by a shift, every edge mode, 1 to 3 threads) writes the bytes of the
+/// whole-map path (the same dequantiser on the map in memory, then the same kernel and PNG
+/// writer), and a file cut short fails on every count with no file left.
+#[test]
+fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
+    let dir = temp_dir();
+    let (w, h) = (37, 1100);
+    let q: Vec<u8> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let v = (smooth(x, y) * 200.0).round() as u8 + u8::from(x > 20) * 40;
+            if (500..506).contains(&y) && x < 4 {
+                (hash(x, y) % 256) as u8
+            } else {
+                v
+            }
+        })
+        .collect();
+    let inputs = [
+        ("h8.png", Samples::U8(q.clone()), Dequantize::Auto),
+        (
+            "h16.png",
+            Samples::U16(q.iter().map(|&c| 257 * u16::from(c)).collect()),
+            Dequantize::Auto,
+        ),
+        (
+            "h16s.png",
+            Samples::U16(q.iter().map(|&c| 256 * u16::from(c)).collect()),
+            Dequantize::On,
+        ),
+    ];
+    for (name, samples, mode) in inputs {
+        let input = dir.path().join(name);
+        write_png(&input, w, h, samples);
+        for edge in [EdgeMode::Wrap, EdgeMode::Clamp, EdgeMode::Mirror] {
+            let whole = dir.path().join("whole.png");
+            let tuning = StreamTuning {
+                whole: true,
+                ..StreamTuning::default()
+            };
+            let report =
+                height2normal_tuned(&input, &whole, &options(mode, edge), &threads(2), &tuning)
+                    .unwrap();
+            assert!(report.dequantized.applied && report.not_streamed.is_some());
+            let expected = std::fs::read(&whole).unwrap();
+            for t in [1, 2, 3] {
+                let out = dir.path().join("out.png");
+                let report =
+                    height2normal(&input, &out, &options(mode, edge), &threads(t)).unwrap();
+                assert!(report.dequantized.applied, "{name} {edge}");
+                assert_eq!(report.not_streamed, None, "{name} {edge}");
+                assert!(
+                    std::fs::read(&out).unwrap() == expected,
+                    "{name} {edge}, {t} threads: not the whole map's bytes"
+                );
+            }
+        }
+        let full = std::fs::read(&input).unwrap();
+        for cut_at in [full.len() / 3, full.len() - 20] {
+            let cut = dir.path().join(format!("cut_{name}"));
+            std::fs::write(&cut, &full[..cut_at]).unwrap();
+            let reference = io::read_image(&cut, &io::Limits::default())
+                .expect_err(name)
+                .to_string();
+            for t in [1, 2, 3] {
+                let out = dir.path().join(format!("cut{t}.png"));
+                let e = height2normal(&cut, &out, &options(mode, EdgeMode::Wrap), &threads(t))
+                    .unwrap_err()
+                    .to_string();
+                assert_eq!(e, reference, "{name} cut at {cut_at}, {t} threads");
+                assert!(!out.exists(), "{name}: {t} threads left an output");
+            }
         }
     }
     let left: Vec<_> = std::fs::read_dir(dir.path())

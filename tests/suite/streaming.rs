@@ -71,6 +71,7 @@ fn whole_image(input: &Path, output: &Path, options: &Height2NormalOptions) {
         channels,
         output,
         &WriteOptions::default(),
+        0,
     )
     .expect("write");
 }
@@ -429,6 +430,7 @@ fn the_banded_png_writer_stores_the_codecs_pixels_in_every_layout() {
                 channels,
                 &banded,
                 &Default::default(),
+                0,
             )
             .expect("banded");
             let source = HeightToNormals {
@@ -743,7 +745,7 @@ fn banded_png_files_pass_a_strict_reader() {
                             png_compression: compression,
                             ..WriteOptions::default()
                         };
-                        write_normal_png(&heights, &kernel, bits, Channels::Rgb, &out, &write)
+                        write_normal_png(&heights, &kernel, bits, Channels::Rgb, &out, &write, 0)
                             .expect("write");
                         let got = strict_png_pixels(&std::fs::read(&out).unwrap());
                         let what = format!("{w}x{h} {bits:?} {edge:?} {filter:?} {compression:?}");

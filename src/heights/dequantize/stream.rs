@@ -293,7 +293,7 @@ impl ContourStage {
         }
         self.pushed += 1;
         // LANES divides BLOCK: a chunk of rows lies in one block.
-        if self.pushed - self.swept == LANES || self.pushed == self.h || self.pushed % BLOCK == 0 {
+        if self.pushed - self.swept == LANES || self.pushed == self.h {
             self.sweep_rows();
         }
         // Block `next` is final once the rows REACH below it are swept.
@@ -643,6 +643,16 @@ impl RowDequantizer {
         }
     }
 
+    /// [`RowDequantizer::late_rows`] of a `width` x `height` map under `edge`.
+    pub fn late_rows_for(width: usize, height: usize, edge: EdgeMode) -> usize {
+        let tuning = Tuning::default();
+        if Self::whole(width, height) || edge != EdgeMode::Wrap {
+            0
+        } else {
+            Smoother::new(0, edge, &tuning).m_all + 2 * tuning.iterations_at(0)
+        }
+    }
+
     /// Whether the map goes through the two stages (else it is dequantised whole at the end).
     pub fn streams(&self) -> bool {
         self.whole.is_none()
@@ -716,6 +726,58 @@ impl RowDequantizer {
                 true
             }
             None => self.smooth.pop_into(out),
+        }
+    }
+}
+
+/// Values the tasks of a parallel loop borrow and give back, so that each thread's scratch is
+/// made once per run, not once per task.
+struct Stash<T>(std::sync::Mutex<Vec<T>>);
+
+impl<T> Default for Stash<T> {
+    fn default() -> Self {
+        Stash(std::sync::Mutex::new(Vec::new()))
+    }
+}
+
+impl<T> Stash<T> {
+    /// A value from the stash, or a new one from `make`; back in the stash when dropped.
+    fn lease(&self, make: impl FnOnce() -> T) -> Lease<'_, T> {
+        let item = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        Lease {
+            stash: self,
+            item: Some(item.unwrap_or_else(make)),
+        }
+    }
+}
+
+/// A value borrowed from a [`Stash`].
+struct Lease<'a, T> {
+    stash: &'a Stash<T>,
+    item: Option<T>,
+}
+
+impl<T> std::ops::Deref for Lease<'_, T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.item.as_ref().expect("leased")
+    }
+}
+
+impl<T> std::ops::DerefMut for Lease<'_, T> {
+    fn deref_mut(&mut self) -> &mut T {
+        self.item.as_mut().expect("leased")
+    }
+}
+
+impl<T> Drop for Lease<'_, T> {
+    fn drop(&mut self) {
+        if let Some(item) = self.item.take() {
+            self.stash
+                .0
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(item);
         }
     }
 }
@@ -860,58 +922,6 @@ mod tests {
                     assert_eq!(differ, None, "{w} x {h} {edge}, two threads");
                 }
             }
-        }
-    }
-}
-
-/// Values the tasks of a parallel loop borrow and give back, so that each thread's scratch is
-/// made once per run, not once per task.
-struct Stash<T>(std::sync::Mutex<Vec<T>>);
-
-impl<T> Default for Stash<T> {
-    fn default() -> Self {
-        Stash(std::sync::Mutex::new(Vec::new()))
-    }
-}
-
-impl<T> Stash<T> {
-    /// A value from the stash, or a new one from `make`; back in the stash when dropped.
-    fn lease(&self, make: impl FnOnce() -> T) -> Lease<'_, T> {
-        let item = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        Lease {
-            stash: self,
-            item: Some(item.unwrap_or_else(make)),
-        }
-    }
-}
-
-/// A value borrowed from a [`Stash`].
-struct Lease<'a, T> {
-    stash: &'a Stash<T>,
-    item: Option<T>,
-}
-
-impl<T> std::ops::Deref for Lease<'_, T> {
-    type Target = T;
-    fn deref(&self) -> &T {
-        self.item.as_ref().expect("leased")
-    }
-}
-
-impl<T> std::ops::DerefMut for Lease<'_, T> {
-    fn deref_mut(&mut self) -> &mut T {
-        self.item.as_mut().expect("leased")
-    }
-}
-
-impl<T> Drop for Lease<'_, T> {
-    fn drop(&mut self) {
-        if let Some(item) = self.item.take() {
-            self.stash
-                .0
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push(item);
         }
     }
 }
