@@ -36,7 +36,7 @@ pub const BLOCK: usize = 256;
 
 /// Rows of a band of the streamed smoothing and iterations (a divisor of [`BLOCK`], so that a
 /// band lies in one block).
-const BAND: usize = 128;
+pub const BAND: usize = 128;
 
 /// How a row of heights becomes 8-bit codes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
