@@ -46,7 +46,7 @@ use crate::image::{Grid, HeightMap};
 
 mod stream;
 pub use stream::{
-    CodeRule, ContourStage, OffCodes, RowDequantizer, SmoothStage, StartBlock, BLOCK,
+    CodeRule, ContourStage, OffCodes, RowDequantizer, SmoothStage, StartBlock, BAND, BLOCK,
 };
 
 /// Whether to dequantise heights before differencing (`--dequantize`).
