@@ -82,8 +82,9 @@ impl<T: Copy + Default> Recycle<T> {
 
     fn give(&self, v: Vec<T>) {
         let mut stock = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        // A handful is all a run cycles through.
-        if stock.len() < 8 {
+        // A block of each plane is given back as one is taken (the bands two a block): a few
+        // are all a run cycles through, and more would only hold memory.
+        if stock.len() < 3 {
             stock.push(v);
         }
     }
@@ -680,7 +681,10 @@ impl RowDequantizer {
         let contour = 5 * block * reach_blocks + 2 * 5 * block;
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
         let smoothing = 3 * 9 * block + kept + 3 * 4 * (BAND as u64 + 40) * w + 4 * 80 * w;
-        contour + smoothing
+        // And the buffers given back, a few a plane ([`Recycle`]), of which a block's worth a
+        // plane is counted above. Measured at 4096 x 4096 (8-bit, 2 threads): peak RSS 86.0 MiB
+        // under wrap, 77.1 under clamp; the whole run's estimate with this term 92 and 83 MiB.
+        contour + smoothing + 5 * block
     }
 
     /// Takes the next row of heights (`width` of them).
