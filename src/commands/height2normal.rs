@@ -345,6 +345,11 @@ impl DecodeStage {
     /// at strength 8, two threads beside one worker 103 ms, beside two workers 107, the build
     /// before 136. One thread (and 8-bit inputs) still decode both stages inline.
     ///
+    /// `dequantizing` (a streamed dequantiser, [`RowDequantizer`]) takes a decode thread from 2
+    /// threads on whatever the input: its contour stage runs there, its smoothing stage on a
+    /// pool beside it, and the kernel and encoder on `threads - 1` workers (two workers beside
+    /// the two stages measured the same: 0.225 against 0.229 s, 8-bit 4096 x 4096, medians of 7).
+    ///
     /// `encoder_bound` (an OpenEXR output: 12 bytes a texel, whose deflating costs several
     /// times the decode, and whose writing alone, uncompressed, is about 0.1 s of the system's
     /// copying at 4096 x 4096) decodes inline too, so that every thread compresses or writes:

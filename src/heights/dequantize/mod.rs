@@ -57,8 +57,8 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about twice the run at 4096 x 4096 (measured on a shared 2-core machine) and the whole
-    /// map in memory (README, "8-bit heights: dequantisation"), too much to impose on every
+    /// about twice the run's CPU at 4096 x 4096 (1.8 to 2.0 times its time, measured on a shared
+    /// 2-core machine; README, "8-bit heights: dequantisation"), too much to impose on every
     /// 8-bit map of a batch; `auto` is one flag away for maps whose terraces show.
     #[default]
     Off,
