@@ -619,14 +619,7 @@ fn smooth_start(
     let xs: &[f32] = x;
     let halos: Vec<Vec<f32>> = windows
         .par_iter()
-        .map(|win| {
-            let mut halo = Vec::with_capacity(((win.b - win.a) - (win.r1 - win.r0)) as usize * w);
-            for v in (win.a..win.r0).chain(win.r1..win.b) {
-                let r = win.row(v) * w;
-                halo.extend_from_slice(&xs[r..r + w]);
-            }
-            halo
-        })
+        .map(|win| win.gather(w, |r| &xs[r * w..(r + 1) * w]))
         .collect();
     x.par_chunks_mut(band_rows * w)
         .zip(halos.par_iter().zip(&windows))
@@ -1673,6 +1666,17 @@ impl Window {
             EdgeMode::Wrap => v + d,
             _ => self.edge.resolve(v + d, self.h) as isize,
         }
+    }
+
+    /// The band's halo: the rows `a..r0`, then `r1..b` (virtual rows, each map row given by
+    /// `row`), as the bands read it ([`Window::halo_index`]).
+    fn gather<'r, T: Copy + 'r>(&self, w: usize, row: impl Fn(usize) -> &'r [T]) -> Vec<T> {
+        let rows = ((self.b - self.a) - (self.r1 - self.r0)) as usize;
+        let mut halo = Vec::with_capacity(rows * w);
+        for v in (self.a..self.r0).chain(self.r1..self.b) {
+            halo.extend_from_slice(row(self.row(v)));
+        }
+        halo
     }
 
     /// Where virtual row `v` (outside the band's own rows) sits in the band's halo.

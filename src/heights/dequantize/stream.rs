@@ -549,10 +549,7 @@ impl SmoothStage {
     fn smooth_band(&self, a: usize, b: usize) -> Vec<f32> {
         let w = self.w;
         let win = self.smoother.window(a, b, self.h);
-        let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
-        for v in (win.a..win.r0).chain(win.r1..win.b) {
-            halo.extend_from_slice(as_f32(self.start.row(win.row(v))));
-        }
+        let halo = win.gather(w, |r| as_f32(self.start.row(r)));
         let mut xb = self.bands.take((b - a) * w);
         xb.copy_from_slice(as_f32(self.start.rows(a, b)));
         let codes = self.codes.rows(a, b);
@@ -571,10 +568,7 @@ impl SmoothStage {
         xb.copy_from_slice(self.smooth.rows(a, b));
         if depth > 0 && w > 0 {
             let win = Window::new(a, b, h, depth, self.edge);
-            let mut halo = Vec::with_capacity(((win.b - win.a) as usize) * w);
-            for v in (win.a..win.r0).chain(win.r1..win.b) {
-                halo.extend_from_slice(self.smooth.row(win.row(v)));
-            }
+            let halo = win.gather(w, |r| self.smooth.row(r));
             let mut codes = Vec::with_capacity(((win.b - win.a) as usize) * w);
             for v in win.a..win.b {
                 codes.extend_from_slice(self.codes.row(win.row(v)));
