@@ -13,7 +13,7 @@ use bumpbake::io::{self};
 use bumpbake::{height_to_normals, EdgeMode, Filter, Grid, HeightMap, NormalOptions, OutputImage};
 use bumpbake::{Samples, Vec3};
 
-use crate::util::{angle_deg, run_ok, s, temp_dir};
+use crate::util::{angle_deg, files_in, run_ok, s, temp_dir};
 
 /// The interval of code `q`, written out here: [(q - 0.5) / 255, (q + 0.5) / 255] in f32.
 fn bounds(q: u8) -> (f32, f32) {
@@ -442,12 +442,11 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
             assert_eq!(error_of(t), whole, "{name}: {t} threads");
         }
     }
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+    let left: Vec<_> = files_in(dir.path())
+        .into_iter()
         .filter(|n| n.contains(".bumpbake-"))
         .collect();
-    assert!(left.is_empty(), "{left:?}");
+    assert!(left.is_empty(), "temporary files left: {left:?}");
 }
 
 /// The streamed dequantiser (maps of many blocks and bands, 8-bit, 16-bit on the 8-bit levels
@@ -525,10 +524,9 @@ fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
             }
         }
     }
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+    let left: Vec<_> = files_in(dir.path())
+        .into_iter()
         .filter(|n| n.contains(".bumpbake-"))
         .collect();
-    assert!(left.is_empty(), "{left:?}");
+    assert!(left.is_empty(), "temporary files left: {left:?}");
 }
