@@ -1,7 +1,7 @@
 # bumpbake: build, test, benchmark, lint. `make test` is the command CI and the README use.
 CARGO ?= cargo
 
-.PHONY: build test bench bench-gpu bench-dequantize dequantize-demo bench-streaming large-maps bench-normal2height lint demo fixtures peers fuzz shards tradeoff bench-spectral bench-peers bench-exr bench-normal-heights real-normal-maps
+.PHONY: build test bench bench-gpu bench-dequantize bench-dequantize-stream dequantize-demo bench-streaming large-maps bench-normal2height lint demo fixtures peers fuzz shards tradeoff bench-spectral bench-peers bench-exr bench-normal-heights real-normal-maps
 
 build:
 	$(CARGO) build --release
@@ -46,6 +46,11 @@ bench-exr: build
 
 # Only the streaming table: height2normal against its floor (decode + encode, nothing between),
 # 1 and 2 threads, smooth and detailed 4096 x 4096 maps (benches/streaming.rs).
+# Dequantised runs end to end, streamed, against --dequantize off, 4096 x 4096 8- and 16-bit maps
+# (scripts/bench-dequantize-stream.sh; OLD_BIN=... times an older binary beside).
+bench-dequantize-stream: build
+	scripts/bench-dequantize-stream.sh
+
 bench-streaming: build
 	BUMPBAKE_BENCH_ONLY=streaming $(CARGO) bench --bench bench
 

@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# Dequantised runs end to end: `height2normal --dequantize off` against `on` (streamed) on a
+# 4096 x 4096 8-bit map of smooth sines (written here by a few lines of Python: `procedural`
+# writes 16-bit heights) and on a 16-bit noise map (`procedural noise --frequency 8 --octaves
+# 4`), --strength 30, the default wrap; medians of BENCH_REPEATS (default 7) interleaved runs,
+# peak RSS from GNU time, and each run's ratio to `off` on the same map. Every output is a new
+# file (removed, untimed, and `sync`ed first). OLD_BIN, when set, is timed beside the built
+# binary (e.g. a build of an older commit, which dequantised the whole map in memory).
+#
+#   scripts/bench-dequantize-stream.sh      BENCH_SIZE=1024 scripts/bench-dequantize-stream.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SIZE=${BENCH_SIZE:-4096}
+REPEATS=${BENCH_REPEATS:-7}
+NEW=${NEW_BIN:-$PWD/target/release/bumpbake}
+WORK=$(mktemp -d)
+trap 'rm -rf "$WORK"' EXIT
+[ -x "$NEW" ] || cargo build --release --quiet
+python3 - "$SIZE" "$WORK/h8.png" <<'PY'
+import math, struct, sys, zlib
+n, path = int(sys.argv[1]), sys.argv[2]
+def chunk(kind, data):
+    return struct.pack('>I', len(data)) + kind + data + struct.pack('>I', zlib.crc32(kind + data))
+rows = []
+for y in range(n):
+    sy = 0.2 * math.sin(2 * math.pi * 3 * y / n)
+    rows.append(b'\0' + bytes(round(255 * (0.5 + 0.25 * math.sin(2 * math.pi * 2 * x / n) + sy)) for x in range(n)))
+with open(path, 'wb') as f:
+    f.write(b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>IIBBBBB', n, n, 8, 0, 0, 0, 0))
+            + chunk(b'IDAT', zlib.compress(b''.join(rows), 6)) + chunk(b'IEND', b''))
+PY
+"$NEW" procedural noise --size "$SIZE" --frequency 8 --octaves 4 -o "$WORK/n.png" \
+    --height-out "$WORK/h16.png" >/dev/null 2>&1
+bins=("new:$NEW")
+[ -n "${OLD_BIN:-}" ] && bins+=("old:$OLD_BIN")
+cases=(
+    "8-bit sines, off|$WORK/h8.png off"
+    "8-bit sines, on|$WORK/h8.png on"
+    "16-bit noise, off|$WORK/h16.png off"
+    "16-bit noise, on|$WORK/h16.png on"
+)
+declare -A times mems
+for ((r = 0; r < REPEATS; r++)); do
+    for c in "${cases[@]}"; do
+        for b in "${bins[@]}"; do
+            name=${b%%:*} bin=${b#*:} label=${c%%|*} args=${c#*|}
+            read -r input mode <<<"$args"
+            out="$WORK/out_$name.png"
+            rm -f "$out"
+            sync
+            # Wall time to the nanosecond (GNU time's %e has 10 ms steps), peak RSS from time.
+            start=$(date +%s.%N)
+            /usr/bin/time -f "%M" -o "$WORK/t" "$bin" height2normal "$input" -o "$out" \
+                --strength 30 --dequantize "$mode" >/dev/null 2>&1
+            s=$(echo "$(date +%s.%N) - $start" | bc -l)
+            kb=$(tail -1 "$WORK/t")
+            times["$label|$name"]+="$s "
+            mems["$label|$name"]+="$kb "
+        done
+    done
+done
+median() { tr ' ' '\n' | { grep -v '^$' || true; } | sort -g | awk '{a[NR]=$1} END {print a[int((NR + 1) / 2)]}'; }
+echo "$SIZE x $SIZE, $(nproc) cores, medians of $REPEATS, load $(cut -d' ' -f1 /proc/loadavg)"
+echo
+echo "| case | binary | wall s | peak MiB | x off |"
+echo "| --- | --- | --- | --- | --- |"
+for c in "${cases[@]}"; do
+    label=${c%%|*}
+    for b in "${bins[@]}"; do
+        name=${b%%:*}
+        t=$(echo "${times[$label|$name]}" | median)
+        m=$(echo "${mems[$label|$name]}" | median)
+        off=$(echo "${times[${label%, *}, off|new]}" | median)
+        printf '| %s | %s | %.3f | %.0f | %.2f |\n' "$label" "$name" "$t" "$((m / 1024))" \
+            "$(echo "$t / $off" | bc -l)"
+    done
+done
