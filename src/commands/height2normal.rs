@@ -278,9 +278,11 @@ impl StreamPlan {
     ) -> std::result::Result<StreamPlan, &'static str> {
         let plan = |dequantize, watch| Ok(StreamPlan { dequantize, watch });
         match (dequantize, bits) {
-            (Dequantize::Off, _) | (Dequantize::Auto, 17..) => plan(None, Watch::Nothing),
+            (Dequantize::Off, _) => plan(None, Watch::Nothing),
             (_, ..=8) => plan(Some(CodeRule::Levels), Watch::Nothing),
-            (Dequantize::Auto, _) => plan(None, Watch::Levels),
+            // As [`Dequantize::decide`]: only 16-bit maps are checked for the 8-bit levels.
+            (Dequantize::Auto, 16) => plan(None, Watch::Levels),
+            (Dequantize::Auto, _) => plan(None, Watch::Nothing),
             (Dequantize::On, ..=16) => plan(Some(CodeRule::Levels), Watch::Shift),
             (Dequantize::On, _) => Err(
                 "dequantize on a float input needs the whole map (its codes may fall outside 0 to 255)",
@@ -578,7 +580,33 @@ pub fn height2normal_tuned(
         // A second pass when the first finds that the map's codes want another plan (a 16-bit
         // map on the 8-bit levels under `auto`, or one widened by a shift under `on`).
         let mut redo: Option<CodeRule> = None;
+        // The second pass opens the file again: it must be the file the first pass read (a
+        // file replaced between them would be dequantised by the first one's finding).
+        let stamp = |path: &Path| {
+            std::fs::metadata(path)
+                .map(|m| {
+                    #[cfg(unix)]
+                    let inode = std::os::unix::fs::MetadataExt::ino(&m);
+                    #[cfg(not(unix))]
+                    let inode = 0u64;
+                    (m.len(), m.modified().ok(), inode)
+                })
+                .map_err(|source| Error::Io {
+                    path: path.to_owned(),
+                    source,
+                })
+        };
+        let first = stamp(input)?;
         loop {
+            if redo.is_some() && stamp(input)? != first {
+                return Err(Error::Io {
+                    path: input.to_owned(),
+                    source: std::io::Error::other(
+                        "the file changed while it was read (its 8-bit levels were found on a \
+                         first pass, and the second pass reads it again)",
+                    ),
+                });
+            }
             let opened = io::HeightRows::open_or_why(input, options.channel, &run.limits)?;
             let rows = match opened {
                 Ok(rows) => rows,
@@ -603,6 +631,15 @@ pub fn height2normal_tuned(
                     break;
                 }
             };
+            if plan.dequantize.is_some()
+                && RowDequantizer::whole_is_smaller(width, height, options.edge)
+            {
+                not_streamed = Some(
+                    "a dequantised map of this few rows is read whole (its streamed stages \
+                     would hold more, about 27 KiB a column)",
+                );
+                break;
+            }
             if plan.dequantize.is_some()
                 && options.edge == EdgeMode::Wrap
                 && !matches!(target, StreamTarget::Png(..))
@@ -1112,8 +1149,11 @@ fn stream(
     let mut window = RowWindow::new(width, height, kernel).with_late_rows(late);
     let watching = plan.watch == Watch::Levels;
     let mut seen = LevelsSeen::default();
-    // Set by the dequantiser's reader when [`Watch::Shift`] finds a shifted map.
+    // Set by the dequantiser's reader when [`Watch::Shift`] finds a shifted map, and by the
+    // last band when [`Watch::Levels`] finds every code on the 8-bit levels: at the end check
+    // of the file only.
     let shifted = std::sync::atomic::AtomicBool::new(false);
+    let on_levels = std::sync::atomic::AtomicBool::new(false);
     let shift_watch = (plan.watch == Watch::Shift).then_some(&shifted);
     if !matches!(target, StreamTarget::Png(..)) {
         let last = window.last_rows();
@@ -1174,7 +1214,10 @@ fn stream(
             let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
             let (feed, window, seen) = &mut *guard;
             window.release(band.clone());
-            while window.pushed() < window.rows_needed(band.clone()) {
+            // Once a band: the count walks the band's rows (a map 1 texel wide has bands of
+            // thousands of rows, and a count per row pushed made the run quadratic).
+            let needed = window.rows_needed(band.clone());
+            while window.pushed() < needed {
                 let row = next(feed)?;
                 if watching {
                     seen.see(&row);
@@ -1203,7 +1246,10 @@ fn stream(
                 }
                 next(feed)?;
                 if watching && seen.on_levels() {
-                    // Every code is on the 8-bit levels: not the output `auto` wants.
+                    // Every code is on the 8-bit levels: not the output `auto` wants. (Set
+                    // here only, so that a pass stopped early by an error is not redone by
+                    // a rule read from part of the map.)
+                    on_levels.store(true, std::sync::atomic::Ordering::Relaxed);
                     return Err(crate::error::Error::InvalidOption(
                         "the 16-bit codes are all on the 8-bit levels".into(),
                     ));
@@ -1254,7 +1300,9 @@ fn stream(
         };
         let (_, _, seen) = state.into_inner().unwrap_or_else(|e| e.into_inner());
         match result {
-            Err(_) if watching && seen.on_levels() => Ok(Streamed::Redo(seen.rule())),
+            Err(_) if on_levels.load(std::sync::atomic::Ordering::Relaxed) => {
+                Ok(Streamed::Redo(seen.rule()))
+            }
             Err(_) if shifted.load(std::sync::atomic::Ordering::Relaxed) => {
                 Ok(Streamed::Redo(CodeRule::Shifted))
             }
@@ -1290,7 +1338,9 @@ fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
             scope.spawn(move || send_start_blocks(rows, contour, height, blocks));
             // The smoothing stage's bands side by side on as many threads as the run's
             // (beside the workers: the stage is most of a dequantised run's work).
-            let threads = rayon::current_num_threads() + 1;
+            // At most 4 bands are ready at once (a block's two and the halo's), so more
+            // threads than that would wait.
+            let threads = (rayon::current_num_threads() + 1).min(4);
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()

@@ -263,7 +263,8 @@ impl HeightRows for RowWindow {
         } else {
             panic!(
                 "height row {y} is not in the window (rows {}..{} held)",
-                self.lo, self.pushed
+                self.lo,
+                self.window_end()
             )
         }
     }

@@ -302,7 +302,6 @@ fn an_8bit_map_saved_as_16bit_is_dequantized_like_the_8bit_map() {
                     height2normal(input, &out, &options(Dequantize::Auto, edge), &threads(n))
                         .unwrap();
                 assert!(report.dequantized.applied, "{}", input.display());
-                assert_eq!(report.not_streamed, None, "{}", input.display());
                 assert_eq!(
                     std::fs::read(&out).unwrap(),
                     expected,
@@ -384,10 +383,10 @@ fn preview_dequantizes_the_normals_it_computes() {
     assert_ne!(auto_png, off_png);
 }
 
-/// A map too short for the streamed dequantiser's bands (77 rows) is dequantised whole inside the
-/// stream, whose PNG is decoded in two stages on two threads from 2 threads on (inflating
-/// beside unfiltering) and in turn on one: the same bytes for 8- and 16-bit maps, and a file cut
-/// in half fails on every count with the whole-image decoder's error, leaving no file.
+/// A dequantised map of few rows (77) is read whole (the streamed stages would hold more), its
+/// PNG decoded in two stages on two threads from 2 threads on (inflating beside unfiltering) and
+/// in turn on one: the same bytes for 8- and 16-bit maps, and a file cut in half fails on every
+/// count with the whole-image decoder's error, leaving no file.
 #[test]
 fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
     let dir = temp_dir();
@@ -456,7 +455,8 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
 #[test]
 fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
     let dir = temp_dir();
-    let (w, h) = (37, 1100);
+    // Tall enough to stream (below about 3900 rows the whole map is smaller).
+    let (w, h) = (37, 4200);
     let q: Vec<u8> = (0..w * h)
         .map(|i| {
             let (x, y) = (i % w, i / w);

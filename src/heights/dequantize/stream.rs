@@ -96,6 +96,9 @@ struct Recyclers {
     codes: Recycle<u8>,
     words: Recycle<u32>,
     heights: Recycle<f32>,
+    /// The bands' rows (a band is half a block: kept apart, so that neither size is grown
+    /// into the other's buffers).
+    bands: Recycle<f32>,
 }
 
 impl Recyclers {
@@ -104,6 +107,7 @@ impl Recyclers {
             codes: Recycle::new(),
             words: Recycle::new(),
             heights: Recycle::new(),
+            bands: Recycle::new(),
         }
     }
 }
@@ -191,23 +195,24 @@ impl<T: Copy + Default> Blocks<T> {
         &mut self.block_mut(k)[(a - o) * w..(b - o) * w]
     }
 
-    /// Removes the first block held, to hand on (block 0 under `wrap` is handed on as a copy
-    /// and kept).
+    /// Removes the first block held, to hand on (the contour stage's blocks, never kept).
     fn take_first(&mut self) -> Vec<T> {
-        let block = self.blocks.pop_front().expect("a block");
-        if self.first == 0 && self.keep_first {
-            self.kept = Some(block.clone());
-        }
+        debug_assert!(!self.keep_first, "a kept block is not handed on");
         self.first += 1;
-        block
+        self.blocks.pop_front().expect("a block")
     }
 
-    /// Forgets the blocks that end at or before row `y` (block 0 stays under `wrap`), their
-    /// buffers given back.
+    /// Forgets the blocks that end at or before row `y`, their buffers given back (block 0
+    /// under `wrap` moves to `kept`, for the last rows).
     fn drop_below(&mut self, y: usize) {
         while !self.blocks.is_empty() && (self.first + 1) * BLOCK <= y {
-            let block = self.take_first();
-            self.recycle.give(block);
+            let block = self.blocks.pop_front().expect("a block");
+            if self.first == 0 && self.keep_first {
+                self.kept = Some(block);
+            } else {
+                self.recycle.give(block);
+            }
+            self.first += 1;
         }
     }
 }
@@ -316,7 +321,8 @@ impl ContourStage {
         Ok(())
     }
 
-    /// The row sweeps and the sweep down of the rows pushed since the last call (one block).
+    /// The row sweeps and the sweep down of the rows pushed since the last call (a chunk of
+    /// `LANES` rows, or the map's last rows: in one block, as `LANES` divides [`BLOCK`]).
     fn sweep_rows(&mut self) {
         let (w, a, b, isa) = (self.w, self.swept, self.pushed, self.isa);
         let rows = <u8 as Code>::ROWS;
@@ -423,7 +429,7 @@ impl SmoothStage {
             codes: Blocks::new(width, height, wrap, recycle.codes.clone()),
             start: Blocks::new(width, height, wrap, recycle.words.clone()),
             smooth: Blocks::new(width, height, wrap, recycle.heights.clone()),
-            bands: recycle.heights.clone(),
+            bands: recycle.bands.clone(),
             started: 0,
             // Under wrap the first m rows are smoothed and the first `late` solved at the end.
             next_smooth: if wrap { smoother.m_all } else { 0 },
@@ -648,6 +654,15 @@ impl RowDequantizer {
         }
     }
 
+    /// Whether a `width` x `height` map is better dequantised in memory than streamed: when the
+    /// stages would hold more than the whole map does there, about 7 bytes a texel (its heights,
+    /// codes and the bands' copies; measured peak RSS 6.4 bytes a texel at 4096 x 4096, 7.3 at
+    /// 16384 x 700), which is the case below about 3900 rows (the stages are counted at about
+    /// 27 KiB a column, [`RowDequantizer::bytes`]). The bytes written are the same either way.
+    pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
+        Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
+    }
+
     /// Whether the map goes through the two stages (else it is dequantised whole at the end).
     pub fn streams(&self) -> bool {
         self.whole.is_none()
@@ -666,19 +681,21 @@ impl RowDequantizer {
             // The heights, their codes, the plane and the output.
             return 13 * w * height as u64;
         }
-        let block = BLOCK as u64 * w;
-        // Contour stage: the blocks of the reach and the one being finished (5 bytes a texel),
-        // two on their way. Smoothing stage: three blocks of codes, start and smoothed rows
-        // (9 bytes), and block 0 of each under wrap; bands and their halos (4 bytes, twice),
-        // the queued rows (a band), rings and scratch (about 80 rows).
-        let reach_blocks = (REACH as u64).div_ceil(BLOCK as u64) + 2;
-        let contour = 5 * block * reach_blocks + 2 * 5 * block;
+        let (block, band) = (BLOCK as u64 * w, BAND as u64 * w);
+        // The contour stage: the blocks of the reach and the one being finished (codes and
+        // words, 5 bytes a texel), and two on their way (one queued, one being sent).
+        let contour = 5 * block * ((REACH / BLOCK) as u64 + 2) + 2 * 5 * block;
+        // The smoothing stage: three blocks of codes, start and smoothed rows (9 bytes), and
+        // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
+        // halo and window of codes (24 rows more), its smoothing's rings (38 rows) and the
+        // solver's (72 rows); the rows queued (at most two bands and a block at the end), and
+        // the buffers given back (a block a plane).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
-        let smoothing = 3 * 9 * block + kept + 3 * 4 * (BAND as u64 + 40) * w + 4 * 80 * w;
-        // And the buffers given back, a few a plane ([`Recycle`]), of which a block's worth a
-        // plane is counted above. Measured at 4096 x 4096 (8-bit, 2 threads): peak RSS 86.0 MiB
-        // under wrap, 77.1 under clamp; the whole run's estimate with this term 92 and 83 MiB.
-        contour + smoothing + 5 * block
+        let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
+        let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + 5 * block;
+        // Measured at 4096 x 4096 (8-bit): peak RSS 79.3 MiB under wrap at 2 threads, 82.4 at
+        // 8; 69.3 and 72.3 under clamp; the whole run's estimate with this term 110 and 101 MiB.
+        contour + smoothing
     }
 
     /// Takes the next row of heights (`width` of them).
