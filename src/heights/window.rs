@@ -269,3 +269,67 @@ impl HeightRows for RowWindow {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::heights::Filter;
+
+    /// A stream whose first `late` rows come last, driven as the streamed path drives it (the
+    /// PNG writer's order: row `top - 1` alone, the bands from `top` down, then `0..top`): every
+    /// row each band's stencil reads through `wrap` is held, with its own values (a row's
+    /// heights are its index), and no row is pushed twice or left unpushed.
+    #[test]
+    fn late_rows_are_held_for_the_bands_that_read_them() {
+        for filter in [Filter::Sobel, Filter::Central4, Filter::Central6] {
+            for (height, late, band_rows) in [(60, 20, 7), (30, 20, 4), (200, 20, 64), (25, 3, 1)] {
+                let options = NormalOptions {
+                    filter,
+                    edge: EdgeMode::Wrap,
+                    ..NormalOptions::default()
+                };
+                let width = 3;
+                let r = filter.stencil().row_radius() as isize;
+                let mut window = RowWindow::new(width, height, &options).with_late_rows(late);
+                let top = RowWindow::rows_computed_last(height, &options, late);
+                assert!(top > late && top <= height, "{filter:?} {height}");
+                let order = (late..height).chain(0..late);
+                let mut pushes = order.clone();
+                let mut bands = vec![top - 1..top];
+                let mut a = top;
+                while a < height {
+                    bands.push(a..(a + band_rows).min(height));
+                    a += band_rows;
+                }
+                bands.push(0..top - 1);
+                for band in bands {
+                    window.release(band.clone());
+                    let needed = window.rows_needed(band.clone());
+                    while window.pushed() < needed {
+                        let y = pushes.next().expect("a row to push");
+                        window
+                            .push_row(|v| {
+                                v.extend(std::iter::repeat_n(y as f32, width));
+                                Ok::<(), ()>(())
+                            })
+                            .unwrap();
+                    }
+                    for y in band.start as isize - r..band.end as isize + r {
+                        let j = EdgeMode::Wrap.resolve(y, height);
+                        assert_eq!(
+                            window.row(j),
+                            &[j as f32; 3][..],
+                            "{filter:?} {height}: row {j}"
+                        );
+                    }
+                }
+                assert_eq!(
+                    window.pushed(),
+                    height,
+                    "{filter:?} {height}: every row pushed once"
+                );
+                assert!(pushes.next().is_none());
+            }
+        }
+    }
+}

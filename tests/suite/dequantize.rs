@@ -530,3 +530,76 @@ fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
         .collect();
     assert!(left.is_empty(), "temporary files left: {left:?}");
 }
+
+/// Dequantised TIFF outputs stream under `clamp` and `mirror` (the same samples as the whole
+/// map's), and under `wrap` read the whole map, saying why; a 16-bit map off the 8-bit levels
+/// under `on` streams once and writes the whole map's bytes.
+#[test]
+fn dequantised_tiff_outputs_stream_but_under_wrap() {
+    let dir = temp_dir();
+    let (w, h) = (9, 4200);
+    let q: Vec<u8> = (0..w * h)
+        .map(|i| (smooth(i % w, i / w) * 255.0).round() as u8)
+        .collect();
+    let input = dir.path().join("h8.png");
+    write_png(&input, w, h, Samples::U8(q.clone()));
+    let whole_tuning = StreamTuning {
+        whole: true,
+        ..StreamTuning::default()
+    };
+    for edge in [EdgeMode::Clamp, EdgeMode::Mirror, EdgeMode::Wrap] {
+        let (out, whole) = (dir.path().join("s.tif"), dir.path().join("w.tif"));
+        let report =
+            height2normal(&input, &out, &options(Dequantize::On, edge), &threads(2)).unwrap();
+        let reference = height2normal_tuned(
+            &input,
+            &whole,
+            &options(Dequantize::On, edge),
+            &threads(2),
+            &whole_tuning,
+        )
+        .unwrap();
+        assert!(report.dequantized.applied && reference.dequantized.applied);
+        if edge == EdgeMode::Wrap {
+            let why = report.not_streamed.expect("read whole");
+            assert!(why.contains("PNG only"), "{why}");
+        } else {
+            assert_eq!(report.not_streamed, None, "{edge}");
+        }
+        let samples = |p: &Path| {
+            io::read_image(p, &io::Limits::default())
+                .unwrap()
+                .into_samples()
+        };
+        assert!(
+            samples(&out) == samples(&whole),
+            "{edge}: not the whole map's samples"
+        );
+    }
+    // Off the levels (one code in 10 not a multiple of 257): `on` streams it by round(255 h).
+    let q16: Vec<u16> = q
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| 257 * u16::from(c) + u16::from(i % 10 == 0))
+        .collect();
+    let input16 = dir.path().join("h16.png");
+    write_png(&input16, w, h, Samples::U16(q16));
+    let (out, whole) = (dir.path().join("s.png"), dir.path().join("w.png"));
+    let report = height2normal(
+        &input16,
+        &out,
+        &options(Dequantize::On, EdgeMode::Wrap),
+        &threads(2),
+    )
+    .unwrap();
+    assert_eq!(report.not_streamed, None);
+    height2normal_tuned(
+        &input16,
+        &whole,
+        &options(Dequantize::On, EdgeMode::Wrap),
+        &threads(2),
+        &whole_tuning,
+    )
+    .unwrap();
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(&whole).unwrap());
+}
