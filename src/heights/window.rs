@@ -295,7 +295,8 @@ mod tests {
                 assert!(top > late && top <= height, "{filter:?} {height}");
                 let order = (late..height).chain(0..late);
                 let mut pushes = order.clone();
-                let mut bands = vec![top - 1..top];
+                let mut bands: Vec<Range<usize>> = Vec::new();
+                bands.push(top - 1..top);
                 let mut a = top;
                 while a < height {
                     bands.push(a..(a + band_rows).min(height));
