@@ -206,6 +206,15 @@ fn the_same_bits_on_1_2_and_7_threads() {
     }
 }
 
+/// No temporary output file (`.bumpbake-*`) is left in `dir`.
+fn assert_no_temporary_files(dir: &Path) {
+    let left: Vec<_> = files_in(dir)
+        .into_iter()
+        .filter(|n| n.contains(".bumpbake-"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+}
+
 fn write_png(path: &Path, w: usize, h: usize, samples: Samples) {
     let image = OutputImage {
         width: w,
@@ -441,11 +450,7 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
             assert_eq!(error_of(t), whole, "{name}: {t} threads");
         }
     }
-    let left: Vec<_> = files_in(dir.path())
-        .into_iter()
-        .filter(|n| n.contains(".bumpbake-"))
-        .collect();
-    assert!(left.is_empty(), "temporary files left: {left:?}");
+    assert_no_temporary_files(dir.path());
 }
 
 /// The streamed dequantiser (maps of many blocks and bands, 8-bit, 16-bit on the 8-bit levels
@@ -524,11 +529,7 @@ fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
             }
         }
     }
-    let left: Vec<_> = files_in(dir.path())
-        .into_iter()
-        .filter(|n| n.contains(".bumpbake-"))
-        .collect();
-    assert!(left.is_empty(), "temporary files left: {left:?}");
+    assert_no_temporary_files(dir.path());
 }
 
 /// Dequantised TIFF outputs stream under `clamp` and `mirror` (the same samples as the whole
