@@ -741,8 +741,12 @@ pub fn height2normal_tuned(
         (Storage::Unorm(bits), _) if png => {
             // The kernel overlaps PNG compression, band by band.
             run.install(|| {
-                // The rows a dequantised stream computes last, last too: the same bytes.
-                let late = if dequantized.applied {
+                // The rows a dequantised stream computes last, last too, for a map that would
+                // stream: the same bytes (a map read whole for its few rows keeps them in order,
+                // compressed).
+                let late = if dequantized.applied
+                    && !RowDequantizer::whole_is_smaller(width, height, kernel.edge)
+                {
                     RowDequantizer::late_rows_for(width, height, kernel.edge)
                 } else {
                     0
