@@ -393,6 +393,31 @@ impl OutputFile {
     }
 }
 
+impl OutputFile {
+    /// Moves the bytes `from..end` down to `to` (`to <= from`) and cuts the file after them:
+    /// what a writer that reserved room it did not use does to close the gap. The position is
+    /// left at the new end.
+    pub fn move_down(&mut self, from: u64, to: u64, end: u64) -> std::io::Result<()> {
+        use std::io::{Read, Seek, SeekFrom};
+        assert!(to <= from && from <= end, "a move down within the file");
+        let mut buf = vec![0u8; 1 << 20];
+        let mut done = 0;
+        while from + done < end {
+            let n = buf.len().min((end - from - done) as usize);
+            self.file.seek(SeekFrom::Start(from + done))?;
+            self.file.read_exact(&mut buf[..n])?;
+            self.file.seek(SeekFrom::Start(to + done))?;
+            self.file.write_all(&buf[..n])?;
+            done += n as u64;
+        }
+        let new_end = to + (end - from);
+        self.file.set_len(new_end)?;
+        self.pos = self.file.seek(SeekFrom::Start(new_end))?;
+        self.unsubmitted = self.unsubmitted.min(to);
+        Ok(())
+    }
+}
+
 impl Write for OutputFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.file.write(buf)?;

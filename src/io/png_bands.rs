@@ -5,10 +5,12 @@
 //! Why bumpbake writes these PNG files itself (chunks, filters, the zlib wrapper) and leaves only
 //! the deflate body to a crate: a `wrap` normal map's first rows read the height map's last rows,
 //! which a streamed input gives last, while PNG wants the first rows first. So the writer takes
-//! "the first `top_rows_last` rows last" and stores them uncompressed (filter type None, deflate
-//! *stored* blocks), whose size is known before they exist: it reserves their IDAT chunk right
-//! after IHDR, compresses every other row as they come, and fills the reserved chunk in at the
-//! end. Stored blocks and compressed blocks are both blocks of one deflate stream (RFC 1951,
+//! "the first `top_rows_last` rows last" and reserves room for them uncompressed (filter type
+//! None, deflate *stored* blocks), whose size is known before they exist: it reserves their IDAT
+//! chunk right after IHDR, compresses every other row as they come, and fills the reserved chunk
+//! in at the end, with the stored blocks, or with the rows deflated where that saves more than
+//! 2 % of the file, the rest of the file then moved down into the room left (a dequantised
+//! map's ~23 rows computed last were a sixth of a smooth 4096 x 4096 map's file stored). Stored blocks and compressed blocks are both blocks of one deflate stream (RFC 1951,
 //! 3.2.3-3.2.4), so the file is an ordinary PNG; the zlib checksum of the whole stream is combined
 //! from the checksums of its two parts (Adler-32, RFC 1950, 8.2: see [`adler32_concat`]).
 //!
@@ -201,13 +203,55 @@ pub fn write_png_rgb_bands(
             }
             debug_assert_eq!(chunk.len(), top_chunk);
             let end = file.stream_position().map_err(io_err)?;
-            file.seek(SeekFrom::Start(top_at)).map_err(io_err)?;
-            write_chunk(&mut *file, b"IDAT", &chunk).map_err(io_err)?;
-            file.seek(SeekFrom::Start(end)).map_err(io_err)?;
+            // The same rows deflated (non-final blocks ending on a byte, the body's blocks
+            // after them), where that saves more than 2 % of the file: the rest of the file
+            // then moves down into the room the stored blocks had reserved (a copy of the
+            // file; a dequantised map's ~23 rows computed last are most of a smooth map's
+            // file stored).
+            let deflated = deflate_top(&data, compression).map_err(io_err)?;
+            let saved = chunk.len().saturating_sub(deflated.len()) as u64;
+            if saved > 0 && saved * 50 > end {
+                file.seek(SeekFrom::Start(top_at)).map_err(io_err)?;
+                write_chunk(&mut *file, b"IDAT", &deflated).map_err(io_err)?;
+                file.flush().map_err(io_err)?;
+                let rest = top_at + 12 + chunk.len() as u64;
+                let to = top_at + 12 + deflated.len() as u64;
+                file.get_mut().move_down(rest, to, end).map_err(io_err)?;
+            } else {
+                file.seek(SeekFrom::Start(top_at)).map_err(io_err)?;
+                write_chunk(&mut *file, b"IDAT", &chunk).map_err(io_err)?;
+                file.seek(SeekFrom::Start(end)).map_err(io_err)?;
+            }
         }
         write_chunk(&mut *file, b"IEND", &[]).map_err(io_err)?;
         Ok(())
     })
+}
+
+/// The first rows' filtered bytes as the start of a zlib stream: the header, then deflate
+/// blocks none of which is final, ending on a byte (a sync flush, RFC 1951 3.2.3: the body's
+/// blocks follow them in the same stream), at the level the body uses.
+fn deflate_top(data: &[u8], compression: PngCompression) -> io::Result<Vec<u8>> {
+    let level = match compression {
+        PngCompression::Fast => flate2::Compression::fast(),
+        PngCompression::Balanced => flate2::Compression::default(),
+        PngCompression::High => flate2::Compression::best(),
+    };
+    // The raw compressor, not a `Write` encoder (which ends its stream on drop).
+    let mut deflate = flate2::Compress::new(level, false);
+    let mut out = Vec::with_capacity(data.len() / 2 + 1024);
+    out.extend_from_slice(&ZLIB_HEADER);
+    loop {
+        let read = deflate.total_in() as usize;
+        deflate
+            .compress_vec(&data[read..], &mut out, flate2::FlushCompress::Sync)
+            .map_err(io::Error::other)?;
+        // Done when every byte is in and the flush did not fill the room it had.
+        if deflate.total_in() as usize == data.len() && out.len() < out.capacity() {
+            return Ok(out);
+        }
+        out.reserve(out.capacity());
+    }
 }
 
 /// zlib's header for the reserved chunk: deflate, 32 KiB window, no dictionary, "fastest" level
