@@ -126,22 +126,30 @@ pub fn on_8bit_levels(heights: &[f32]) -> bool {
 /// would merge two levels near the middle, so the dequantiser takes `q = c / 256` instead and
 /// returns heights on the `q / 255` scale of the 8-bit map it came from.
 pub fn shifted_codes(heights: &[f32]) -> Option<Vec<u8>> {
-    let code = |h: f32| round_half_away(h * 65535.0);
-    let on_shift = heights.par_iter().all(|&h| {
-        let c = code(h);
-        (0.0..=65280.0).contains(&c) && (c as u32).is_multiple_of(256)
-    });
+    let on_shift = heights.par_iter().all(|&h| shifted_code(h).1);
     let on_257 = || {
         heights
             .par_iter()
-            .all(|&h| (code(h) as u32).is_multiple_of(257))
+            .all(|&h| (code_16(h) as u32).is_multiple_of(257))
     };
-    (on_shift && !on_257()).then(|| {
-        heights
-            .par_iter()
-            .map(|&h| (code(h) / 256.0) as u8)
-            .collect()
-    })
+    (on_shift && !on_257()).then(|| heights.par_iter().map(|&h| shifted_code(h).0).collect())
+}
+
+/// The 16-bit code `c = round(65535 h)` of a height read from a 16-bit map (half away from
+/// zero, as the decoders' `c / 65535` is undone).
+fn code_16(h: f32) -> f32 {
+    round_half_away(h * 65535.0)
+}
+
+/// The 8-bit code `c / 256` of a height of a map widened by a shift ([`shifted_codes`]), and
+/// whether `c` is one (a multiple of 256, at most 65280).
+#[inline]
+fn shifted_code(h: f32) -> (u8, bool) {
+    let c = code_16(h);
+    (
+        (c / 256.0) as u8,
+        (0.0..=65280.0).contains(&c) && (c as u32).is_multiple_of(256),
+    )
 }
 
 /// What [`on_8bit_levels`] and [`shifted_codes`] find, gathered row by row (a streamed input:
@@ -170,7 +178,7 @@ impl LevelsSeen {
             return;
         }
         for &h in heights {
-            let c = round_half_away(h * 65535.0);
+            let c = code_16(h);
             let in_range = (0.0..=65535.0).contains(&c);
             let (on_256, on_257) = (
                 (c as u32).is_multiple_of(256),
@@ -646,6 +654,12 @@ struct Smoother {
 }
 
 impl Smoother {
+    /// The rows the smoothing of `tuning` reaches either side: `m`, or `m + 1` with the wide
+    /// filter.
+    fn reach_of(tuning: &Tuning) -> usize {
+        tuning.smooth + usize::from(tuning.wide > 0.0)
+    }
+
     fn new(w: usize, edge: EdgeMode, tuning: &Tuning) -> Smoother {
         let m = tuning.smooth;
         let wide = tuning.wide > 0.0;
@@ -658,7 +672,7 @@ impl Smoother {
             wide,
             threshold: if wide { tuning.wide / LEVELS } else { -1.0 },
             reach: tuning.reject / LEVELS,
-            m_all: if wide { m + 1 } else { m },
+            m_all: Self::reach_of(tuning),
         }
     }
 

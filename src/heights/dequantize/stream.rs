@@ -58,19 +58,10 @@ pub struct OffCodes {
 /// Buffers given back for reuse, shared by the stages: a block of 4096 x 256 words is 4 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
 /// fifth of a run's time).
+#[derive(Clone, Default)]
 struct Recycle<T>(std::sync::Arc<std::sync::Mutex<Vec<Vec<T>>>>);
 
-impl<T> Clone for Recycle<T> {
-    fn clone(&self) -> Self {
-        Recycle(self.0.clone())
-    }
-}
-
 impl<T: Copy + Default> Recycle<T> {
-    fn new() -> Recycle<T> {
-        Recycle(Default::default())
-    }
-
     /// A buffer of `n` values: a given-back one (its values are stale: every caller writes
     /// all of them before reading any) or a new one.
     fn take(&self, n: usize) -> Vec<T> {
@@ -91,7 +82,7 @@ impl<T: Copy + Default> Recycle<T> {
 }
 
 /// The buffers both stages take from and give back to.
-#[derive(Clone)]
+#[derive(Clone, Default)]
 struct Recyclers {
     codes: Recycle<u8>,
     words: Recycle<u32>,
@@ -99,17 +90,6 @@ struct Recyclers {
     /// The bands' rows (a band is half a block: kept apart, so that neither size is grown
     /// into the other's buffers).
     bands: Recycle<f32>,
-}
-
-impl Recyclers {
-    fn new() -> Recyclers {
-        Recyclers {
-            codes: Recycle::new(),
-            words: Recycle::new(),
-            heights: Recycle::new(),
-            bands: Recycle::new(),
-        }
-    }
 }
 
 /// Block `k` of a plane: rows `k BLOCK..` (fewer in the map's last block), one `Vec` each,
@@ -287,9 +267,9 @@ impl ContourStage {
             CodeRule::Shifted => {
                 let mut fits = true;
                 for (c, &h) in codes.iter_mut().zip(heights) {
-                    let v = round_half_away(h * 65535.0);
-                    fits &= (0.0..=65280.0).contains(&v);
-                    *c = (v / 256.0) as u8;
+                    let (code, shifted) = shifted_code(h);
+                    fits &= shifted;
+                    *c = code;
                 }
                 fits
             }
@@ -412,11 +392,7 @@ impl SmoothStage {
         let smoother = Smoother::new(width, edge, &tuning);
         let solve_reach = 2 * iterations;
         let wrap = edge == EdgeMode::Wrap;
-        let late = if wrap {
-            smoother.m_all + solve_reach
-        } else {
-            0
-        };
+        let late = late_rows(edge, &tuning);
         // The first rows the last ones and the late ones read (within block 0, kept).
         debug_assert!(late + solve_reach + smoother.m_all <= BAND);
         SmoothStage {
@@ -598,6 +574,17 @@ impl SmoothStage {
     }
 }
 
+/// Rows at the top a streamed map's output gives last under `wrap` (0 otherwise): those whose
+/// smoothing or iterations read the map's last rows, `m + 1` for the smoothing and `2 n` more
+/// for the `n` iterations (20).
+fn late_rows(edge: EdgeMode, tuning: &Tuning) -> usize {
+    if edge == EdgeMode::Wrap {
+        Smoother::reach_of(tuning) + 2 * tuning.iterations_at(0)
+    } else {
+        0
+    }
+}
+
 /// The start's bits (`f32::to_bits`) as heights.
 fn as_f32(bits: &[u32]) -> &[f32] {
     // SAFETY: `f32` and `u32` have one size and alignment, and every bit pattern is an `f32`
@@ -612,7 +599,8 @@ fn as_f32(bits: &[u32]) -> &[f32] {
 pub struct RowDequantizer {
     contour: ContourStage,
     smooth: SmoothStage,
-    whole: Option<(Vec<f32>, VecDeque<Vec<f32>>)>,
+    /// The rows of a map dequantised whole (too short for the bands), until the last.
+    whole: Option<Vec<f32>>,
     pushed: usize,
 }
 
@@ -620,11 +608,11 @@ impl RowDequantizer {
     /// A dequantiser for a `width` x `height` map with `edge` beyond its border, its codes by
     /// `rule`.
     pub fn new(width: usize, height: usize, edge: EdgeMode, rule: CodeRule) -> RowDequantizer {
-        let recycle = Recyclers::new();
+        let recycle = Recyclers::default();
         RowDequantizer {
             contour: ContourStage::new(width, height, rule, &recycle),
             smooth: SmoothStage::new(width, height, edge, &recycle),
-            whole: Self::whole(width, height).then(|| (Vec::new(), VecDeque::new())),
+            whole: Self::whole(width, height).then(Vec::new),
             pushed: 0,
         }
     }
@@ -637,20 +625,15 @@ impl RowDequantizer {
 
     /// How many of the first rows come out after all the others (under `wrap`; 0 otherwise).
     pub fn late_rows(&self) -> usize {
-        if self.whole.is_some() {
-            0
-        } else {
-            self.smooth.late_rows()
-        }
+        Self::late_rows_for(self.contour.w, self.contour.h, self.smooth.edge)
     }
 
     /// [`RowDequantizer::late_rows`] of a `width` x `height` map under `edge`.
     pub fn late_rows_for(width: usize, height: usize, edge: EdgeMode) -> usize {
-        let tuning = Tuning::default();
-        if Self::whole(width, height) || edge != EdgeMode::Wrap {
+        if Self::whole(width, height) {
             0
         } else {
-            Smoother::new(0, edge, &tuning).m_all + 2 * tuning.iterations_at(0)
+            late_rows(edge, &Tuning::default())
         }
     }
 
@@ -700,23 +683,17 @@ impl RowDequantizer {
 
     /// Takes the next row of heights (`width` of them).
     pub fn push(&mut self, heights: &[f32]) -> Result<(), OffCodes> {
-        let row = self.pushed;
         self.pushed += 1;
-        if let Some((all, out)) = &mut self.whole {
+        if let Some(all) = &mut self.whole {
             all.extend_from_slice(heights);
             if self.pushed == self.contour.h {
+                // The whole-map path's own choice of codes (shifted or not, f32 codes for
+                // heights off 0..=255), so the same bits; its rows queued as one band.
                 let (w, h) = (self.contour.w, self.contour.h);
                 let map = Grid::from_vec(w, h, std::mem::take(all)).expect("the pushed rows");
-                let fits = match self.contour.rule {
-                    CodeRule::Levels => codes_of(map.data()).is_some(),
-                    CodeRule::Shifted => shifted_codes(map.data()).is_some(),
-                };
-                if !fits {
-                    return Err(OffCodes { row });
-                }
-                let x = dequantize_owned(map, self.smooth.edge);
-                if w > 0 {
-                    out.push_back(x.into_vec());
+                let x = dequantize_owned(map, self.smooth.edge).into_vec();
+                if !x.is_empty() {
+                    self.smooth.ready.push_back(x);
                 }
             }
             return Ok(());
@@ -727,21 +704,7 @@ impl RowDequantizer {
 
     /// Appends the next dequantised row to `out`, if one is ready (and says whether it did).
     pub fn pop_into(&mut self, out: &mut Vec<f32>) -> bool {
-        match &mut self.whole {
-            Some((_, ready)) => {
-                let w = self.contour.w;
-                let Some(front) = ready.front_mut() else {
-                    return false;
-                };
-                out.extend_from_slice(&front[..w]);
-                front.drain(..w);
-                if front.is_empty() {
-                    ready.pop_front();
-                }
-                true
-            }
-            None => self.smooth.pop_into(out),
-        }
+        self.smooth.pop_into(out)
     }
 }
 
