@@ -230,7 +230,8 @@ pub fn write_png_rgb_bands(
 
 /// The first rows' filtered bytes as the start of a zlib stream: the header, then deflate
 /// blocks none of which is final, ending on a byte (a sync flush, RFC 1951 3.2.3: the body's
-/// blocks follow them in the same stream), at the level the body uses.
+/// blocks follow them in the same stream), by flate2 at the fast, default or best level for
+/// `compression` (flate2's sync flush ends the rows on a byte and keeps the stream open).
 fn deflate_top(data: &[u8], compression: PngCompression) -> io::Result<Vec<u8>> {
     let level = match compression {
         PngCompression::Fast => flate2::Compression::fast(),

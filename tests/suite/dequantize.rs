@@ -206,6 +206,21 @@ fn the_same_bits_on_1_2_and_7_threads() {
     }
 }
 
+/// `height2normal` of `input` into `output` on the whole-map path (`StreamTuning::whole`), 2
+/// threads: the reference the streamed runs are compared with.
+fn whole_map_run(
+    input: &Path,
+    output: &Path,
+    mode: Dequantize,
+    edge: EdgeMode,
+) -> bumpbake::commands::Height2NormalReport {
+    let tuning = StreamTuning {
+        whole: true,
+        ..StreamTuning::default()
+    };
+    height2normal_tuned(input, output, &options(mode, edge), &threads(2), &tuning).unwrap()
+}
+
 /// No temporary output file (`.bumpbake-*`) is left in `dir`.
 fn assert_no_temporary_files(dir: &Path) {
     let left: Vec<_> = files_in(dir)
@@ -491,13 +506,7 @@ fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
         write_png(&input, w, h, samples);
         for edge in [EdgeMode::Wrap, EdgeMode::Clamp, EdgeMode::Mirror] {
             let whole = dir.path().join("whole.png");
-            let tuning = StreamTuning {
-                whole: true,
-                ..StreamTuning::default()
-            };
-            let report =
-                height2normal_tuned(&input, &whole, &options(mode, edge), &threads(2), &tuning)
-                    .unwrap();
+            let report = whole_map_run(&input, &whole, mode, edge);
             assert!(report.dequantized.applied && report.not_streamed.is_some());
             let expected = std::fs::read(&whole).unwrap();
             for t in [1, 2, 3] {
@@ -544,22 +553,11 @@ fn dequantised_tiff_outputs_stream_but_under_wrap() {
         .collect();
     let input = dir.path().join("h8.png");
     write_png(&input, w, h, Samples::U8(q.clone()));
-    let whole_tuning = StreamTuning {
-        whole: true,
-        ..StreamTuning::default()
-    };
     for edge in [EdgeMode::Clamp, EdgeMode::Mirror, EdgeMode::Wrap] {
         let (out, whole) = (dir.path().join("s.tif"), dir.path().join("w.tif"));
         let report =
             height2normal(&input, &out, &options(Dequantize::On, edge), &threads(2)).unwrap();
-        let reference = height2normal_tuned(
-            &input,
-            &whole,
-            &options(Dequantize::On, edge),
-            &threads(2),
-            &whole_tuning,
-        )
-        .unwrap();
+        let reference = whole_map_run(&input, &whole, Dequantize::On, edge);
         assert!(report.dequantized.applied && reference.dequantized.applied);
         if edge == EdgeMode::Wrap {
             let why = report.not_streamed.expect("read whole");
@@ -594,13 +592,6 @@ fn dequantised_tiff_outputs_stream_but_under_wrap() {
     )
     .unwrap();
     assert_eq!(report.not_streamed, None);
-    height2normal_tuned(
-        &input16,
-        &whole,
-        &options(Dequantize::On, EdgeMode::Wrap),
-        &threads(2),
-        &whole_tuning,
-    )
-    .unwrap();
+    whole_map_run(&input16, &whole, Dequantize::On, EdgeMode::Wrap);
     assert!(std::fs::read(&out).unwrap() == std::fs::read(&whole).unwrap());
 }
