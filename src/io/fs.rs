@@ -501,4 +501,33 @@ mod tests {
         expected.extend_from_slice(b"tail");
         assert_eq!(fs::read(&path).unwrap(), expected);
     }
+
+    /// Moving a tail of more than one copy buffer down closes the gap, cuts the file after it
+    /// and leaves later writes at the new end.
+    #[test]
+    fn move_down_closes_a_gap_and_cuts_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("moved.bin");
+        let n = (1 << 20) * 3 + 999;
+        let bytes: Vec<u8> = (0..n).map(|i| (i * 13 + i / 7919) as u8).collect();
+        let (from, to) = (5000usize, 1234usize);
+        write_atomically(&path, |w| {
+            let io = |e| Error::Io {
+                path: path.clone(),
+                source: e,
+            };
+            w.write_all(&bytes).map_err(io)?;
+            w.flush().map_err(io)?;
+            w.get_mut()
+                .move_down(from as u64, to as u64, n as u64)
+                .map_err(io)?;
+            w.write_all(b"end").map_err(io)?;
+            Ok(())
+        })
+        .unwrap();
+        let mut expected = bytes[..to].to_vec();
+        expected.extend_from_slice(&bytes[from..]);
+        expected.extend_from_slice(b"end");
+        assert!(fs::read(&path).unwrap() == expected);
+    }
 }
