@@ -44,6 +44,7 @@ use rayon::prelude::*;
 use super::EdgeMode;
 use crate::image::{Grid, HeightMap};
 
+mod pages;
 mod stream;
 pub use stream::{
     CodeRule, ContourStage, OffCodes, RowDequantizer, SmoothStage, StartBlock, BAND, BLOCK,

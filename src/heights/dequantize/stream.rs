@@ -26,6 +26,7 @@
 
 use std::collections::VecDeque;
 
+use super::pages::{PageBuf, Plain};
 use super::*;
 
 /// Rows of a block: the unit the contour stage finishes and hands on. The sweep up of a block
@@ -57,21 +58,25 @@ pub struct OffCodes {
 
 /// Buffers given back for reuse, shared by the stages: a block of 4096 x 256 words is 4 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
-/// fifth of a run's time).
+/// fifth of a run's time); a new one is on huge pages ([`PageBuf`]).
 #[derive(Clone, Default)]
-struct Recycle<T>(std::sync::Arc<std::sync::Mutex<Vec<Vec<T>>>>);
+struct Recycle<T: Plain>(std::sync::Arc<std::sync::Mutex<Vec<PageBuf<T>>>>);
 
-impl<T: Copy + Default> Recycle<T> {
+impl<T: Plain> Recycle<T> {
     /// A buffer of `n` values: a given-back one (its values are stale: every caller writes
     /// all of them before reading any) or a new one.
-    fn take(&self, n: usize) -> Vec<T> {
+    fn take(&self, n: usize) -> PageBuf<T> {
         let old = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        let mut v = old.unwrap_or_default();
-        v.resize(n, T::default());
-        v
+        match old {
+            Some(mut v) if v.capacity() >= n => {
+                v.set_len(n);
+                v
+            }
+            _ => PageBuf::zeroed(n),
+        }
     }
 
-    fn give(&self, v: Vec<T>) {
+    fn give(&self, v: PageBuf<T>) {
         let mut stock = self.0.lock().unwrap_or_else(|e| e.into_inner());
         // A block of each plane is given back as one is taken (the bands two a block): a few
         // are all a run cycles through, and more would only hold memory.
@@ -94,18 +99,18 @@ struct Recyclers {
 
 /// Block `k` of a plane: rows `k BLOCK..` (fewer in the map's last block), one `Vec` each,
 /// so blocks move between the stages without a copy.
-struct Blocks<T> {
+struct Blocks<T: Plain> {
     w: usize,
     h: usize,
     first: usize,
-    blocks: VecDeque<Vec<T>>,
+    blocks: VecDeque<PageBuf<T>>,
     /// Under `wrap` block 0 is kept for the whole run (the last rows read its rows).
     keep_first: bool,
-    kept: Option<Vec<T>>,
+    kept: Option<PageBuf<T>>,
     recycle: Recycle<T>,
 }
 
-impl<T: Copy + Default> Blocks<T> {
+impl<T: Plain> Blocks<T> {
     fn new(w: usize, h: usize, keep_first: bool, recycle: Recycle<T>) -> Blocks<T> {
         Blocks {
             w,
@@ -130,7 +135,7 @@ impl<T: Copy + Default> Blocks<T> {
 
     /// Appends block `k` (the one after the last): the rows given, or a buffer whose values
     /// the caller writes before it reads them.
-    fn add(&mut self, k: usize, rows: Option<Vec<T>>) {
+    fn add(&mut self, k: usize, rows: Option<PageBuf<T>>) {
         assert_eq!(k, self.end_block(), "blocks in order");
         let n = self.rows_of(k) * self.w;
         let rows = rows.unwrap_or_else(|| self.recycle.take(n));
@@ -176,7 +181,7 @@ impl<T: Copy + Default> Blocks<T> {
     }
 
     /// Removes the first block held, to hand on (the contour stage's blocks, never kept).
-    fn take_first(&mut self) -> Vec<T> {
+    fn take_first(&mut self) -> PageBuf<T> {
         debug_assert!(!self.keep_first, "a kept block is not handed on");
         self.first += 1;
         self.blocks.pop_front().expect("a block")
@@ -202,8 +207,8 @@ impl<T: Copy + Default> Blocks<T> {
 pub struct StartBlock {
     /// The block's index (rows `k BLOCK..`).
     pub k: usize,
-    codes: Vec<u8>,
-    start: Vec<u32>,
+    codes: PageBuf<u8>,
+    start: PageBuf<u32>,
 }
 
 /// The first stage: codes, the four sweeps and the start, block by block.
@@ -375,7 +380,7 @@ pub struct SmoothStage {
     scratch: Stash<SmoothScratch>,
     rings: Stash<Rings>,
     /// Bands of finished rows, and the rows of the first already given out.
-    ready: VecDeque<Vec<f32>>,
+    ready: VecDeque<PageBuf<f32>>,
     given: usize,
     bands: Recycle<f32>,
 }
@@ -479,7 +484,7 @@ impl SmoothStage {
             bands.push(0..m);
             self.late_smoothed = true;
         }
-        let smoothed: Vec<Vec<f32>> = bands
+        let smoothed: Vec<PageBuf<f32>> = bands
             .par_iter()
             .map(|band| self.smooth_band(band.start, band.end))
             .collect();
@@ -511,7 +516,7 @@ impl SmoothStage {
             bands.push(0..self.late);
             self.late_done = true;
         }
-        let solved: Vec<Vec<f32>> = bands
+        let solved: Vec<PageBuf<f32>> = bands
             .par_iter()
             .map(|band| self.solve_band(band.start, band.end))
             .collect();
@@ -528,7 +533,7 @@ impl SmoothStage {
     }
 
     /// Rows `a..b` (in one block) of the start, smoothed.
-    fn smooth_band(&self, a: usize, b: usize) -> Vec<f32> {
+    fn smooth_band(&self, a: usize, b: usize) -> PageBuf<f32> {
         let w = self.w;
         let win = self.smoother.window(a, b, self.h);
         let halo = win.gather(w, |r| as_f32(self.start.row(r)));
@@ -543,7 +548,7 @@ impl SmoothStage {
     }
 
     /// Rows `a..b` (in one band), solved from the smoothed plane.
-    fn solve_band(&self, a: usize, b: usize) -> Vec<f32> {
+    fn solve_band(&self, a: usize, b: usize) -> PageBuf<f32> {
         let (w, h) = (self.w, self.h);
         let depth = self.tuning.iterations_at(0);
         let mut xb = self.bands.take((b - a) * w);
@@ -693,7 +698,9 @@ impl RowDequantizer {
                 let map = Grid::from_vec(w, h, std::mem::take(all)).expect("the pushed rows");
                 let x = dequantize_owned(map, self.smooth.edge).into_vec();
                 if !x.is_empty() {
-                    self.smooth.ready.push_back(x);
+                    let mut rows = PageBuf::zeroed(x.len());
+                    rows.copy_from_slice(&x);
+                    self.smooth.ready.push_back(rows);
                 }
             }
             return Ok(());
