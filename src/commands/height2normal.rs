@@ -349,8 +349,10 @@ impl DecodeStage {
     ///
     /// `dequantizing` (a streamed dequantiser, [`RowDequantizer`]) takes a decode thread from 2
     /// threads on whatever the input: its contour stage runs there, its smoothing stage on a
-    /// pool beside it, and the kernel and encoder on `threads - 1` workers (two workers beside
-    /// the two stages measured the same: 0.225 against 0.229 s, 8-bit 4096 x 4096, medians of 7).
+    /// pool beside it, and the kernel and encoder on all `threads` workers: the stages' threads
+    /// wait on each other at times, and the kernel's band is alone at the end (with the rows
+    /// queued to it, [`RowDequantizer::QUEUED_ROWS`]): 8-bit 4096 x 4096 0.163 against 0.165 s
+    /// on `threads - 1`, the 16-bit noise map 0.243 against 0.251 s (medians of 15, 2 threads).
     ///
     /// `encoder_bound` (an OpenEXR output: 12 bytes a texel, whose deflating costs several
     /// times the decode, and whose writing alone, uncompressed, is about 0.1 s of the system's
@@ -376,7 +378,7 @@ impl DecodeStage {
             DecodeStage::Thread
         });
         let pool = match stage {
-            DecodeStage::Thread if !run.in_caller_pool => RunOptions {
+            DecodeStage::Thread if !run.in_caller_pool && !dequantizing => RunOptions {
                 threads: (threads - 1).max(1),
                 ..*run
             },
@@ -673,7 +675,11 @@ pub fn height2normal_tuned(
             let mut needed =
                 stream_bytes(shape, band_rows, &kernel, target).saturating_add(rows.decode_bytes());
             if plan.dequantize.is_some() {
-                needed = needed.saturating_add(RowDequantizer::bytes(width, height, kernel.edge));
+                // The stages, and the rows of output queued from them to the kernel.
+                let queued = 4 * width as u64 * RowDequantizer::QUEUED_ROWS.min(height) as u64;
+                needed = needed
+                    .saturating_add(RowDequantizer::bytes(width, height, kernel.edge))
+                    .saturating_add(queued);
             }
             let what = format!(
                 "streaming this {width} x {height} {} height map{}",
@@ -1193,8 +1199,15 @@ fn stream(
                 width,
             }
         } else {
-            let (send, receive) =
-                std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(DECODE_QUEUE_BANDS * band_rows);
+            // A dequantised stream's rows come a block at a time: room for
+            // [`RowDequantizer::QUEUED_ROWS`] more lets its stages run on while the kernel
+            // works through the last block.
+            let extra = dequantizer
+                .as_ref()
+                .map_or(0, |_| RowDequantizer::QUEUED_ROWS);
+            let (send, receive) = std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(
+                DECODE_QUEUE_BANDS * band_rows + extra,
+            );
             match split_png(rows) {
                 // A PNG decoded in two stages: inflating on a thread of its own, feeding
                 // filtered rows to the decode thread, which unfilters them into heights.
