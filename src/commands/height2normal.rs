@@ -10,7 +10,7 @@ use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
 use crate::heights::dequantize::{
     dequantize_owned, on_8bit_levels, CodeRule, ContourStage, Decision, Dequantize, LevelsSeen,
-    OffCodes, RowDequantizer, SmoothStage, StartBlock,
+    OffCodes, Prefault, RowDequantizer, SmoothStage, StartBlock,
 };
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
@@ -512,12 +512,13 @@ impl<'a, R: DecodedRows> Dequantized<'a, R> {
     #[allow(clippy::type_complexity)]
     fn into_stages(
         self,
-    ) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage), Box<Self>> {
+    ) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage, Prefault), Box<Self>> {
         if !self.stage.streams() {
             return Err(Box::new(self));
         }
+        let prefault = self.stage.prefault();
         let (contour, smooth) = self.stage.into_stages().expect("a streamed map");
-        Ok((self.rows, contour, smooth))
+        Ok((self.rows, contour, smooth, prefault))
     }
 }
 
@@ -1348,7 +1349,10 @@ fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
         Err(rows) => {
             scope.spawn(move || send_height_rows(*rows, (width, height), send));
         }
-        Ok((rows, contour, smooth)) => {
+        Ok((rows, contour, smooth, prefault)) => {
+            // The stages' buffers first touched on a thread of their own, while the contour
+            // stage reads the first rows alone ([`Prefault`]).
+            scope.spawn(move || prefault.run());
             // One block in the queue: the smoothing stage works on one while the contour stage
             // finishes the next.
             let (blocks, received) = std::sync::mpsc::sync_channel::<Result<Option<StartBlock>>>(1);

@@ -15,11 +15,24 @@ use std::ptr::NonNull;
 
 /// Values for which every bit pattern is a value (so a buffer's stale contents are values,
 /// and zeroed memory is a buffer of zeros).
-pub(super) trait Plain: Copy + Default + Send + Sync + 'static {}
+pub(super) trait Plain: Copy + Default + Send + Sync + 'static {
+    /// A value no stage writes by itself, for tests that fill buffers with it before use.
+    #[cfg(test)]
+    const JUNK: Self;
+}
 
-impl Plain for u8 {}
-impl Plain for u32 {}
-impl Plain for f32 {}
+impl Plain for u8 {
+    #[cfg(test)]
+    const JUNK: u8 = 0xA5;
+}
+impl Plain for u32 {
+    #[cfg(test)]
+    const JUNK: u32 = 0xDEAD_BEEF;
+}
+impl Plain for f32 {
+    #[cfg(test)]
+    const JUNK: f32 = f32::NAN;
+}
 
 /// The huge page size asked for (x86-64 and AArch64 with 4 KiB base pages).
 const HUGE: usize = 2 << 20;

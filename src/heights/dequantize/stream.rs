@@ -78,13 +78,17 @@ impl<T: Plain> Recycle<T> {
 
     fn give(&self, v: PageBuf<T>) {
         let mut stock = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        // A block of each plane is given back as one is taken (the bands two a block): a few
-        // are all a run cycles through, and more would only hold memory.
-        if stock.len() < 3 {
+        // A buffer is made only when the stock is empty, so the stock never holds more than
+        // the most a run had in use at once: keeping them costs no memory at the peak. The
+        // cap only bounds what a run that allocates oddly could keep.
+        if stock.len() < STOCK_CAP {
             stock.push(v);
         }
     }
 }
+
+/// The most buffers of a kind a stock keeps (above [`Prefault`]'s counts).
+const STOCK_CAP: usize = 12;
 
 /// The buffers both stages take from and give back to.
 #[derive(Clone, Default)]
@@ -604,6 +608,7 @@ fn as_f32(bits: &[u32]) -> &[f32] {
 pub struct RowDequantizer {
     contour: ContourStage,
     smooth: SmoothStage,
+    recycle: Recyclers,
     /// The rows of a map dequantised whole (too short for the bands), until the last.
     whole: Option<Vec<f32>>,
     pushed: usize,
@@ -617,6 +622,7 @@ impl RowDequantizer {
         RowDequantizer {
             contour: ContourStage::new(width, height, rule, &recycle),
             smooth: SmoothStage::new(width, height, edge, &recycle),
+            recycle,
             whole: Self::whole(width, height).then(Vec::new),
             pushed: 0,
         }
@@ -659,6 +665,15 @@ impl RowDequantizer {
     /// 27 KiB a column, [`RowDequantizer::bytes`]). The bytes written are the same either way.
     pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
         Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
+    }
+
+    /// The stages' buffers made ahead ([`Prefault`]), to run on a thread of its own.
+    pub fn prefault(&self) -> Prefault {
+        Prefault {
+            recycle: self.recycle.clone(),
+            w: self.contour.w,
+            h: self.contour.h,
+        }
     }
 
     /// Whether the map goes through the two stages (else it is dequantised whole at the end).
@@ -722,6 +737,72 @@ impl RowDequantizer {
     /// Appends the next dequantised row to `out`, if one is ready (and says whether it did).
     pub fn pop_into(&mut self, out: &mut Vec<f32>) -> bool {
         self.smooth.pop_into(out)
+    }
+}
+
+/// The buffers a streamed dequantisation holds at its peak, made (and so first touched) ahead
+/// of the stages, into their stocks: fresh memory costs its first touch, the kernel clearing
+/// every page (measured 8 to 15 % of a dequantised 4096^2 run's CPU on this machine's VM,
+/// whose guest pages are also backed by the host on that touch), and for the first
+/// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
+/// a core that would be idle. The counts are those a 4096^2 map at 2 threads made (7 blocks
+/// of words, 8 of codes, 4 of smoothed rows, 5 bands); a run that needs more makes them as
+/// before, one that needs fewer holds no more than the counts (the map's blocks and bands).
+/// The same bits: every buffer is written before it is read.
+pub struct Prefault {
+    recycle: Recyclers,
+    w: usize,
+    h: usize,
+}
+
+impl Prefault {
+    /// Makes the buffers, those the contour stage takes first first.
+    pub fn run(self) {
+        self.make(&|_: &mut [u8]| {}, &|_: &mut [u32]| {}, &|_: &mut [f32]| {});
+    }
+
+    /// Makes the buffers, each passed through the fill of its kind.
+    fn make(
+        &self,
+        codes: &dyn Fn(&mut [u8]),
+        words: &dyn Fn(&mut [u32]),
+        heights: &dyn Fn(&mut [f32]),
+    ) {
+        fn made<T: Plain>(n: usize, fill: &dyn Fn(&mut [T])) -> PageBuf<T> {
+            let mut b = PageBuf::zeroed(n);
+            fill(&mut b);
+            b
+        }
+        let (w, h) = (self.w, self.h);
+        let blocks = h.div_ceil(BLOCK);
+        let bands = h.div_ceil(BAND);
+        // Block 0 the contour stage makes itself at once; its next ones first.
+        for _ in 0..3.min(blocks.saturating_sub(1)) {
+            self.recycle.words.give(made(BLOCK * w, words));
+            self.recycle.codes.give(made(BLOCK * w, codes));
+        }
+        for _ in 0..4.min(blocks) {
+            self.recycle.heights.give(made(BLOCK * w, heights));
+        }
+        for _ in 0..5.min(bands) {
+            self.recycle.bands.give(made(BAND * w, heights));
+        }
+        for _ in 3..7.min(blocks.saturating_sub(1)) {
+            self.recycle.words.give(made(BLOCK * w, words));
+        }
+        for _ in 3..8.min(blocks.saturating_sub(1)) {
+            self.recycle.codes.give(made(BLOCK * w, codes));
+        }
+    }
+
+    /// [`Prefault::run`] with every buffer full of [`Plain::JUNK`]: a stage that read a value
+    /// of a buffer before writing it would give other bits.
+    #[cfg(test)]
+    fn run_with_junk(self) {
+        fn junk<T: Plain>(b: &mut [T]) {
+            b.fill(T::JUNK);
+        }
+        self.make(&junk::<u8>, &junk::<u32>, &junk::<f32>);
     }
 }
 
@@ -838,6 +919,8 @@ mod tests {
         let (w, h) = (map.width(), map.height());
         let dq = RowDequantizer::new(w, h, edge, CodeRule::Levels);
         let late = dq.late_rows();
+        // Every buffer the stages take first from the stocks, full of junk.
+        dq.prefault().run_with_junk();
         let (mut contour, mut smooth) = dq.into_stages().expect("a streamed map");
         let (send, receive) = std::sync::mpsc::sync_channel::<StartBlock>(1);
         let out = std::thread::scope(|scope| {
