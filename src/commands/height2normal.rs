@@ -10,7 +10,7 @@ use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
 use crate::heights::dequantize::{
     dequantize_owned, on_8bit_levels, CodeRule, ContourStage, Decision, Dequantize, LevelsSeen,
-    OffCodes, Prefault, RowDequantizer, SmoothStage, StartBlock,
+    OffCodes, Prefault, ReadyRows, RowDequantizer, SmoothStage, StartBlock, BAND,
 };
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
@@ -390,8 +390,19 @@ impl DecodeStage {
 
 /// Where [`stream`]'s band producer takes its next height row from.
 enum RowFeed<'a> {
-    /// A decode thread's bounded queue.
-    Queue(std::sync::mpsc::Receiver<Result<Vec<f32>>>),
+    /// A decode thread's bounded queue, a row a message (the last, empty, the end of the
+    /// file checked), the last one received in `row`.
+    Queue {
+        receive: std::sync::mpsc::Receiver<Result<Vec<f32>>>,
+        row: Vec<f32>,
+    },
+    /// A dequantised stream's queue, a band of rows a message (`None` the end of the file
+    /// checked); `at` rows of `band` given out.
+    Bands {
+        receive: std::sync::mpsc::Receiver<Result<Option<ReadyRows>>>,
+        band: Option<ReadyRows>,
+        at: usize,
+    },
     /// The reader itself, decoded on the spot: `read` rows of `height` so far; after the last,
     /// one more call checks the end of the file (`finish`) and yields an empty row, as the
     /// queue's last message.
@@ -399,7 +410,7 @@ enum RowFeed<'a> {
         rows: Option<InlineRows<'a>>,
         read: usize,
         height: usize,
-        width: usize,
+        row: Vec<f32>,
     },
 }
 
@@ -425,25 +436,41 @@ impl DecodedRows for InlineRows<'_> {
 }
 
 impl RowFeed<'_> {
-    fn next(&mut self) -> Result<Vec<f32>> {
+    /// The next row, or `None` after the last: the end of the file checked.
+    fn next(&mut self) -> Result<Option<&[f32]>> {
         let stopped = || crate::Error::InvalidOption("internal: the decode stage stopped".into());
         match self {
-            RowFeed::Queue(receive) => receive.recv().unwrap_or_else(|_| Err(stopped())),
+            RowFeed::Queue { receive, row } => {
+                // Rows are never empty (an image has pixels: `Limits::check_pixels`).
+                *row = receive.recv().unwrap_or_else(|_| Err(stopped()))?;
+                Ok((!row.is_empty()).then_some(row.as_slice()))
+            }
+            RowFeed::Bands { receive, band, at } => {
+                if band.as_ref().is_none_or(|b| *at >= b.len()) {
+                    *band = receive.recv().unwrap_or_else(|_| Err(stopped()))?;
+                    *at = 0;
+                }
+                let Some(rows) = band.as_ref() else {
+                    return Ok(None);
+                };
+                *at += 1;
+                Ok(Some(rows.row(*at - 1)))
+            }
             RowFeed::Inline {
                 rows,
                 read,
                 height,
-                width,
+                row,
             } => {
                 if *read < *height {
                     let source = rows.as_mut().ok_or_else(stopped)?;
-                    let mut row = Vec::with_capacity(*width);
-                    source.read_row(&mut row)?;
+                    row.clear();
+                    source.read_row(row)?;
                     *read += 1;
-                    Ok(row)
+                    Ok(Some(row))
                 } else {
                     rows.take().ok_or_else(stopped)?.finish()?;
-                    Ok(Vec::new())
+                    Ok(None)
                 }
             }
         }
@@ -1197,18 +1224,10 @@ fn stream(
                 }),
                 read: 0,
                 height,
-                width,
+                row: Vec::with_capacity(width),
             }
         } else {
-            // A dequantised stream's rows come a block at a time: room for
-            // [`RowDequantizer::QUEUED_ROWS`] more lets its stages run on while the kernel
-            // works through the last block.
-            let extra = dequantizer
-                .as_ref()
-                .map_or(0, |_| RowDequantizer::QUEUED_ROWS);
-            let (send, receive) = std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(
-                DECODE_QUEUE_BANDS * band_rows + extra,
-            );
+            let queue = DECODE_QUEUE_BANDS * band_rows;
             match split_png(rows) {
                 // A PNG decoded in two stages: inflating on a thread of its own, feeding
                 // filtered rows to the decode thread, which unfilters them into heights.
@@ -1217,16 +1236,27 @@ fn stream(
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
                     scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
                     let rows = io::ReceivedRows::new(stage, filtered);
-                    spawn_decode(scope, rows, dequantizer, shift_watch, (width, height), send);
+                    spawn_decode(
+                        scope,
+                        rows,
+                        dequantizer,
+                        shift_watch,
+                        (width, height),
+                        queue,
+                    )
                 }
-                Err(rows) => {
-                    spawn_decode(scope, rows, dequantizer, shift_watch, (width, height), send);
-                }
+                Err(rows) => spawn_decode(
+                    scope,
+                    rows,
+                    dequantizer,
+                    shift_watch,
+                    (width, height),
+                    queue,
+                ),
             }
-            RowFeed::Queue(receive)
         };
         let state = Mutex::new((feed, window, seen));
-        let next = |feed: &mut RowFeed| feed.next();
+        let ended = || crate::Error::InvalidOption("internal: the rows ended early".into());
         // Brings the window to the rows output rows `band` read, then runs `compute` on it.
         let with_rows = |band: std::ops::Range<usize>, compute: &mut dyn FnMut(&RowWindow)| {
             let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
@@ -1236,12 +1266,12 @@ fn stream(
             // thousands of rows, and a count per row pushed made the run quadratic).
             let needed = window.rows_needed(band.clone());
             while window.pushed() < needed {
-                let row = next(feed)?;
+                let row = feed.next()?.ok_or_else(ended)?;
                 if watching {
-                    seen.see(&row);
+                    seen.see(row);
                 }
                 window.push_row(|v| {
-                    v.extend_from_slice(&row);
+                    v.extend_from_slice(row);
                     Ok::<(), crate::Error>(())
                 })?;
             }
@@ -1250,19 +1280,21 @@ fn stream(
             // the output is kept. Only a PNG's rows computed last follow.
             if band.end == height {
                 for _ in window.pushed()..height {
-                    let row = next(feed)?;
+                    let row = feed.next()?.ok_or_else(ended)?;
                     if watching {
-                        seen.see(&row);
+                        seen.see(row);
                     }
                     if late > 0 {
                         // Late rows the first rows, computed last, read.
                         window.push_row(|v| {
-                            v.extend_from_slice(&row);
+                            v.extend_from_slice(row);
                             Ok::<(), crate::Error>(())
                         })?;
                     }
                 }
-                next(feed)?;
+                if feed.next()?.is_some() {
+                    return Err(ended());
+                }
                 if watching && seen.on_levels() {
                     // Every code is on the 8-bit levels: not the output `auto` wants. (Set
                     // here only, so that a pass stopped early by an error is not redone by
@@ -1329,26 +1361,24 @@ fn stream(
     })
 }
 
-/// The decode thread of [`stream`] over `rows`: the heights into `send`, or, under a
-/// dequantiser, its contour stage on this thread and its smoothing stage on another, the rows
-/// into `send` from there (a map too short for the stages is dequantised whole on this one).
-fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
+/// The decode thread of [`stream`] over `rows`: the heights a row a message into a queue of
+/// `queue` rows, or, under a dequantiser, its contour stage on this thread and its smoothing
+/// stage on another, the rows a band a message from there (a map too short for the stages is
+/// dequantised whole on this one); the feed the kernel reads them from.
+fn spawn_decode<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
     scope: &'scope std::thread::Scope<'scope, 'env>,
     rows: R,
     dequantizer: Option<RowDequantizer>,
     shift_watch: Option<&'scope std::sync::atomic::AtomicBool>,
     (width, height): (usize, usize),
-    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
-) {
+    queue: usize,
+) -> RowFeed<'f> {
     let Some(dq) = dequantizer else {
-        scope.spawn(move || send_height_rows(rows, (width, height), send));
-        return;
+        return spawn_rows(scope, rows, (width, height), queue);
     };
     let rows = Dequantized::new(rows, dq, shift_watch);
     match rows.into_stages() {
-        Err(rows) => {
-            scope.spawn(move || send_height_rows(*rows, (width, height), send));
-        }
+        Err(rows) => spawn_rows(scope, *rows, (width, height), queue),
         Ok((rows, contour, smooth, prefault)) => {
             // The stages' buffers first touched on a thread of their own, while the contour
             // stage reads the first rows alone ([`Prefault`]).
@@ -1366,11 +1396,37 @@ fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
                 .num_threads(threads)
                 .build()
                 .ok();
+            // A dequantised stream's rows come a block at a time: room for
+            // [`RowDequantizer::QUEUED_ROWS`] more lets its stages run on while the kernel
+            // works through the last block.
+            let bands = (queue + RowDequantizer::QUEUED_ROWS).div_ceil(BAND);
+            let (send, receive) = std::sync::mpsc::sync_channel(bands);
             scope.spawn(move || match pool {
-                Some(pool) => pool.install(|| send_smoothed_rows(smooth, received, width, send)),
-                None => send_smoothed_rows(smooth, received, width, send),
+                Some(pool) => pool.install(|| send_smoothed_rows(smooth, received, send)),
+                None => send_smoothed_rows(smooth, received, send),
             });
+            RowFeed::Bands {
+                receive,
+                band: None,
+                at: 0,
+            }
         }
+    }
+}
+
+/// A thread sending the heights of `rows` a row a message into a queue of `queue`, and the feed
+/// that reads them.
+fn spawn_rows<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
+    scope: &'scope std::thread::Scope<'scope, 'env>,
+    rows: R,
+    (width, height): (usize, usize),
+    queue: usize,
+) -> RowFeed<'f> {
+    let (send, receive) = std::sync::mpsc::sync_channel::<Result<Vec<f32>>>(queue);
+    scope.spawn(move || send_height_rows(rows, (width, height), send));
+    RowFeed::Queue {
+        receive,
+        row: Vec::new(),
     }
 }
 
@@ -1379,15 +1435,14 @@ fn spawn_decode<'scope, 'env, R: DecodedRows + Send + 'scope>(
 fn send_smoothed_rows(
     mut smooth: SmoothStage,
     received: std::sync::mpsc::Receiver<Result<Option<StartBlock>>>,
-    width: usize,
-    send: std::sync::mpsc::SyncSender<Result<Vec<f32>>>,
+    send: std::sync::mpsc::SyncSender<Result<Option<ReadyRows>>>,
 ) {
     for message in received {
         let block = match message {
             Ok(Some(block)) => block,
             Ok(None) => {
                 debug_assert!(smooth.done(), "every row came out");
-                let _ = send.send(Ok(Vec::new()));
+                let _ = send.send(Ok(None));
                 return;
             }
             Err(e) => {
@@ -1396,12 +1451,8 @@ fn send_smoothed_rows(
             }
         };
         smooth.push(block);
-        loop {
-            let mut row = Vec::with_capacity(width);
-            if !smooth.pop_into(&mut row) {
-                break;
-            }
-            if send.send(Ok(row)).is_err() {
+        while let Some(rows) = smooth.pop_ready() {
+            if send.send(Ok(Some(rows))).is_err() {
                 return;
             }
         }

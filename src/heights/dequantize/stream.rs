@@ -88,7 +88,11 @@ impl<T: Plain> Recycle<T> {
 }
 
 /// The most buffers of a kind a stock keeps (above [`Prefault`]'s counts).
-const STOCK_CAP: usize = 12;
+const STOCK_CAP: usize = 16;
+
+/// Bands [`Prefault`] makes: those the smoothing stage has at once (5 at 2 threads) and those
+/// queued to the kernel ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands: about 6).
+const BANDS_MADE: usize = 11;
 
 /// The buffers both stages take from and give back to.
 #[derive(Clone, Default)]
@@ -467,6 +471,19 @@ impl SmoothStage {
         true
     }
 
+    /// The rows of the next band ready (those [`SmoothStage::pop_into`] has not given out),
+    /// whole: no copy, and its buffer comes back for reuse when the [`ReadyRows`] is dropped.
+    pub fn pop_ready(&mut self) -> Option<ReadyRows> {
+        let band = self.ready.pop_front()?;
+        let from = std::mem::take(&mut self.given);
+        Some(ReadyRows {
+            rows: Some(band),
+            from,
+            w: self.w,
+            recycle: self.bands.clone(),
+        })
+    }
+
     /// Every band the blocks so far allow (the bands ready at once side by side).
     fn advance(&mut self) {
         let (h, m, reach) = (self.h, self.smoother.m_all, self.solve_reach);
@@ -580,6 +597,45 @@ impl SmoothStage {
             step.advance_band(&win, &mut xb, None, &halo, &mut rings);
         }
         xb
+    }
+}
+
+/// Dequantised rows handed on whole ([`SmoothStage::pop_ready`]): a band's rows, in order; its
+/// buffer goes back to the stage's stock when dropped (on whichever thread).
+pub struct ReadyRows {
+    rows: Option<PageBuf<f32>>,
+    /// Rows of the buffer given out before.
+    from: usize,
+    w: usize,
+    recycle: Recycle<f32>,
+}
+
+impl ReadyRows {
+    /// How many rows.
+    pub fn len(&self) -> usize {
+        self.rows
+            .as_ref()
+            .map_or(0, |b| (b.len() / self.w.max(1)).saturating_sub(self.from))
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Row `i` (of [`ReadyRows::len`]).
+    pub fn row(&self, i: usize) -> &[f32] {
+        let b = self.rows.as_deref().unwrap_or(&[]);
+        let r = self.from + i;
+        &b[r * self.w..(r + 1) * self.w]
+    }
+}
+
+impl Drop for ReadyRows {
+    fn drop(&mut self) {
+        if let Some(b) = self.rows.take() {
+            self.recycle.give(b);
+        }
     }
 }
 
@@ -746,9 +802,10 @@ impl RowDequantizer {
 /// whose guest pages are also backed by the host on that touch), and for the first
 /// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
 /// a core that would be idle. The counts are those a 4096^2 map at 2 threads made (7 blocks
-/// of words, 8 of codes, 4 of smoothed rows, 5 bands); a run that needs more makes them as
-/// before, one that needs fewer holds no more than the counts (the map's blocks and bands).
-/// The same bits: every buffer is written before it is read.
+/// of words, 8 of codes, 4 of smoothed rows, 11 bands: the smoothing stage's and those queued
+/// to the kernel); a run that needs more makes them as before, one that needs fewer holds no
+/// more than the counts (the map's blocks and bands). The same bits: every buffer is written
+/// before it is read.
 pub struct Prefault {
     recycle: Recyclers,
     w: usize,
@@ -784,7 +841,7 @@ impl Prefault {
         for _ in 0..4.min(blocks) {
             self.recycle.heights.give(made(BLOCK * w, heights));
         }
-        for _ in 0..5.min(bands) {
+        for _ in 0..BANDS_MADE.min(bands) {
             self.recycle.bands.give(made(BAND * w, heights));
         }
         for _ in 3..7.min(blocks.saturating_sub(1)) {
