@@ -1468,16 +1468,24 @@ fn send_start_blocks<R: DecodedRows>(
     blocks: std::sync::mpsc::SyncSender<Result<Option<StartBlock>>>,
 ) {
     let mut input = Vec::new();
+    // An 8-bit PNG's samples are its codes: no heights made, none coded back (unwatched: the
+    // shift watch is for 16-bit maps).
+    let codes = rows.shifted.is_none() && rows.rows.byte_codes() && contour.takes_codes();
+    let mut row_codes = vec![0u8; if codes { contour.width() } else { 0 }];
     let mut stopped = false;
     for _ in 0..height {
-        input.clear();
-        let pushed = rows.read_row(&mut input).and_then(|()| {
-            contour
-                .push(&input, &mut |block| {
-                    stopped |= blocks.send(Ok(Some(block))).is_err();
-                })
-                .map_err(off_codes)
-        });
+        let mut send = |block| {
+            stopped |= blocks.send(Ok(Some(block))).is_err();
+        };
+        let pushed = if codes {
+            rows.rows
+                .read_codes(&mut row_codes)
+                .map(|()| contour.push_codes(&row_codes, &mut send))
+        } else {
+            input.clear();
+            rows.read_row(&mut input)
+                .and_then(|()| contour.push(&input, &mut send).map_err(off_codes))
+        };
         if let Err(e) = pushed {
             let _ = blocks.send(Err(e));
             return;
@@ -1514,6 +1522,18 @@ fn split_png(
 trait DecodedRows {
     /// Appends the heights of the next row to `out`.
     fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()>;
+    /// Whether [`DecodedRows::read_codes`] gives the rows' 8-bit codes (an 8-bit PNG's rows,
+    /// the height one channel).
+    fn byte_codes(&self) -> bool {
+        false
+    }
+    /// The 8-bit codes `round(255 h)` of the next row's heights into `out`, when
+    /// [`DecodedRows::byte_codes`].
+    fn read_codes(&mut self, _out: &mut [u8]) -> Result<()> {
+        Err(crate::Error::InvalidOption(
+            "internal: codes asked of a reader without them".into(),
+        ))
+    }
     /// Checks the rest of the file after the last row.
     fn finish(self) -> Result<()>;
 }
@@ -1530,6 +1550,12 @@ impl DecodedRows for io::HeightRows {
 impl DecodedRows for io::ReceivedRows {
     fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
         io::ReceivedRows::read_row(self, out)
+    }
+    fn byte_codes(&self) -> bool {
+        io::ReceivedRows::byte_codes(self)
+    }
+    fn read_codes(&mut self, out: &mut [u8]) -> Result<()> {
+        io::ReceivedRows::read_codes(self, out)
     }
     fn finish(self) -> Result<()> {
         io::ReceivedRows::finish(self)

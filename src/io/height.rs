@@ -122,6 +122,23 @@ impl Extraction {
         }
     }
 
+    /// The 8-bit codes `round(255 h)` of the texels in the 8-bit `samples` into `out`, when the
+    /// height is one channel alone: that channel's bytes (`h = s / 255`, whose code is `s`);
+    /// `false`, and nothing written, for a mix of channels.
+    pub(super) fn codes_of_bytes(&self, samples: &[u8], out: &mut [u8]) -> bool {
+        let c = self.channels;
+        match self.single {
+            Some(0) if c == 1 => out.copy_from_slice(&samples[..out.len()]),
+            Some(k) => {
+                for (o, t) in out.iter_mut().zip(samples.chunks_exact(c)) {
+                    *o = t[k];
+                }
+            }
+            None => return false,
+        }
+        true
+    }
+
     /// Appends the heights of `samples` in whichever storage they come.
     pub(super) fn extend_samples(&self, samples: SampleSlice<'_>, out: &mut Vec<f32>) {
         match samples {
@@ -260,6 +277,24 @@ impl PngRowStage {
     /// Bytes a filtered row, its filter type byte included.
     pub(crate) fn row_bytes(&self) -> usize {
         self.unfilter.row_bytes()
+    }
+
+    /// Whether the rows' 8-bit codes come straight from their bytes ([`Self::read_codes`]):
+    /// 8-bit samples, the height one channel of them.
+    pub(crate) fn byte_codes(&self) -> bool {
+        !self.samples.sixteen && self.samples.extraction.single.is_some()
+    }
+
+    /// The 8-bit codes of the row whose filtered bytes are `filtered` into `out` (a code a
+    /// texel), when [`Self::byte_codes`]. Rows must come in the file's order.
+    pub(crate) fn read_codes(&mut self, filtered: &[u8], out: &mut [u8]) -> Result<()> {
+        let row = self.unfilter.unfilter(filtered)?;
+        if self.samples.sixteen || !self.samples.extraction.codes_of_bytes(row, out) {
+            return Err(Error::InvalidOption(
+                "internal: codes asked of a row that has none of its own".into(),
+            ));
+        }
+        Ok(())
     }
 
     /// Appends the heights of the row whose filtered bytes (filter type byte first) are
@@ -580,6 +615,24 @@ impl ReceivedRows {
     /// Appends the heights of the next row to `out`; the inflating stage's error if it found one
     /// before this row.
     pub(crate) fn read_row(&mut self, out: &mut Vec<f32>) -> Result<()> {
+        let (a, b) = self.next_filtered()?;
+        self.stage.read_row(&self.batch[a..b], out)
+    }
+
+    /// Whether [`Self::read_codes`] gives the rows' 8-bit codes ([`PngRowStage::byte_codes`]).
+    pub(crate) fn byte_codes(&self) -> bool {
+        self.stage.byte_codes()
+    }
+
+    /// The 8-bit codes of the next row into `out` (`width` of them), instead of its heights:
+    /// the same as `round(255 h)` of them, without making them.
+    pub(crate) fn read_codes(&mut self, out: &mut [u8]) -> Result<()> {
+        let (a, b) = self.next_filtered()?;
+        self.stage.read_codes(&self.batch[a..b], out)
+    }
+
+    /// Where the next filtered row lies in `batch` (the next message when this one is done).
+    fn next_filtered(&mut self) -> Result<(usize, usize)> {
         if self.at >= self.batch.len() {
             self.batch = match self.filtered.recv() {
                 Ok(Ok(batch)) if !batch.is_empty() => batch,
@@ -588,10 +641,12 @@ impl ReceivedRows {
             };
             self.at = 0;
         }
-        let end = self.at + self.stage.row_bytes();
-        let row = self.batch.get(self.at..end).ok_or_else(stage_stopped)?;
+        let (start, end) = (self.at, self.at + self.stage.row_bytes());
+        if end > self.batch.len() {
+            return Err(stage_stopped());
+        }
         self.at = end;
-        self.stage.read_row(row, out)
+        Ok((start, end))
     }
 
     /// The inflating stage's verdict on the rest of the file, after the last row.
@@ -690,4 +745,43 @@ fn read_height_with(
     let image = read_image(path, &limits.with_caller_bytes_per_pixel(4))?;
     let heights = height_from_image(&image, channel).map_err(|e| e.with_path(path))?;
     Ok((heights, image.info()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The codes an 8-bit row gives straight from its bytes are `round(255 h)` of the heights
+    /// the same row gives (the contour stage's codes of them), for every byte value, every
+    /// channel layout and every channel that is a single one; a mix of channels gives none.
+    #[test]
+    fn byte_codes_are_the_codes_of_the_heights() {
+        let channels = [
+            HeightChannel::R,
+            HeightChannel::G,
+            HeightChannel::B,
+            HeightChannel::A,
+            HeightChannel::Luma,
+            HeightChannel::Avg,
+        ];
+        for c in 1..=4usize {
+            // Every byte value in every channel, the channels' values apart.
+            let samples: Vec<u8> = (0..256 * c).map(|i| (i / c + 37 * (i % c)) as u8).collect();
+            for channel in channels {
+                let Ok(extraction) = Extraction::new(channel, c) else {
+                    continue;
+                };
+                let mut heights = Vec::new();
+                extraction.extend_samples(SampleSlice::U8(&samples), &mut heights);
+                let mut codes = vec![0u8; 256];
+                let single = extraction.codes_of_bytes(&samples, &mut codes);
+                assert_eq!(single, extraction.single.is_some(), "{channel} of {c}");
+                if single {
+                    for (&code, &h) in codes.iter().zip(&heights) {
+                        assert_eq!(f32::from(code), (h * 255.0).round(), "{channel} of {c}");
+                    }
+                }
+            }
+        }
+    }
 }

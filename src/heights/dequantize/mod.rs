@@ -1687,12 +1687,24 @@ impl Window {
     /// The band's halo: the rows `a..r0`, then `r1..b` (virtual rows, each map row given by
     /// `row`), as the bands read it ([`Window::halo_index`]).
     fn gather<'r, T: Copy + 'r>(&self, w: usize, row: impl Fn(usize) -> &'r [T]) -> Vec<T> {
+        let mut halo = Vec::new();
+        self.gather_into(w, row, &mut halo);
+        halo
+    }
+
+    /// [`Window::gather`] into `halo` (cleared first; a buffer reused band after band).
+    fn gather_into<'r, T: Copy + 'r>(
+        &self,
+        w: usize,
+        row: impl Fn(usize) -> &'r [T],
+        halo: &mut Vec<T>,
+    ) {
         let rows = ((self.b - self.a) - (self.r1 - self.r0)) as usize;
-        let mut halo = Vec::with_capacity(rows * w);
+        halo.clear();
+        halo.reserve(rows * w);
         for v in (self.a..self.r0).chain(self.r1..self.b) {
             halo.extend_from_slice(row(self.row(v)));
         }
-        halo
     }
 
     /// Where virtual row `v` (outside the band's own rows) sits in the band's halo.

@@ -267,16 +267,10 @@ impl ContourStage {
         out: &mut impl FnMut(StartBlock),
     ) -> Result<(), OffCodes> {
         assert_eq!(heights.len(), self.w, "a row is `width` heights");
-        assert!(self.pushed < self.h, "every row was pushed");
-        let y = self.pushed;
-        let k = y / BLOCK;
-        if k == self.codes.end_block() {
-            self.codes.add(k, None);
-            self.d.add(k, None);
-        }
-        let codes = self.codes.rows_mut(y, y + 1);
-        let fits = match self.rule {
-            CodeRule::Levels => fill_codes_isa(self.isa, codes, heights),
+        let (rule, isa) = (self.rule, self.isa);
+        let codes = self.next_codes_row();
+        let fits = match rule {
+            CodeRule::Levels => fill_codes_isa(isa, codes, heights),
             CodeRule::Shifted => {
                 let mut fits = true;
                 for (c, &h) in codes.iter_mut().zip(heights) {
@@ -288,8 +282,35 @@ impl ContourStage {
             }
         };
         if !fits {
-            return Err(OffCodes { row: y });
+            return Err(OffCodes { row: self.pushed });
         }
+        self.pushed_row(out);
+        Ok(())
+    }
+
+    /// Takes the next row as its 8-bit codes, `round(255 h)` of its heights (the codes of
+    /// [`CodeRule::Levels`]: an 8-bit decoder's samples, without making heights of them).
+    pub fn push_codes(&mut self, codes: &[u8], out: &mut impl FnMut(StartBlock)) {
+        assert_eq!(codes.len(), self.w, "a row is `width` codes");
+        assert_eq!(self.rule, CodeRule::Levels, "codes of the 8-bit levels");
+        self.next_codes_row().copy_from_slice(codes);
+        self.pushed_row(out);
+    }
+
+    /// The codes of the next row, to fill (a new block's buffers first, at a block's start).
+    fn next_codes_row(&mut self) -> &mut [u8] {
+        assert!(self.pushed < self.h, "every row was pushed");
+        let y = self.pushed;
+        let k = y / BLOCK;
+        if k == self.codes.end_block() {
+            self.codes.add(k, None);
+            self.d.add(k, None);
+        }
+        self.codes.rows_mut(y, y + 1)
+    }
+
+    /// After the next row's codes are in: its sweeps, and the blocks it finishes to `out`.
+    fn pushed_row(&mut self, out: &mut impl FnMut(StartBlock)) {
         self.pushed += 1;
         // LANES divides BLOCK: a chunk of rows lies in one block.
         if self.pushed - self.swept == LANES || self.pushed == self.h {
@@ -311,7 +332,17 @@ impl ContourStage {
             self.next += 1;
             out(block);
         }
-        Ok(())
+    }
+
+    /// The map's width.
+    pub fn width(&self) -> usize {
+        self.w
+    }
+
+    /// Whether [`ContourStage::push_codes`] takes this stage's rows (its codes are the 8-bit
+    /// levels').
+    pub fn takes_codes(&self) -> bool {
+        self.rule == CodeRule::Levels
     }
 
     /// The row sweeps and the sweep down of the rows pushed since the last call (a chunk of
@@ -387,6 +418,10 @@ pub struct SmoothStage {
     late_done: bool,
     scratch: Stash<SmoothScratch>,
     rings: Stash<Rings>,
+    /// The bands' halos and windows of codes, reused band after band (a new buffer of
+    /// several hundred KiB each time was memory the allocator mapped and faulted afresh).
+    halos: Stash<Vec<f32>>,
+    windows: Stash<Vec<u8>>,
     /// Bands of finished rows, and the rows of the first already given out.
     ready: VecDeque<PageBuf<f32>>,
     given: usize,
@@ -427,6 +462,8 @@ impl SmoothStage {
             late_done: !wrap,
             scratch: Stash::default(),
             rings: Stash::default(),
+            halos: Stash::default(),
+            windows: Stash::default(),
             smoother,
             tuning,
             ready: VecDeque::new(),
@@ -557,7 +594,8 @@ impl SmoothStage {
     fn smooth_band(&self, a: usize, b: usize) -> PageBuf<f32> {
         let w = self.w;
         let win = self.smoother.window(a, b, self.h);
-        let halo = win.gather(w, |r| as_f32(self.start.row(r)));
+        let mut halo = self.halos.lease(Vec::new);
+        win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
         let mut xb = self.bands.take((b - a) * w);
         xb.copy_from_slice(as_f32(self.start.rows(a, b)));
         let codes = self.codes.rows(a, b);
@@ -576,8 +614,10 @@ impl SmoothStage {
         xb.copy_from_slice(self.smooth.rows(a, b));
         if depth > 0 && w > 0 {
             let win = Window::new(a, b, h, depth, self.edge);
-            let halo = win.gather(w, |r| self.smooth.row(r));
-            let mut codes = Vec::with_capacity(((win.b - win.a) as usize) * w);
+            let mut halo = self.halos.lease(Vec::new);
+            win.gather_into(w, |r| self.smooth.row(r), &mut halo);
+            let mut codes = self.windows.lease(Vec::new);
+            codes.clear();
             for v in win.a..win.b {
                 codes.extend_from_slice(self.codes.row(win.row(v)));
             }
