@@ -59,31 +59,71 @@ pub struct OffCodes {
 /// Buffers given back for reuse, shared by the stages: a block of 4096 x 256 words is 4 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
 /// fifth of a run's time); a new one is on huge pages ([`PageBuf`]).
+///
+/// Buffers a [`Prefault`] has announced and not yet made are waited for rather than made
+/// afresh, so a run never holds more than the larger of its own peak and those.
 #[derive(Clone, Default)]
-struct Recycle<T: Plain>(std::sync::Arc<std::sync::Mutex<Vec<PageBuf<T>>>>);
+struct Recycle<T: Plain>(std::sync::Arc<Stock<T>>);
+
+/// A [`Recycle`]'s buffers, and how many of them a [`Prefault`] is still to make.
+#[derive(Default)]
+struct Stock<T: Plain> {
+    state: std::sync::Mutex<(Vec<PageBuf<T>>, usize)>,
+    given: std::sync::Condvar,
+}
 
 impl<T: Plain> Recycle<T> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, (Vec<PageBuf<T>>, usize)> {
+        self.0.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// A buffer of `n` values: a given-back one (its values are stale: every caller writes
-    /// all of them before reading any) or a new one.
+    /// all of them before reading any), one a prefault is making (waited for), or a new one.
     fn take(&self, n: usize) -> PageBuf<T> {
-        let old = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        match old {
-            Some(mut v) if v.capacity() >= n => {
-                v.set_len(n);
-                v
+        let mut state = self.lock();
+        loop {
+            match state.0.pop() {
+                Some(mut v) if v.capacity() >= n => {
+                    v.set_len(n);
+                    return v;
+                }
+                Some(_) => continue,
+                None if state.1 > 0 => {
+                    state = self.0.given.wait(state).unwrap_or_else(|e| e.into_inner());
+                }
+                None => return PageBuf::zeroed(n),
             }
-            _ => PageBuf::zeroed(n),
         }
     }
 
     fn give(&self, v: PageBuf<T>) {
-        let mut stock = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let mut state = self.lock();
         // A buffer is made only when the stock is empty, so the stock never holds more than
         // the most a run had in use at once: keeping them costs no memory at the peak. The
         // cap only bounds what a run that allocates oddly could keep.
-        if stock.len() < STOCK_CAP {
-            stock.push(v);
+        if state.0.len() < STOCK_CAP {
+            state.0.push(v);
         }
+        self.0.given.notify_one();
+    }
+
+    /// `k` more buffers a prefault will make ([`Recycle::made`]) or call off
+    /// ([`Recycle::called_off`]).
+    fn announce(&self, k: usize) {
+        self.lock().1 += k;
+    }
+
+    /// A buffer an announced prefault made.
+    fn made(&self, v: PageBuf<T>) {
+        self.give(v);
+        self.called_off(1);
+    }
+
+    /// `k` announced buffers that will not come.
+    fn called_off(&self, k: usize) {
+        let mut state = self.lock();
+        state.1 = state.1.saturating_sub(k);
+        self.0.given.notify_all();
     }
 }
 
@@ -765,11 +805,7 @@ impl RowDequantizer {
 
     /// The stages' buffers made ahead ([`Prefault`]), to run on a thread of its own.
     pub fn prefault(&self) -> Prefault {
-        Prefault {
-            recycle: self.recycle.clone(),
-            w: self.contour.w,
-            h: self.contour.h,
-        }
+        Prefault::announce(self.recycle.clone(), self.contour.w, self.contour.h)
     }
 
     /// Whether the map goes through the two stages (else it is dequantised whole at the end).
@@ -849,57 +885,94 @@ impl RowDequantizer {
 pub struct Prefault {
     recycle: Recyclers,
     w: usize,
-    h: usize,
+    /// Buffers still to make: codes and words blocks, smoothed-rows blocks, bands (announced
+    /// to the stocks, which wait for them rather than make their own).
+    left: [usize; 4],
 }
 
 impl Prefault {
+    /// The buffers of a `w` x `h` map's stages, announced to `recycle`'s stocks.
+    fn announce(recycle: Recyclers, w: usize, h: usize) -> Prefault {
+        // Block 0 the contour stage makes itself at once.
+        let after_first = h.div_ceil(BLOCK).saturating_sub(1);
+        let left = [
+            8.min(after_first),
+            7.min(after_first),
+            4.min(h.div_ceil(BLOCK)),
+            BANDS_MADE.min(h.div_ceil(BAND)),
+        ];
+        recycle.codes.announce(left[0]);
+        recycle.words.announce(left[1]);
+        recycle.heights.announce(left[2]);
+        recycle.bands.announce(left[3]);
+        Prefault { recycle, w, left }
+    }
+
     /// Makes the buffers, those the contour stage takes first first.
-    pub fn run(self) {
+    pub fn run(mut self) {
         self.make(&|_: &mut [u8]| {}, &|_: &mut [u32]| {}, &|_: &mut [f32]| {});
     }
 
     /// Makes the buffers, each passed through the fill of its kind.
     fn make(
-        &self,
+        &mut self,
         codes: &dyn Fn(&mut [u8]),
         words: &dyn Fn(&mut [u32]),
         heights: &dyn Fn(&mut [f32]),
     ) {
-        fn made<T: Plain>(n: usize, fill: &dyn Fn(&mut [T])) -> PageBuf<T> {
-            let mut b = PageBuf::zeroed(n);
-            fill(&mut b);
-            b
+        fn one<T: Plain>(
+            recycle: &Recycle<T>,
+            left: &mut usize,
+            n: usize,
+            fill: &dyn Fn(&mut [T]),
+        ) {
+            if *left > 0 {
+                let mut b = PageBuf::zeroed(n);
+                fill(&mut b);
+                *left -= 1;
+                recycle.made(b);
+            }
         }
-        let (w, h) = (self.w, self.h);
-        let blocks = h.div_ceil(BLOCK);
-        let bands = h.div_ceil(BAND);
-        // Block 0 the contour stage makes itself at once; its next ones first.
-        for _ in 0..3.min(blocks.saturating_sub(1)) {
-            self.recycle.words.give(made(BLOCK * w, words));
-            self.recycle.codes.give(made(BLOCK * w, codes));
+        let (block, band) = (BLOCK * self.w, BAND * self.w);
+        let r = self.recycle.clone();
+        let [codes_left, words_left, heights_left, bands_left] = &mut self.left;
+        // About in the order the stages take them (a stage that needs one waits for it): the
+        // contour stage's blocks of its first `BLOCK + REACH` rows, then, a block at a time,
+        // the smoothing stage's block and bands beside the contour stage's next block.
+        for _ in 0..3 {
+            one(&r.words, words_left, block, words);
+            one(&r.codes, codes_left, block, codes);
         }
-        for _ in 0..4.min(blocks) {
-            self.recycle.heights.give(made(BLOCK * w, heights));
-        }
-        for _ in 0..BANDS_MADE.min(bands) {
-            self.recycle.bands.give(made(BAND * w, heights));
-        }
-        for _ in 3..7.min(blocks.saturating_sub(1)) {
-            self.recycle.words.give(made(BLOCK * w, words));
-        }
-        for _ in 3..8.min(blocks.saturating_sub(1)) {
-            self.recycle.codes.give(made(BLOCK * w, codes));
+        while *codes_left + *words_left + *heights_left + *bands_left > 0 {
+            one(&r.heights, heights_left, block, heights);
+            for _ in 0..3 {
+                one(&r.bands, bands_left, band, heights);
+            }
+            one(&r.words, words_left, block, words);
+            one(&r.codes, codes_left, block, codes);
         }
     }
 
     /// [`Prefault::run`] with every buffer full of [`Plain::JUNK`]: a stage that read a value
     /// of a buffer before writing it would give other bits.
     #[cfg(test)]
-    fn run_with_junk(self) {
+    fn run_with_junk(mut self) {
         fn junk<T: Plain>(b: &mut [T]) {
             b.fill(T::JUNK);
         }
         self.make(&junk::<u8>, &junk::<u32>, &junk::<f32>);
+    }
+}
+
+impl Drop for Prefault {
+    /// The buffers not made (a prefault dropped before, or while, it ran) are called off, so
+    /// that no stage waits for them.
+    fn drop(&mut self) {
+        let [codes, words, heights, bands] = self.left;
+        self.recycle.codes.called_off(codes);
+        self.recycle.words.called_off(words);
+        self.recycle.heights.called_off(heights);
+        self.recycle.bands.called_off(bands);
     }
 }
 
