@@ -1125,6 +1125,42 @@ mod tests {
             .position(|(a, b)| a.to_bits() != b.to_bits())
     }
 
+    /// `f` on a thread of its own, failing (not hanging) if it takes over 10 s.
+    fn within_10_s<R: Send + 'static>(f: impl FnOnce() -> R + Send + 'static) -> R {
+        let (send, receive) = std::sync::mpsc::channel();
+        std::thread::spawn(move || send.send(f()));
+        receive
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .expect("done within 10 s (a stock waiting for a buffer that never comes?)")
+    }
+
+    #[test]
+    fn a_stock_waits_for_announced_buffers_and_not_for_called_off_ones() {
+        let stock = Recycle::<u32>::default();
+        stock.announce(1);
+        let taker = stock.clone();
+        let taken = std::thread::spawn(move || taker.take(10));
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let mut made = PageBuf::zeroed(10);
+        made[3] = 7;
+        stock.made(made);
+        assert_eq!(
+            taken.join().unwrap()[3],
+            7,
+            "the announced buffer, not a new one"
+        );
+        // Called off: a take makes its own at once.
+        stock.announce(2);
+        stock.called_off(2);
+        let s = stock.clone();
+        assert_eq!(within_10_s(move || s.take(5).len()), 5);
+        // A prefault dropped before it ran calls its buffers off.
+        let dq = RowDequantizer::new(8, 3 * BLOCK, EdgeMode::Clamp, CodeRule::Levels);
+        drop(dq.prefault());
+        let words = dq.recycle.words.clone();
+        assert_eq!(within_10_s(move || words.take(BLOCK * 8).len()), BLOCK * 8);
+    }
+
     #[test]
     fn the_streamed_stages_give_the_whole_maps_bits() {
         let sizes = [
