@@ -47,7 +47,8 @@ bench-exr: build
 # Only the streaming table: height2normal against its floor (decode + encode, nothing between),
 # 1 and 2 threads, smooth and detailed 4096 x 4096 maps (benches/streaming.rs).
 # Dequantised runs end to end, streamed, against --dequantize off, 4096 x 4096 8- and 16-bit maps
-# (scripts/bench-dequantize-stream.sh; OLD_BIN=... times an older binary beside).
+# (scripts/bench-dequantize-stream.sh; OLD_BIN=... times an older binary beside; BENCH_WARM=1 runs
+# back to back, without the `sync` before each run).
 bench-dequantize-stream: build
 	scripts/bench-dequantize-stream.sh
 

@@ -6,6 +6,9 @@
 # peak RSS from GNU time, and each run's ratio to `off` on the same map. Every output is a new
 # file (removed, untimed, and `sync`ed first). OLD_BIN, when set, is timed beside the built
 # binary (e.g. a build of an older commit, which dequantised the whole map in memory).
+# BENCH_WARM=1 runs back to back instead (no removal, no `sync`): on a VM whose idle freed
+# memory goes back to its host, a run's first touch of fresh memory costs far more after a
+# pause (the `sync`) than right after another run, and a dequantised run touches ~95 MiB.
 #
 #   scripts/bench-dequantize-stream.sh      BENCH_SIZE=1024 scripts/bench-dequantize-stream.sh
 set -euo pipefail
@@ -46,8 +49,10 @@ for ((r = 0; r < REPEATS; r++)); do
             name=${b%%:*} bin=${b#*:} label=${c%%|*} args=${c#*|}
             read -r input mode <<<"$args"
             out="$WORK/out_$name.png"
-            rm -f "$out"
-            sync
+            if [ -z "${BENCH_WARM:-}" ]; then
+                rm -f "$out"
+                sync
+            fi
             # Wall time to the nanosecond (GNU time's %e has 10 ms steps), peak RSS from time.
             start=$(date +%s.%N)
             /usr/bin/time -f "%M" -o "$WORK/t" "$bin" height2normal "$input" -o "$out" \
@@ -60,7 +65,7 @@ for ((r = 0; r < REPEATS; r++)); do
     done
 done
 median() { tr ' ' '\n' | { grep -v '^$' || true; } | sort -g | awk '{a[NR]=$1} END {print a[int((NR + 1) / 2)]}'; }
-echo "$SIZE x $SIZE, $(nproc) cores, medians of $REPEATS, load $(cut -d' ' -f1 /proc/loadavg)"
+echo "$SIZE x $SIZE, $(nproc) cores, medians of $REPEATS, load $(cut -d' ' -f1 /proc/loadavg)$([ -n "${BENCH_WARM:-}" ] && echo ', back to back')"
 echo
 echo "| case | binary | wall s | peak MiB | x off |"
 echo "| --- | --- | --- | --- | --- |"

@@ -838,8 +838,10 @@ impl RowDequantizer {
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
         let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + 5 * block;
-        // Measured at 4096 x 4096 (8-bit): peak RSS 79.3 MiB under wrap at 2 threads, 82.4 at
-        // 8; 69.3 and 72.3 under clamp; the whole run's estimate with this term 110 and 101 MiB.
+        // Measured at 4096 x 4096 (8-bit): peak RSS 93 to 98 MiB from 2 to 8 threads under
+        // any edge mode (the stages' buffers made ahead, [`Prefault`]); the whole run's
+        // estimate with this term and the queue to the kernel 118 MiB under wrap, 109 under
+        // clamp.
         contour + smoothing
     }
 
