@@ -130,9 +130,11 @@ impl<T: Plain> Recycle<T> {
 /// The most buffers of a kind a stock keeps (above [`Prefault`]'s counts).
 const STOCK_CAP: usize = 16;
 
-/// Bands [`Prefault`] makes: those the smoothing stage has at once (5 at 2 threads) and those
-/// queued to the kernel ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands: about 6).
-const BANDS_MADE: usize = 11;
+/// Bands [`Prefault`] makes: those the smoothing stage solves at once (2 to 4; it smooths in
+/// place) and those queued to the kernel ([`RowDequantizer::QUEUED_ROWS`] and two kernel
+/// bands: about 6). With 11, peak RSS was 94 to 98 MiB at 4096 x 4096; with 8, 88 to 92 and
+/// the same time.
+const BANDS_MADE: usize = 8;
 
 /// The buffers both stages take from and give back to.
 #[derive(Clone, Default)]
@@ -226,6 +228,36 @@ impl<T: Plain> Blocks<T> {
         debug_assert!(b <= (k + 1) * BLOCK, "rows {a}..{b} in one block");
         let o = k * BLOCK;
         &mut self.block_mut(k)[(a - o) * w..(b - o) * w]
+    }
+
+    /// The rows of each of `bands` (row ranges, each in one block, none overlapping), to write
+    /// side by side.
+    fn bands_mut(&mut self, bands: &[std::ops::Range<usize>]) -> Vec<&mut [T]> {
+        let (w, first) = (self.w, self.first);
+        let mut out: Vec<Option<&mut [T]>> = bands.iter().map(|_| None).collect();
+        let held = self.kept.iter_mut().map(|b| (0, b)).chain(
+            self.blocks
+                .iter_mut()
+                .enumerate()
+                .map(|(i, b)| (first + i, b)),
+        );
+        for (k, block) in held {
+            let mut mine: Vec<usize> = (0..bands.len())
+                .filter(|&i| bands[i].start / BLOCK == k)
+                .collect();
+            mine.sort_by_key(|&i| bands[i].start);
+            let (mut rest, mut at): (&mut [T], usize) = (&mut block[..], k * BLOCK);
+            for i in mine {
+                let (a, b) = (bands[i].start, bands[i].end);
+                let (_, tail) = std::mem::take(&mut rest).split_at_mut((a - at) * w);
+                let (rows, tail) = tail.split_at_mut((b - a) * w);
+                out[i] = Some(rows);
+                (rest, at) = (tail, b);
+            }
+        }
+        out.into_iter()
+            .map(|rows| rows.expect("every band's block is held"))
+            .collect()
     }
 
     /// Removes the first block held, to hand on (the contour stage's blocks, never kept).
@@ -582,16 +614,22 @@ impl SmoothStage {
             bands.push(0..m);
             self.late_smoothed = true;
         }
-        let smoothed: Vec<PageBuf<f32>> = bands
+        // Each band smoothed in place in the smoothed plane's rows (the halo it reads is the
+        // start's, gathered first).
+        let band = SmoothBand {
+            w: self.w,
+            h: self.h,
+            smoother: &self.smoother,
+            start: &self.start,
+            codes: &self.codes,
+            scratch: &self.scratch,
+            halos: &self.halos,
+        };
+        let rows = self.smooth.bands_mut(&bands);
+        bands
             .par_iter()
-            .map(|band| self.smooth_band(band.start, band.end))
-            .collect();
-        for (band, rows) in bands.into_iter().zip(smoothed) {
-            self.smooth
-                .rows_mut(band.start, band.end)
-                .copy_from_slice(&rows);
-            self.bands.give(rows);
-        }
+            .zip(rows)
+            .for_each(|(b, rows)| band.smooth(b.start, b.end, rows));
         // Solved bands, in order: a band reads the smoothed rows up to `reach` below it (under
         // wrap the last bands read the first m rows, smoothed at the end).
         let mut bands = Vec::new();
@@ -630,22 +668,6 @@ impl SmoothStage {
         self.smooth.drop_below(solving);
     }
 
-    /// Rows `a..b` (in one block) of the start, smoothed.
-    fn smooth_band(&self, a: usize, b: usize) -> PageBuf<f32> {
-        let w = self.w;
-        let win = self.smoother.window(a, b, self.h);
-        let mut halo = self.halos.lease(Vec::new);
-        win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
-        let mut xb = self.bands.take((b - a) * w);
-        xb.copy_from_slice(as_f32(self.start.rows(a, b)));
-        let codes = self.codes.rows(a, b);
-        let mut scratch = self.scratch.lease(|| self.smoother.scratch());
-        self.smoother.band(&mut scratch, &win, &mut xb, &halo, |y| {
-            (Bounds::Codes(codes), (y as usize - a) * w)
-        });
-        xb
-    }
-
     /// Rows `a..b` (in one band), solved from the smoothed plane.
     fn solve_band(&self, a: usize, b: usize) -> PageBuf<f32> {
         let (w, h) = (self.w, self.h);
@@ -677,6 +699,33 @@ impl SmoothStage {
             step.advance_band(&win, &mut xb, None, &halo, &mut rings);
         }
         xb
+    }
+}
+
+/// What the smoothing of a band reads: the start and the codes, and the stage's scratch.
+struct SmoothBand<'s> {
+    w: usize,
+    h: usize,
+    smoother: &'s Smoother,
+    start: &'s Blocks<u32>,
+    codes: &'s Blocks<u8>,
+    scratch: &'s Stash<SmoothScratch>,
+    halos: &'s Stash<Vec<f32>>,
+}
+
+impl SmoothBand<'_> {
+    /// Rows `a..b` (in one block) of the start, smoothed into `out`.
+    fn smooth(&self, a: usize, b: usize, out: &mut [f32]) {
+        let w = self.w;
+        let win = self.smoother.window(a, b, self.h);
+        let mut halo = self.halos.lease(Vec::new);
+        win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
+        out.copy_from_slice(as_f32(self.start.rows(a, b)));
+        let codes = self.codes.rows(a, b);
+        let mut scratch = self.scratch.lease(|| self.smoother.scratch());
+        self.smoother.band(&mut scratch, &win, out, &halo, |y| {
+            (Bounds::Codes(codes), (y as usize - a) * w)
+        });
     }
 }
 
@@ -880,8 +929,8 @@ impl RowDequantizer {
 /// whose guest pages are also backed by the host on that touch), and for the first
 /// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
 /// a core that would be idle. The counts are those a 4096^2 map at 2 threads made (7 blocks
-/// of words, 8 of codes, 4 of smoothed rows, 11 bands: the smoothing stage's and those queued
-/// to the kernel); a run that needs more makes them as before, one that needs fewer holds no
+/// of words, 8 of codes, 4 of smoothed rows, 8 bands: the smoothing stage's and
+/// those queued to the kernel); a run that needs more makes them as before, one that needs fewer holds no
 /// more than the counts (the map's blocks and bands). The same bits: every buffer is written
 /// before it is read.
 pub struct Prefault {
