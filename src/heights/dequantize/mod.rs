@@ -59,8 +59,8 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 1.5 times the run's CPU at 4096 x 4096 (1.5 times its time back to back, 1.7 to
-    /// 1.8 after a pause, measured on a 2-core VM; README, "8-bit heights: dequantisation"),
+    /// about 1.5 times the run's CPU at 4096 x 4096 (1.5 to 1.8 times its time, measured on a
+    /// 2-core VM; README, "8-bit heights: dequantisation"),
     /// too much to impose on every 8-bit map of a batch; `auto` is one flag away for maps
     /// whose terraces show.
     #[default]
