@@ -446,13 +446,16 @@ impl RowFeed<'_> {
                 Ok((!row.is_empty()).then_some(row.as_slice()))
             }
             RowFeed::Bands { receive, band, at } => {
-                if band.as_ref().is_none_or(|b| *at >= b.len()) {
+                // The next band once this one is given out (an empty one, which the stage does
+                // not send, is passed over); `None` is the end.
+                while !band.as_ref().is_some_and(|b| *at < b.len()) {
                     *band = receive.recv().unwrap_or_else(|_| Err(stopped()))?;
                     *at = 0;
+                    if band.is_none() {
+                        return Ok(None);
+                    }
                 }
-                let Some(rows) = band.as_ref() else {
-                    return Ok(None);
-                };
+                let rows = band.as_ref().ok_or_else(stopped)?;
                 *at += 1;
                 Ok(Some(rows.row(*at - 1)))
             }
