@@ -448,7 +448,7 @@ impl RowFeed<'_> {
             RowFeed::Bands { receive, band, at } => {
                 // The next band once this one is given out (an empty one, which the stage does
                 // not send, is passed over); `None` is the end.
-                while !band.as_ref().is_some_and(|b| *at < b.len()) {
+                while band.as_ref().is_none_or(|b| *at >= b.len()) {
                     *band = receive.recv().unwrap_or_else(|_| Err(stopped()))?;
                     *at = 0;
                     if band.is_none() {
