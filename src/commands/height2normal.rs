@@ -490,6 +490,17 @@ struct Watched<'a, R> {
 }
 
 impl<R: DecodedRows> Watched<'_, R> {
+    /// Whether [`Watched::read_codes`] gives the rows' codes: the reader's bytes, for a map
+    /// not watched (the shift watch is for 16-bit maps, and reads heights).
+    fn byte_codes(&self) -> bool {
+        self.shifted.is_none() && self.rows.byte_codes()
+    }
+
+    /// The next row's 8-bit codes, when [`Watched::byte_codes`].
+    fn read_codes(&mut self, out: &mut [u8]) -> Result<()> {
+        self.rows.read_codes(out)
+    }
+
     fn read_row(&mut self, input: &mut Vec<f32>) -> Result<()> {
         self.rows.read_row(input)?;
         if self.shifted.is_some() {
@@ -1471,9 +1482,8 @@ fn send_start_blocks<R: DecodedRows>(
     blocks: std::sync::mpsc::SyncSender<Result<Option<StartBlock>>>,
 ) {
     let mut input = Vec::new();
-    // An 8-bit PNG's samples are its codes: no heights made, none coded back (unwatched: the
-    // shift watch is for 16-bit maps).
-    let codes = rows.shifted.is_none() && rows.rows.byte_codes() && contour.takes_codes();
+    // An 8-bit PNG's samples are its codes: no heights made, none coded back.
+    let codes = rows.byte_codes() && contour.takes_codes();
     let mut row_codes = vec![0u8; if codes { contour.width() } else { 0 }];
     let mut stopped = false;
     for _ in 0..height {
@@ -1481,8 +1491,7 @@ fn send_start_blocks<R: DecodedRows>(
             stopped |= blocks.send(Ok(Some(block))).is_err();
         };
         let pushed = if codes {
-            rows.rows
-                .read_codes(&mut row_codes)
+            rows.read_codes(&mut row_codes)
                 .map(|()| contour.push_codes(&row_codes, &mut send))
         } else {
             input.clear();

@@ -113,10 +113,14 @@ impl<T: Plain> Recycle<T> {
         self.lock().1 += k;
     }
 
-    /// A buffer an announced prefault made.
+    /// A buffer an announced prefault made (one fewer to come).
     fn made(&self, v: PageBuf<T>) {
-        self.give(v);
-        self.called_off(1);
+        let mut state = self.lock();
+        if state.0.len() < STOCK_CAP {
+            state.0.push(v);
+        }
+        state.1 = state.1.saturating_sub(1);
+        self.0.given.notify_all();
     }
 
     /// `k` announced buffers that will not come.
@@ -147,7 +151,7 @@ struct Recyclers {
     bands: Recycle<f32>,
 }
 
-/// Block `k` of a plane: rows `k BLOCK..` (fewer in the map's last block), one `Vec` each,
+/// Block `k` of a plane: rows `k BLOCK..` (fewer in the map's last block), one buffer each,
 /// so blocks move between the stages without a copy.
 struct Blocks<T: Plain> {
     w: usize,
@@ -586,7 +590,7 @@ impl SmoothStage {
         let band = self.ready.pop_front()?;
         let from = std::mem::take(&mut self.given);
         Some(ReadyRows {
-            rows: Some(band),
+            rows: band,
             from,
             w: self.w,
             recycle: self.bands.clone(),
@@ -732,7 +736,7 @@ impl SmoothBand<'_> {
 /// Dequantised rows handed on whole ([`SmoothStage::pop_ready`]): a band's rows, in order; its
 /// buffer goes back to the stage's stock when dropped (on whichever thread).
 pub struct ReadyRows {
-    rows: Option<PageBuf<f32>>,
+    rows: PageBuf<f32>,
     /// Rows of the buffer given out before.
     from: usize,
     w: usize,
@@ -742,9 +746,7 @@ pub struct ReadyRows {
 impl ReadyRows {
     /// How many rows.
     pub fn len(&self) -> usize {
-        self.rows
-            .as_ref()
-            .map_or(0, |b| (b.len() / self.w.max(1)).saturating_sub(self.from))
+        (self.rows.len() / self.w.max(1)).saturating_sub(self.from)
     }
 
     /// Whether there are none.
@@ -754,17 +756,16 @@ impl ReadyRows {
 
     /// Row `i` (of [`ReadyRows::len`]).
     pub fn row(&self, i: usize) -> &[f32] {
-        let b = self.rows.as_deref().unwrap_or(&[]);
         let r = self.from + i;
-        &b[r * self.w..(r + 1) * self.w]
+        &self.rows[r * self.w..(r + 1) * self.w]
     }
 }
 
 impl Drop for ReadyRows {
     fn drop(&mut self) {
-        if let Some(b) = self.rows.take() {
-            self.recycle.give(b);
-        }
+        // An empty buffer in its place: it owns no memory.
+        self.recycle
+            .give(std::mem::replace(&mut self.rows, PageBuf::zeroed(0)));
     }
 }
 
