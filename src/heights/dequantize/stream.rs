@@ -5,12 +5,13 @@
 //! Every stage of method 2 has a bounded reach along a column, so blocks of rows with a halo
 //! are enough for each. Two stages, which a stream runs on two threads ([`ContourStage`],
 //! [`SmoothStage`]; [`RowDequantizer`] chains them on one):
-//! - the contour stage takes the rows as they arrive: their codes, row sweeps and the sweep
-//!   down (which carries one word a column from the rows above). The sweep up needs the rows
-//!   below, but a texel's distances count only up to `2 REACH` half-texels (the contour start's
-//!   reach): the start of a block of [`BLOCK`] rows is final once the `REACH` rows after it
-//!   have arrived, the sweep up starting afresh there (anything farther is beyond the reach)
-//!   and finishing the block's texels on its way ([`StartBlock`]);
+//! - the contour stage takes the rows as they arrive, as codes; a block's row sweeps and sweep
+//!   down (which carries one word a column from the rows above) run when the block is
+//!   finished. The sweep up needs the rows below, but a texel's distances count only up to
+//!   `2 REACH` half-texels (the contour start's reach): the start of a block of [`BLOCK`]
+//!   rows is final once the `REACH` rows after it have arrived, the sweep up starting afresh
+//!   there (anything farther is beyond the reach) and finishing the block's texels on its
+//!   way ([`StartBlock`]);
 //! - the smoothing stage takes those blocks: its smoothing reads `m + 1` rows either side (8),
 //!   the iterations `2 n` (12), so a band of rows is smoothed, then solved, as soon as the
 //!   rows its halo reads are there.
@@ -32,8 +33,12 @@ use super::*;
 /// Rows of a block: the unit the contour stage finishes and hands on. The sweep up of a block
 /// starts [`REACH`] rows below it, so it costs `1 + REACH / BLOCK` row steps a row (the rows
 /// below are swept again for the next blocks), and a block comes out `REACH` rows after its
-/// last went in.
-pub const BLOCK: usize = 256;
+/// last went in. Every stage holds its planes a few blocks at a time, so the block sets the
+/// memory a run touches, and the first touch of fresh memory is dear on a VM: measured at
+/// 4096 x 4096, 8-bit, 2 threads, blocks of 128 rows (5 sweeps up a row) against 256 (3): peak
+/// RSS 71 against 96 MiB and the run about 8 % faster (with the rows swept when their block is
+/// finished, [`ContourStage`]: 64 MiB, 345 against 436 ms of CPU, 0.213 against 0.246 s).
+pub const BLOCK: usize = 128;
 
 /// Rows of a band of the streamed smoothing and iterations (a divisor of [`BLOCK`], so that a
 /// band lies in one block).
@@ -134,11 +139,26 @@ impl<T: Plain> Recycle<T> {
 /// The most buffers of a kind a stock keeps (above [`Prefault`]'s counts).
 const STOCK_CAP: usize = 16;
 
-/// Bands [`Prefault`] makes: those the smoothing stage solves at once (2 to 4; it smooths in
+/// Blocks of codes [`Prefault`] makes (after block 0, which the contour stage makes at once):
+/// the contour stage's `BLOCK + REACH` rows and one more coming in, the smoothing stage's 3
+/// and one on its way between them.
+const CODES_MADE: usize = 10;
+
+/// Blocks of words [`Prefault`] makes: the block the contour stage finishes, one on its way,
+/// and the smoothing stage's start (the block it smooths and the one above, for the halo),
+/// and one more given back late.
+const WORDS_MADE: usize = 6;
+
+/// Blocks of smoothed rows [`Prefault`] makes: the block the smoothing stage smooths into, the
+/// solved bands' halos above and below (three blocks), and block 0 (kept under `wrap`).
+const HEIGHTS_MADE: usize = 5;
+
+/// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths in
 /// place) and those queued to the kernel ([`RowDequantizer::QUEUED_ROWS`] and two kernel
-/// bands: about 6). With 11, peak RSS was 94 to 98 MiB at 4096 x 4096; with 8, 88 to 92 and
-/// the same time.
-const BANDS_MADE: usize = 8;
+/// bands). Counted, like the other counts, by the buffers a 4096 x 4096 run at 2 and 4
+/// threads made without a prefault (6 to 8 bands); with blocks of 256 rows and 11 bands peak
+/// RSS was 94 to 98 MiB, with 8, 88 to 92 and the same time.
+const BANDS_MADE: usize = 7;
 
 /// The buffers both stages take from and give back to.
 #[derive(Clone, Default)]
@@ -295,19 +315,26 @@ pub struct StartBlock {
     start: PageBuf<u32>,
 }
 
-/// The first stage: codes, the four sweeps and the start, block by block.
+/// The first stage: codes, the four sweeps and the start, block by block. The rows are held
+/// as codes as they arrive; a block's row sweeps and sweep down run when it is finished, just
+/// before its sweep up (each row's sweeps read its codes and the row above only, so the bits
+/// are those of sweeping each row as it came), so the stage holds the words of one block, not
+/// of the `REACH` rows below it too (4 bytes a texel of 512 rows: 8 MiB at 4096 wide).
 pub struct ContourStage {
     w: usize,
     h: usize,
     rule: CodeRule,
     isa: Isa,
     pushed: usize,
-    swept: usize,
     codes: Blocks<u8>,
-    /// The rows' and the sweep down's distances, then the start's bits.
+    /// The rows' and the sweep down's distances, then the start's bits: of the block being
+    /// finished only (its rows are swept when it is finished, not as they arrive, so the rows
+    /// below it are held as codes alone).
     d: Blocks<u32>,
-    /// The sweep down's state at the last row swept.
+    /// The sweep down's state at the last row swept, and the codes of that row (the last
+    /// of the block handed on before).
     down: Vec<u32>,
+    above: Vec<u8>,
     scratch: RowScratch<u8>,
     /// The next block to finish.
     next: usize,
@@ -325,10 +352,10 @@ impl ContourStage {
             rule,
             isa: Isa::detect(),
             pushed: 0,
-            swept: 0,
             codes: Blocks::new(width, height, false, recycle.codes.clone()),
             d: Blocks::new(width, height, false, recycle.words.clone()),
             down: vec![pack(FAR, FAR); width],
+            above: Vec::new(),
             scratch: RowScratch::default(),
             next: 0,
             reach: Tuning::default().reach,
@@ -380,7 +407,6 @@ impl ContourStage {
         let k = y / BLOCK;
         if k == self.codes.end_block() {
             self.codes.add(k, None);
-            self.d.add(k, None);
         }
         self.codes.rows_mut(y, y + 1)
     }
@@ -388,18 +414,22 @@ impl ContourStage {
     /// After the next row's codes are in: its sweeps, and the blocks it finishes to `out`.
     fn pushed_row(&mut self, out: &mut impl FnMut(StartBlock)) {
         self.pushed += 1;
-        // LANES divides BLOCK: a chunk of rows lies in one block.
-        if self.pushed - self.swept == LANES || self.pushed == self.h {
-            self.sweep_rows();
-        }
-        // Block `next` is final once the rows REACH below it are swept.
+        // Block `next` is final once the rows REACH below it are in.
         while self.next * BLOCK < self.h {
             let (s0, s1) = (self.next * BLOCK, ((self.next + 1) * BLOCK).min(self.h));
             let e = s1.saturating_add(self.reach - 1).min(self.h - 1);
-            if self.swept <= e {
+            if self.pushed <= e {
                 break;
             }
+            self.d.add(self.next, None);
+            // LANES divides BLOCK: chunks of rows from the block's start, as when they were
+            // swept on arrival (a row's sweeps depend on its codes and the row above only).
+            for a in (s0..s1).step_by(LANES) {
+                self.sweep_rows(a, (a + LANES).min(s1));
+            }
             self.start_block(s0, s1, e);
+            self.above.clear();
+            self.above.extend_from_slice(self.codes.row(s1 - 1));
             let block = StartBlock {
                 k: self.next,
                 codes: self.codes.take_first(),
@@ -421,10 +451,10 @@ impl ContourStage {
         self.rule == CodeRule::Levels
     }
 
-    /// The row sweeps and the sweep down of the rows pushed since the last call (a chunk of
-    /// `LANES` rows, or the map's last rows: in one block, as `LANES` divides [`BLOCK`]).
-    fn sweep_rows(&mut self) {
-        let (w, a, b, isa) = (self.w, self.swept, self.pushed, self.isa);
+    /// The row sweeps and the sweep down of rows `a..b` (a chunk of `LANES` rows of the block
+    /// being finished, or its last rows), after those of the rows above.
+    fn sweep_rows(&mut self, a: usize, b: usize) {
+        let (w, isa) = (self.w, self.isa);
         let rows = <u8 as Code>::ROWS;
         let d = self.d.rows_mut(a, b);
         // SAFETY: a `u32` and a `MaybeUninit<u32>` have one layout, and the row sweeps only
@@ -437,10 +467,15 @@ impl ContourStage {
         };
         rows(isa, uninit, self.codes.rows(a, b), w, &mut self.scratch);
         for y in a.max(1)..b {
-            let (prev, cur) = (self.codes.row(y - 1), self.codes.row(y));
+            // The row above a block's first is the last of the block handed on before.
+            let prev = if y % BLOCK == 0 {
+                &self.above[..]
+            } else {
+                self.codes.row(y - 1)
+            };
+            let cur = self.codes.row(y);
             down_row_u8(isa, &mut self.down, prev, cur, self.d.rows_mut(y, y + 1));
         }
-        self.swept = b;
     }
 
     /// The start of rows `s0..s1` (a block): the sweep up from row `e` (REACH rows below, or the
@@ -847,8 +882,9 @@ impl RowDequantizer {
     /// Whether a `width` x `height` map is better dequantised in memory than streamed: when the
     /// stages would hold more than the whole map does there, about 7 bytes a texel (its heights,
     /// codes and the bands' copies; measured peak RSS 6.4 bytes a texel at 4096 x 4096, 7.3 at
-    /// 16384 x 700), which is the case below about 3900 rows (the stages are counted at about
-    /// 27 KiB a column, [`RowDequantizer::bytes`]). The bytes written are the same either way.
+    /// 16384 x 700), which is the case below about 2000 rows (the stages are counted at about
+    /// 14 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 1860 rows under the other
+    /// edge modes). The bytes written are the same either way.
     pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
         Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
     }
@@ -877,9 +913,10 @@ impl RowDequantizer {
             return 13 * w * height as u64;
         }
         let (block, band) = (BLOCK as u64 * w, BAND as u64 * w);
-        // The contour stage: the blocks of the reach and the one being finished (codes and
-        // words, 5 bytes a texel), and two on their way (one queued, one being sent).
-        let contour = 5 * block * ((REACH / BLOCK) as u64 + 2) + 2 * 5 * block;
+        // The contour stage: the codes of the reach's blocks, the one being finished and the
+        // one coming in (a byte a texel), the words of the one being finished (4 bytes), and
+        // two on their way (one queued, one being sent: 5 bytes).
+        let contour = block * ((REACH / BLOCK) as u64 + 2) + 4 * block + 2 * 5 * block;
         // The smoothing stage: three blocks of codes, start and smoothed rows (9 bytes), and
         // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
         // halo and window of codes (24 rows more), its smoothing's rings (38 rows) and the
@@ -888,10 +925,10 @@ impl RowDequantizer {
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
         let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + 5 * block;
-        // Measured at 4096 x 4096 (8-bit): peak RSS 93 to 98 MiB from 2 to 8 threads under
+        // Measured at 4096 x 4096 (8-bit): peak RSS 62 to 65 MiB from 2 to 8 threads under
         // any edge mode (the stages' buffers made ahead, [`Prefault`]); the whole run's
-        // estimate with this term and the queue to the kernel 118 MiB under wrap, 109 under
-        // clamp.
+        // estimate with this term and the queue to the kernel 71 MiB under wrap, 67 under
+        // clamp. At 2048 and 16384 wide, 83 to 95 % of the estimate.
         contour + smoothing
     }
 
@@ -929,11 +966,10 @@ impl RowDequantizer {
 /// every page (measured 8 to 15 % of a dequantised 4096^2 run's CPU on this machine's VM,
 /// whose guest pages are also backed by the host on that touch), and for the first
 /// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
-/// a core that would be idle. The counts are those a 4096^2 map at 2 threads made (7 blocks
-/// of words, 8 of codes, 4 of smoothed rows, 8 bands: the smoothing stage's and
-/// those queued to the kernel); a run that needs more makes them as before, one that needs fewer holds no
-/// more than the counts (the map's blocks and bands). The same bits: every buffer is written
-/// before it is read.
+/// a core that would be idle. The counts ([`CODES_MADE`], [`WORDS_MADE`], [`HEIGHTS_MADE`],
+/// [`BANDS_MADE`]) are those a 4096^2 map at 2 threads made; a run that needs more makes them
+/// as before, one that needs fewer holds no more than the counts (the map's blocks and bands).
+/// The same bits: every buffer is written before it is read.
 pub struct Prefault {
     recycle: Recyclers,
     w: usize,
@@ -945,12 +981,12 @@ pub struct Prefault {
 impl Prefault {
     /// The buffers of a `w` x `h` map's stages, announced to `recycle`'s stocks.
     fn announce(recycle: Recyclers, w: usize, h: usize) -> Prefault {
-        // Block 0 the contour stage makes itself at once.
+        // Codes block 0 the contour stage makes itself at once.
         let after_first = h.div_ceil(BLOCK).saturating_sub(1);
         let left = [
-            8.min(after_first),
-            7.min(after_first),
-            4.min(h.div_ceil(BLOCK)),
+            CODES_MADE.min(after_first),
+            WORDS_MADE.min(h.div_ceil(BLOCK)),
+            HEIGHTS_MADE.min(h.div_ceil(BLOCK)),
             BANDS_MADE.min(h.div_ceil(BAND)),
         ];
         recycle.codes.announce(left[0]);
@@ -989,15 +1025,16 @@ impl Prefault {
         let r = self.recycle.clone();
         let [codes_left, words_left, heights_left, bands_left] = &mut self.left;
         // About in the order the stages take them (a stage that needs one waits for it): the
-        // contour stage's blocks of its first `BLOCK + REACH` rows, then, a block at a time,
-        // the smoothing stage's block and bands beside the contour stage's next block.
-        for _ in 0..3 {
-            one(&r.words, words_left, block, words);
+        // contour stage's codes of its first `BLOCK + REACH` rows and the words of the block it
+        // finishes first, then, a block at a time, the smoothing stage's block and band beside
+        // the contour stage's next block.
+        for _ in 0..(BLOCK + REACH) / BLOCK {
             one(&r.codes, codes_left, block, codes);
         }
+        one(&r.words, words_left, block, words);
         while *codes_left + *words_left + *heights_left + *bands_left > 0 {
             one(&r.heights, heights_left, block, heights);
-            for _ in 0..3 {
+            for _ in 0..2 {
                 one(&r.bands, bands_left, band, heights);
             }
             one(&r.words, words_left, block, words);
