@@ -1,14 +1,19 @@
-//! Buffers of plain words on huge-page boundaries, for the streamed stages' blocks and bands.
+//! Buffers of plain words, for the streamed stages' blocks and bands, reused without clearing.
 //!
-//! A streamed dequantisation of a 4096-wide map holds some 60 MiB of blocks at once (the
-//! contour start's reach of rows, the bands in flight). Taken from the allocator as `Vec`s,
-//! every 4 KiB page of them was a page fault on its first touch: 25,000 faults a run, measured
-//! at about a seventh of the run's CPU (the kernel's fault handling and zeroing, the user's
-//! `memset` of `Vec::resize`). A [`PageBuf`] of 2 MiB or more starts on a 2 MiB boundary and
-//! asks the kernel (Linux: `madvise(MADV_HUGEPAGE)`) to back it by 2 MiB pages before it is
-//! first touched, so a block of 4 MiB costs two faults; a buffer given back for reuse keeps
-//! its values (every user writes all of a buffer before it reads any), so it is not cleared
-//! again.
+//! A streamed dequantisation of a 4096-wide map holds some 40 MiB of blocks at once (the
+//! contour start's reach of rows, the bands in flight). Taken afresh from the allocator as
+//! `Vec`s each time, every 4 KiB page of them was a page fault on its first touch: 25,000
+//! faults a run, measured at about a seventh of the run's CPU (the kernel's fault handling and
+//! zeroing, the user's `memset` of `Vec::resize`). A [`PageBuf`] given back for reuse keeps
+//! its values (every user writes all of a buffer before it reads any), so it is neither
+//! allocated nor cleared again.
+//!
+//! Huge pages were tried and dropped: buffers on 2 MiB boundaries with
+//! `madvise(MADV_HUGEPAGE)` took a quarter of the faults and ran as fast back to back, but
+//! after a pause (this project's VMs hand idle free memory back to their host, in 2 MiB
+//! blocks, the very ones a huge page is cut from) a 4096^2 run took 0.283 s against 0.251 with
+//! 4 KiB pages, and 0.330 against 0.263 in a second run (medians of 9, a 1 s pause after
+//! `sync` before each run; 0.242 against 0.237 s back to back).
 
 use std::alloc::Layout;
 use std::ptr::NonNull;
@@ -34,11 +39,8 @@ impl Plain for f32 {
     const JUNK: f32 = f32::NAN;
 }
 
-/// The huge page size asked for (x86-64 and AArch64 with 4 KiB base pages).
-const HUGE: usize = 2 << 20;
-
-/// A fixed-capacity buffer of `T`, aligned to [`HUGE`] when it is at least that large; `len`
-/// values of it are in use (set by [`PageBuf::set_len`], at most the capacity).
+/// A fixed-capacity buffer of `T`; `len` values of it are in use (set by
+/// [`PageBuf::set_len`], at most the capacity).
 pub(super) struct PageBuf<T: Plain> {
     ptr: NonNull<T>,
     len: usize,
@@ -59,15 +61,11 @@ impl<T: Plain> PageBuf<T> {
         if bytes == 0 {
             return None;
         }
-        let align = if bytes >= HUGE {
-            HUGE
-        } else {
-            std::mem::align_of::<T>()
-        };
-        Some(Layout::from_size_align(bytes, align).expect("a buffer's layout"))
+        Some(Layout::from_size_align(bytes, std::mem::align_of::<T>()).expect("a buffer's layout"))
     }
 
-    /// A buffer of `n` zeros, asked for huge pages when it is large.
+    /// A buffer of `n` zeros, every page of it touched (a [`Prefault`](super::Prefault) makes
+    /// buffers so that their first touch is on its own thread).
     pub(super) fn zeroed(n: usize) -> PageBuf<T> {
         let Some(layout) = Self::layout(n) else {
             return PageBuf {
@@ -76,16 +74,13 @@ impl<T: Plain> PageBuf<T> {
                 cap: n,
             };
         };
-        // Not `alloc_zeroed`: for an alignment above the allocator's own it clears the memory
-        // itself, touching every page before the advice could take effect.
+        // Not `alloc_zeroed`: `calloc` leaves fresh pages untouched, and their first touch (the
+        // kernel's clearing) would then fall on the stage that writes them.
         // SAFETY: the layout's size is not zero.
         let raw = unsafe { std::alloc::alloc(layout) };
         let Some(ptr) = NonNull::new(raw.cast::<T>()) else {
             std::alloc::handle_alloc_error(layout)
         };
-        if layout.align() == HUGE {
-            advise_huge(raw, layout.size());
-        }
         // SAFETY: the allocation holds `layout.size()` bytes; zero bytes are `n` values of `T`.
         unsafe { std::ptr::write_bytes(raw, 0, layout.size()) };
         PageBuf {
@@ -131,35 +126,16 @@ impl<T: Plain> Drop for PageBuf<T> {
     }
 }
 
-/// Asks the kernel to back the whole huge pages of `bytes` bytes at `start` (2 MiB aligned) by
-/// huge pages. Advice only: the kernel may ignore it, and nothing else changes.
-fn advise_huge(start: *mut u8, bytes: usize) {
-    #[cfg(target_os = "linux")]
-    {
-        let whole = bytes / HUGE * HUGE;
-        // SAFETY: the range lies inside the allocation; the advice changes how pages are
-        // backed, not their contents.
-        unsafe {
-            libc::madvise(start.cast(), whole, libc::MADV_HUGEPAGE);
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = (start, bytes);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn a_page_buffer_holds_its_values_and_keeps_them_across_lengths() {
-        for n in [0, 1, 1000, HUGE / 4 + 3, HUGE / 2 * 3] {
+        for n in [0, 1, 1000, (1 << 19) + 3, 3 << 20] {
             let mut b = PageBuf::<u32>::zeroed(n);
             assert_eq!(b.len(), n);
             assert!(b.iter().all(|&v| v == 0), "zeroed");
-            if n * 4 >= HUGE {
-                assert_eq!(b.as_ptr() as usize % HUGE, 0, "on a huge page boundary");
-            }
             for (i, v) in b.iter_mut().enumerate() {
                 *v = i as u32;
             }

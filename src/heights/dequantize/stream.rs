@@ -61,9 +61,9 @@ pub struct OffCodes {
     pub row: usize,
 }
 
-/// Buffers given back for reuse, shared by the stages: a block of 4096 x 256 words is 4 MiB,
+/// Buffers given back for reuse, shared by the stages: a block of 4096 x 128 words is 2 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
-/// fifth of a run's time); a new one is on huge pages ([`PageBuf`]).
+/// fifth of a run's time): [`PageBuf`]s, reused without clearing.
 ///
 /// Buffers a [`Prefault`] has announced and not yet made are waited for rather than made
 /// afresh, so a run never holds more than the larger of its own peak and those.
