@@ -475,7 +475,7 @@ fn the_whole_map_read_on_two_threads_gives_the_bytes_and_errors_of_one() {
 #[test]
 fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
     let dir = temp_dir();
-    // Tall enough to stream (below about 2000 rows the whole map is smaller).
+    // Tall enough to stream (below about 2300 rows the whole map is smaller).
     let (w, h) = (37, 4200);
     let q: Vec<u8> = (0..w * h)
         .map(|i| {

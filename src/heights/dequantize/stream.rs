@@ -882,8 +882,8 @@ impl RowDequantizer {
     /// Whether a `width` x `height` map is better dequantised in memory than streamed: when the
     /// stages would hold more than the whole map does there, about 7 bytes a texel (its heights,
     /// codes and the bands' copies; measured peak RSS 6.4 bytes a texel at 4096 x 4096, 7.3 at
-    /// 16384 x 700), which is the case below about 2000 rows (the stages are counted at about
-    /// 14 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 1860 rows under the other
+    /// 16384 x 700), which is the case below about 2330 rows (the stages are counted at about
+    /// 16 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 2170 rows under the other
     /// edge modes). The bytes written are the same either way.
     pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
         Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
@@ -921,14 +921,17 @@ impl RowDequantizer {
         // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
         // halo and window of codes (24 rows more), its smoothing's rings (38 rows) and the
         // solver's (72 rows); the rows queued (at most two bands and a block at the end), and
-        // the buffers given back (a block a plane).
+        // the buffers given back (two blocks a plane and a band: a stock keeps what was
+        // given back while the stages take afresh what they need next).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
         let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
-        let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + 5 * block;
-        // Measured at 4096 x 4096 (8-bit): peak RSS 62 to 65 MiB from 2 to 8 threads under
-        // any edge mode (the stages' buffers made ahead, [`Prefault`]); the whole run's
-        // estimate with this term and the queue to the kernel 71 MiB under wrap, 67 under
-        // clamp. At 2048 and 16384 wide, 83 to 95 % of the estimate.
+        let given_back = 2 * 9 * block + 4 * band;
+        let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
+        // Measured at 4096 x 4096 (8-bit): peak RSS 48 to 54 MiB at one thread, 51 to 69
+        // from 2 to 16 threads under wrap and clamp (the stages' buffers made ahead,
+        // [`Prefault`]); the whole run's estimate with this term and the queue to the kernel
+        // 80 MiB under wrap, 76 under clamp (with one block a plane given back, 71 and 67: a
+        // run at 16 threads came within 4 % of it). At 2048 and 16384 wide, 80 to 90 %.
         contour + smoothing
     }
 
