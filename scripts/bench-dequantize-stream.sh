@@ -8,7 +8,7 @@
 # binary (e.g. a build of an older commit, which dequantised the whole map in memory).
 # BENCH_WARM=1 runs back to back instead (no removal, no `sync`): on a VM whose idle freed
 # memory goes back to its host, a run's first touch of fresh memory costs far more after a
-# pause (the `sync`) than right after another run, and a dequantised run touches ~95 MiB.
+# pause (the `sync`) than right after another run, and a dequantised run touches ~50 MiB more.
 #
 #   scripts/bench-dequantize-stream.sh      BENCH_SIZE=1024 scripts/bench-dequantize-stream.sh
 set -euo pipefail

@@ -9,11 +9,13 @@
 //! allocated nor cleared again.
 //!
 //! Huge pages were tried and dropped: buffers on 2 MiB boundaries with
-//! `madvise(MADV_HUGEPAGE)` took a quarter of the faults and ran as fast back to back, but
-//! after a pause (this project's VMs hand idle free memory back to their host, in 2 MiB
-//! blocks, the very ones a huge page is cut from) a 4096^2 run took 0.283 s against 0.251 with
-//! 4 KiB pages, and 0.330 against 0.263 in a second run (medians of 9, a 1 s pause after
-//! `sync` before each run; 0.242 against 0.237 s back to back).
+//! `madvise(MADV_HUGEPAGE)` took half the faults, and ran 2 to 5 % faster back to back, but
+//! after a pause (this project's VMs hand idle free memory back to their host in 2 MiB blocks,
+//! the very ones a huge page is cut from) a 4096^2 dequantised run took 0.283 s with them
+//! against 0.251 without, 0.330 against 0.263 and 0.312 against 0.312 in three tries (medians
+//! of 9 to 11, a 1 s pause after `sync` before each run). A single run after a pause is the
+//! common case of a command-line tool, and without them there is no alignment or advice to
+//! get right. `madvise(MADV_POPULATE_WRITE)` (the pages made in one call) measured no faster.
 
 use std::alloc::Layout;
 use std::ptr::NonNull;

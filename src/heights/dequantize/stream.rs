@@ -969,10 +969,13 @@ impl RowDequantizer {
 /// every page (measured 8 to 15 % of a dequantised 4096^2 run's CPU on this machine's VM,
 /// whose guest pages are also backed by the host on that touch), and for the first
 /// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
-/// a core that would be idle. The counts ([`CODES_MADE`], [`WORDS_MADE`], [`HEIGHTS_MADE`],
-/// [`BANDS_MADE`]) are those a 4096^2 map at 2 threads made; a run that needs more makes them
+/// a core that would be idle. The counts (`CODES_MADE`, `WORDS_MADE`, `HEIGHTS_MADE`,
+/// `BANDS_MADE`) are those a 4096^2 map at 2 threads made; a run that needs more makes them
 /// as before, one that needs fewer holds no more than the counts (the map's blocks and bands).
-/// The same bits: every buffer is written before it is read.
+/// The same bits: every buffer is written before it is read. Measured when the stages held
+/// about 90 MiB (blocks of 256 rows) it was worth its thread; at about 60 (blocks of 128, the
+/// rows below a block held as codes) it measures neutral (0.240 against 0.244 s back to back,
+/// 0.252 against 0.258 after a pause), and it stays for the bound it puts on the peak.
 pub struct Prefault {
     recycle: Recyclers,
     w: usize,
