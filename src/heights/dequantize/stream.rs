@@ -974,8 +974,9 @@ impl RowDequantizer {
 /// as before, one that needs fewer holds no more than the counts (the map's blocks and bands).
 /// The same bits: every buffer is written before it is read. Measured when the stages held
 /// about 90 MiB (blocks of 256 rows) it was worth its thread; at about 60 (blocks of 128, the
-/// rows below a block held as codes) it measures neutral (0.240 against 0.244 s back to back,
-/// 0.252 against 0.258 after a pause), and it stays for the bound it puts on the peak.
+/// rows below a block held as codes) it measures within noise of none (0.240 against 0.244 s
+/// back to back, 0.252 against 0.258 after a pause), and the peak is lower with it (59 to 61
+/// MiB against 62 to 64), so it stays.
 pub struct Prefault {
     recycle: Recyclers,
     w: usize,
