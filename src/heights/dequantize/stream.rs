@@ -34,10 +34,11 @@ use super::*;
 /// starts [`REACH`] rows below it, so it costs `1 + REACH / BLOCK` row steps a row (the rows
 /// below are swept again for the next blocks), and a block comes out `REACH` rows after its
 /// last went in. Every stage holds its planes a few blocks at a time, so the block sets the
-/// memory a run touches, and the first touch of fresh memory is dear on a VM: measured at
-/// 4096 x 4096, 8-bit, 2 threads, blocks of 128 rows (5 sweeps up a row) against 256 (3): peak
-/// RSS 71 against 96 MiB and the run about 8 % faster (with the rows swept when their block is
-/// finished, [`ContourStage`]: 64 MiB, 345 against 436 ms of CPU, 0.213 against 0.246 s).
+/// memory a run touches. Measured at 4096 x 4096, 8-bit, 2 threads, blocks of 128 rows (5
+/// sweeps up a row) against 256 (3), with the rows swept when their block is finished
+/// ([`ContourStage`]): peak RSS 59 to 64 MiB against 89 to 96, CPU 0.345 against 0.436 s a run
+/// in one loop and 0.430 against 0.468 in another; the wall time back to back the same within
+/// a few percent (paired loops), after a pause 0.312 against 0.349 s and 0.266 against 0.290.
 pub const BLOCK: usize = 128;
 
 /// Rows of a band of the streamed smoothing and iterations (a divisor of [`BLOCK`], so that a
@@ -140,17 +141,19 @@ impl<T: Plain> Recycle<T> {
 const STOCK_CAP: usize = 16;
 
 /// Blocks of codes [`Prefault`] makes (after block 0, which the contour stage makes at once):
-/// the contour stage's `BLOCK + REACH` rows and one more coming in, the smoothing stage's 3
-/// and one on its way between them.
+/// the contour stage's `BLOCK + REACH` rows and the block coming in (6), two on their way to
+/// the smoothing stage, and the smoothing stage's window of them (3): 11 with block 0, the
+/// count a 4096 x 4096 run at 2 and 4 threads made without a prefault.
 const CODES_MADE: usize = 10;
 
-/// Blocks of words [`Prefault`] makes: the block the contour stage finishes, one on its way,
-/// and the smoothing stage's start (the block it smooths and the one above, for the halo),
-/// and one more given back late.
+/// Blocks of words [`Prefault`] makes: the block the contour stage finishes, two on their way
+/// (one queued, one being sent), and the smoothing stage's start (the block it smooths and the
+/// ones above and below, for the halo): 6, as counted.
 const WORDS_MADE: usize = 6;
 
 /// Blocks of smoothed rows [`Prefault`] makes: the block the smoothing stage smooths into, the
-/// solved bands' halos above and below (three blocks), and block 0 (kept under `wrap`).
+/// solved band's and its halo's above and below, block 0 (kept under `wrap`) and one given
+/// back: 5, as counted.
 const HEIGHTS_MADE: usize = 5;
 
 /// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths in
