@@ -3,7 +3,8 @@
 # 4096 x 4096 8-bit map of smooth sines (written here by a few lines of Python: `procedural`
 # writes 16-bit heights) and on a 16-bit noise map (`procedural noise --frequency 8 --octaves
 # 4`), --strength 30, the default wrap; medians of BENCH_REPEATS (default 7) interleaved runs,
-# peak RSS from GNU time, and each run's ratio to `off` on the same map. Every output is a new
+# peak RSS from GNU time, and each run's ratio to `off` on the same map: of the medians, and
+# paired (the median of each round's ratio to that round's `off`). Every output is a new
 # file (removed, untimed, and `sync`ed first). OLD_BIN, when set, is timed beside the built
 # binary (e.g. a build of an older commit, which dequantised the whole map in memory).
 # BENCH_WARM=1 runs back to back instead (no removal, no `sync`): on a VM whose idle freed
@@ -42,7 +43,7 @@ cases=(
     "16-bit noise, off|$WORK/h16.png off"
     "16-bit noise, on|$WORK/h16.png on"
 )
-declare -A times mems
+declare -A times mems ratios off_now
 for ((r = 0; r < REPEATS; r++)); do
     for c in "${cases[@]}"; do
         for b in "${bins[@]}"; do
@@ -61,14 +62,19 @@ for ((r = 0; r < REPEATS; r++)); do
             kb=$(tail -1 "$WORK/t")
             times["$label|$name"]+="$s "
             mems["$label|$name"]+="$kb "
+            # Each run's ratio to this round's `off` of the built binary on the same map (run
+            # just before it): the medians of these pair runs a few seconds apart, so a host
+            # that slows down for a minute moves both sides of a ratio alike.
+            [ "$mode/$name" = off/new ] && off_now[$input]=$s
+            ratios["$label|$name"]+="$(echo "$s / ${off_now[$input]}" | bc -l) "
         done
     done
 done
 median() { tr ' ' '\n' | { grep -v '^$' || true; } | sort -g | awk '{a[NR]=$1} END {print a[int((NR + 1) / 2)]}'; }
 echo "$SIZE x $SIZE, $(nproc) cores, medians of $REPEATS, load $(cut -d' ' -f1 /proc/loadavg)$([ -n "${BENCH_WARM:-}" ] && echo ', back to back')"
 echo
-echo "| case | binary | wall s | peak MiB | x off |"
-echo "| --- | --- | --- | --- | --- |"
+echo "| case | binary | wall s | peak MiB | x off | x off, paired |"
+echo "| --- | --- | --- | --- | --- | --- |"
 for c in "${cases[@]}"; do
     label=${c%%|*}
     for b in "${bins[@]}"; do
@@ -76,7 +82,8 @@ for c in "${cases[@]}"; do
         t=$(echo "${times[$label|$name]}" | median)
         m=$(echo "${mems[$label|$name]}" | median)
         off=$(echo "${times[${label%, *}, off|new]}" | median)
-        printf '| %s | %s | %.3f | %.0f | %.2f |\n' "$label" "$name" "$t" "$((m / 1024))" \
-            "$(echo "$t / $off" | bc -l)"
+        paired=$(echo "${ratios[$label|$name]}" | median)
+        printf '| %s | %s | %.3f | %.0f | %.2f | %.2f |\n' "$label" "$name" "$t" "$((m / 1024))" \
+            "$(echo "$t / $off" | bc -l)" "$paired"
     done
 done
