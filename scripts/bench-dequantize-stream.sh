@@ -63,8 +63,10 @@ for ((r = 0; r < REPEATS; r++)); do
             times["$label|$name"]+="$s "
             mems["$label|$name"]+="$kb "
             # Each run's ratio to this round's `off` of the built binary on the same map (run
-            # just before it): the medians of these pair runs a few seconds apart, so a host
-            # that slows down for a minute moves both sides of a ratio alike.
+            # earlier in the round, one to three runs before): the medians of these pair runs
+            # a few seconds apart, so a host that slows down for a minute moves both sides of a
+            # ratio alike. (`off` always runs first in a round: a bias that order brings is not
+            # cancelled.)
             [ "$mode/$name" = off/new ] && off_now[$input]=$s
             ratios["$label|$name"]+="$(echo "$s / ${off_now[$input]}" | bc -l) "
         done

@@ -169,8 +169,8 @@ struct Recyclers {
     codes: Recycle<u8>,
     words: Recycle<u32>,
     heights: Recycle<f32>,
-    /// The bands' rows (a band is half a block: kept apart, so that neither size is grown
-    /// into the other's buffers).
+    /// The bands' rows (kept apart from the smoothed rows' blocks: when a band was half a
+    /// block the two sizes grew into each other's buffers; both are 128 rows now).
     bands: Recycle<f32>,
 }
 
@@ -855,11 +855,13 @@ impl RowDequantizer {
     /// Rows of output a stream with a decode thread queues between the smoothing stage and the
     /// kernel, beyond the kernel's own bands: two blocks (counted by the stream, not in
     /// [`RowDequantizer::bytes`], which is the stages' own). The stage's rows come a block at a
-    /// time (256 at once), so with room for two it finishes the next block while the kernel
-    /// works through the last; with room for a band or two (the plain stream's queue) the
-    /// stages waited on the kernel and the kernel on them, two cores 1.5 busy. Measured on
-    /// the 8-bit 4096^2 bench map, 2 threads, medians of 9: 0.328 s with the plain queue,
-    /// 0.283 / 0.262 / 0.254 / 0.256 s with 300 / 450 / 600 / 1000 rows (`off`: 0.198 s).
+    /// time, so with room for two it finishes the next block while the kernel works through
+    /// the last; with room for a band or two (the plain stream's queue) the stages waited on
+    /// the kernel and the kernel on them, two cores 1.5 busy. Measured on the 8-bit 4096^2
+    /// bench map, 2 threads, medians of 9, with blocks of 256 rows: 0.328 s with the plain
+    /// queue, 0.283 / 0.262 / 0.254 / 0.256 s with 300 / 450 / 600 / 1000 rows (`off`: 0.198
+    /// s). With blocks of 128 (two blocks: 256 rows), 256 / 384 / 512 rows gave 0.228 / 0.212
+    /// / 0.222 s in one loop and 0.259 / 0.251 / - in another: within the machine's noise.
     pub const QUEUED_ROWS: usize = 2 * BLOCK;
 
     /// Whether a map of this size is dequantised whole: too short for the bands (its rows are
