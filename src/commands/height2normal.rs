@@ -1241,7 +1241,7 @@ fn stream(
                 row: Vec::with_capacity(width),
             }
         } else {
-            let queue = DECODE_QUEUE_BANDS * band_rows;
+            let (queue, shape) = (DECODE_QUEUE_BANDS * band_rows, (width, height));
             match split_png(rows) {
                 // A PNG decoded in two stages: inflating on a thread of its own, feeding
                 // filtered rows to the decode thread, which unfilters them into heights.
@@ -1250,23 +1250,10 @@ fn stream(
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
                     scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
                     let rows = io::ReceivedRows::new(stage, filtered);
-                    spawn_decode(
-                        scope,
-                        rows,
-                        dequantizer,
-                        shift_watch,
-                        (width, height),
-                        queue,
-                    )
+                    spawn_decode(scope, rows, dequantizer, shift_watch, shape, queue)
                 }
-                Err(rows) => spawn_decode(
-                    scope,
-                    rows,
-                    dequantizer,
-                    shift_watch,
-                    (width, height),
-                    queue,
-                ),
+                // Read by the reader itself (the same call, another reader type).
+                Err(rows) => spawn_decode(scope, rows, dequantizer, shift_watch, shape, queue),
             }
         };
         let state = Mutex::new((feed, window, seen));
@@ -1403,8 +1390,9 @@ fn spawn_decode<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
             scope.spawn(move || send_start_blocks(rows, contour, height, blocks));
             // The smoothing stage's bands side by side on as many threads as the run's
             // (beside the workers: the stage is most of a dequantised run's work).
-            // At most 4 bands are ready at once (a block's two and the halo's), so more
-            // threads than that would wait.
+            // A block makes one band ready to smooth and one to solve; only at the map's end
+            // (and under wrap, the first rows' late bands) are a few more ready at once, so
+            // the pool is capped at 4: more threads would mostly wait.
             let threads = (rayon::current_num_threads() + 1).min(4);
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -1444,8 +1432,8 @@ fn spawn_rows<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
     }
 }
 
-/// The smoothing stage over the contour stage's blocks: its rows into `send`, then the end of
-/// the file checked (an empty row), or the first error.
+/// The smoothing stage over the contour stage's blocks: its rows into `send` a band a message,
+/// then the end of the file checked (`None`), or the first error.
 fn send_smoothed_rows(
     mut smooth: SmoothStage,
     received: std::sync::mpsc::Receiver<Result<Option<StartBlock>>>,
