@@ -637,7 +637,7 @@ fn smooth_start(
         .for_each_init(
             || smoother.scratch(),
             |sc, (xb, (halo, win))| {
-                smoother.band(sc, win, xb, halo, |y| (bounds, win.row(y) * w));
+                smoother.band(sc, win, None, xb, halo, |y| (bounds, win.row(y) * w));
             },
         );
 }
@@ -700,13 +700,16 @@ impl Smoother {
         }
     }
 
-    /// Smooths the band's rows `xb` (rows `win.r0..win.r1` of the start) in place; `halo` holds
-    /// the start's rows `win.a..win.r0` and `win.r1..win.b` (virtual rows, in order), and
-    /// `bounds_of(y)` the bounds of row `y` and the index of its first texel in them.
+    /// Smooths the band's rows (rows `win.r0..win.r1` of the start) into `xb`: from `src`, or
+    /// in place from `xb` when it is `None`; `halo` holds the start's rows `win.a..win.r0` and
+    /// `win.r1..win.b` (virtual rows, in order), and `bounds_of(y)` the bounds of row `y` and the
+    /// index of its first texel in them.
+    #[allow(clippy::too_many_arguments)]
     fn band<'b>(
         &self,
         sc: &mut SmoothScratch,
         win: &Window,
+        src: Option<&[f32]>,
         xb: &mut [f32],
         halo: &[f32],
         bounds_of: impl Fn(isize) -> (Bounds<'b>, usize),
@@ -720,8 +723,9 @@ impl Smoother {
             // The rows up to y + m (or the window's last) smoothed along the row: each
             // virtual row once, in order, so the ring holds y - m ..= y + m.
             while next <= (y + m_all as isize).min(win.b - 1) {
+                let own: &[f32] = src.unwrap_or(xb);
                 let src = if (win.r0..win.r1).contains(&next) {
-                    &xb[(next - win.r0) as usize * w..][..w]
+                    &own[(next - win.r0) as usize * w..][..w]
                 } else {
                     &halo[win.halo_index(next) * w..][..w]
                 };
@@ -739,7 +743,9 @@ impl Smoother {
                 sc.taps.push(slot(win.neighbour(y, -k)));
                 sc.taps.push(slot(win.neighbour(y, k)));
             }
-            let out = &mut xb[(y - win.r0) as usize * w..][..w];
+            let i = (y - win.r0) as usize * w;
+            let start = src.map(|s| &s[i..i + w]);
+            let out = &mut xb[i..i + w];
             let SmoothScratch {
                 ring,
                 ring_wide,
@@ -760,6 +766,7 @@ impl Smoother {
                 (self.reach, sum_wide, self.threshold),
                 bounds_of(y),
                 (sum, lo, hi),
+                start,
                 out,
             );
         }
@@ -797,8 +804,9 @@ fn column_sum(ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]) {
 /// Row `y` of [`smooth_start`]'s column pass: into `s` the column sums
 /// `c_0 r_y + sum_k c_k (r_(y - k) + r_(y + k))` of the rows smoothed along the row (`ring`, the
 /// rows at the offsets `taps`: `y`, then `y - k` and `y + k` for `k = 1..=m`), then into `out`
-/// the texels it keeps, clamped into `lo..=hi`. A function always inlined, so that
-/// [`with_isa`] compiles it for the processor's vectors.
+/// the texels it keeps, clamped into `lo..=hi`; where it keeps none, the start's: `start`'s row,
+/// or `out`'s own when it is `None` (in place). A function always inlined, so that [`with_isa`]
+/// compiles it for the processor's vectors.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn smooth_column(
@@ -808,19 +816,20 @@ fn smooth_column(
     (reach, alt, threshold): (f32, &[f32], f32),
     (bounds, base): (Bounds<'_>, usize),
     (s, lo, hi): (&mut [f32], &mut [f32], &mut [f32]),
+    start: Option<&[f32]>,
     out: &mut [f32],
 ) {
     bounds.fill_row(base, lo, hi);
     let (lo, hi): (&[f32], &[f32]) = (lo, hi);
     column_sum(ring, taps, c, s);
-    for ((o, &a), ((&v, &l), &u)) in out.iter_mut().zip(alt).zip(s.iter().zip(lo).zip(hi)) {
+    let keep = |a: f32, v: f32, l: f32, u: f32, start: f32| {
         let v = if (a - v).abs() <= threshold { a } else { v };
         // `&` and the clamp written out as `f32::clamp` is (two compares, the same bits,
         // without its check that the bounds are ordered): no branch, so vector code.
         let mut keep = if (v >= l - reach) & (v <= u + reach) {
             v
         } else {
-            *o
+            start
         };
         if keep < l {
             keep = l;
@@ -828,9 +837,23 @@ fn smooth_column(
         if keep > u {
             keep = u;
         }
-        *o = keep;
+        keep
+    };
+    let sums = alt.iter().zip(s.iter().zip(lo).zip(hi));
+    match start {
+        Some(start) => {
+            for ((o, &x), (&a, ((&v, &l), &u))) in out.iter_mut().zip(start).zip(sums) {
+                *o = keep(a, v, l, u, x);
+            }
+        }
+        None => {
+            for (o, (&a, ((&v, &l), &u))) in out.iter_mut().zip(sums) {
+                *o = keep(a, v, l, u, *o);
+            }
+        }
     }
 }
+
 /// No crossing seen, in [`contour_start`]'s distances (half-texels, `u16`): also any distance of
 /// 32767 texels or more.
 const FAR: u16 = u16::MAX;
@@ -1619,7 +1642,7 @@ fn solve(
                 |rings, (b, ((xb, yb), halo))| {
                     let win =
                         Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
-                    step.advance_band(&win, xb, yb.as_deref_mut(), halo, rings);
+                    step.advance_band(&win, None, xb, yb.as_deref_mut(), halo, rings);
                 },
             );
         k0 += depth;
@@ -1783,9 +1806,13 @@ impl Step<'_> {
     /// of the band is read by iterate 1 up to step `v + 4`, so iterate `depth` (at step
     /// `v + 2 depth`, after iterate 1 in that step) overwrites it in place when `depth >= 2`; a
     /// visit of depth 1 keeps its iterate in the rings and copies the row back at step `v + 4`.
+    /// With `x0`, iterate 0 of the band's rows is read from it instead (a first visit, `yb`
+    /// `None`), and `xb`'s rows are only written.
+    #[allow(clippy::too_many_arguments)]
     fn advance_band(
         &self,
         win: &Window,
+        x0: Option<&[f32]>,
         xb: &mut [f32],
         mut yb: Option<&mut [f32]>,
         halo: &[f32],
@@ -1794,6 +1821,7 @@ impl Step<'_> {
         let (w, depth) = (self.w, self.depth);
         let first = self.k0 == 0;
         debug_assert_eq!(rings.w, w);
+        debug_assert!(x0.is_none() || (first && yb.is_none()));
         let y_ring = Y_RING * w;
         let x_ring = X_RING * w;
         let n_bounds = 2 * depth;
@@ -1844,9 +1872,10 @@ impl Step<'_> {
                     // Iterate 0: the band's own rows, or the halo (`y` is `x` on the first
                     // visit; the halo holds `x` only then, `x` and `y` a row after).
                     let per = if first { 1 } else { 2 };
+                    let x_own: &[f32] = x0.unwrap_or(xb);
                     let y_own: &[f32] = match &yb {
                         Some(yb) if !first => yb,
-                        _ => xb,
+                        _ => x_own,
                     };
                     let y_row = |r: isize| -> &[f32] {
                         if (win.r0..win.r1).contains(&r) {
@@ -1859,7 +1888,7 @@ impl Step<'_> {
                     };
                     let x_row: &[f32] = if (win.r0..win.r1).contains(&v) {
                         let i = (v - win.r0) as usize * w;
-                        &xb[i..i + w]
+                        &x_own[i..i + w]
                     } else {
                         let i = per * win.halo_index(v) * w;
                         &halo[i..i + w]
@@ -1959,6 +1988,7 @@ with_isa!(smooth_column_isa => smooth_column, (
     reach: (f32, &[f32], f32),
     bounds: (Bounds<'_>, usize),
     rows: (&mut [f32], &mut [f32], &mut [f32]),
+    start: Option<&[f32]>,
     out: &mut [f32]
 ));
 with_isa!(columns_u8 => contour_columns_safe::<u8>, (plane: Plane, q: &[u8], size: (usize, usize), cols: std::ops::Range<usize>, limit: u16));

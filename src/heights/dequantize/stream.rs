@@ -715,8 +715,9 @@ impl SmoothStage {
         let (w, h) = (self.w, self.h);
         let depth = self.tuning.iterations_at(0);
         let mut xb = self.bands.take((b - a) * w);
-        xb.copy_from_slice(self.smooth.rows(a, b));
-        if depth > 0 && w > 0 {
+        if depth == 0 || w == 0 {
+            xb.copy_from_slice(self.smooth.rows(a, b));
+        } else {
             let win = Window::new(a, b, h, depth, self.edge);
             let mut halo = self.halos.lease(Vec::new);
             win.gather_into(w, |r| self.smooth.row(r), &mut halo);
@@ -738,7 +739,14 @@ impl SmoothStage {
                 code_rows: CodeRows::Window,
             };
             let mut rings = self.rings.lease(|| Rings::new(w, depth));
-            step.advance_band(&win, &mut xb, None, &halo, &mut rings);
+            step.advance_band(
+                &win,
+                Some(self.smooth.rows(a, b)),
+                &mut xb,
+                None,
+                &halo,
+                &mut rings,
+            );
         }
         xb
     }
@@ -762,12 +770,12 @@ impl SmoothBand<'_> {
         let win = self.smoother.window(a, b, self.h);
         let mut halo = self.halos.lease(Vec::new);
         win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
-        out.copy_from_slice(as_f32(self.start.rows(a, b)));
-        let codes = self.codes.rows(a, b);
+        let (start, codes) = (as_f32(self.start.rows(a, b)), self.codes.rows(a, b));
         let mut scratch = self.scratch.lease(|| self.smoother.scratch());
-        self.smoother.band(&mut scratch, &win, out, &halo, |y| {
-            (Bounds::Codes(codes), (y as usize - a) * w)
-        });
+        self.smoother
+            .band(&mut scratch, &win, Some(start), out, &halo, |y| {
+                (Bounds::Codes(codes), (y as usize - a) * w)
+            });
     }
 }
 
