@@ -1217,6 +1217,43 @@ fn up_row<T: Copy + PartialOrd>(state: &mut [u32], next: &[T], cur: &[T]) {
     }
 }
 
+/// One row of the search for the state a sweep up the columns brings to a row `r` from `k + 1`
+/// rows below it ([`ContourStage`](stream::ContourStage)'s blocks): where a column's `state` is
+/// still `pack(FAR, FAR)` (no change of code seen between row `r` and the row `cur` is `k` rows
+/// below it) and `next` (the row below `cur`) changes code, its state becomes the one the sweep
+/// would carry to `r`: the crossing `1` half-texel below `cur` ([`sweep_step`]) plus a texel for
+/// each of the `k` unchanged steps up to `r`, `1 + 2 k` half-texels (at most [`FAR`]), as a lower or a higher
+/// crossing. The nearest change below a row decides the sweep's state there (each change resets
+/// both distances), so once found a column's state is final. Says whether a column is still
+/// without one.
+#[inline(always)]
+fn first_change_row<T: Copy + PartialOrd>(
+    state: &mut [u32],
+    next: &[T],
+    cur: &[T],
+    k: usize,
+) -> bool {
+    let none = pack(FAR, FAR);
+    // Saturating at FAR as the sweep's steps do.
+    let d = k.saturating_mul(2).saturating_add(1).min(usize::from(FAR)) as u16;
+    let (lower, higher) = (pack(d, FAR), pack(FAR, d));
+    let mut open = false;
+    for (st, (&n, &c)) in state.iter_mut().zip(next.iter().zip(cur)) {
+        let fresh = *st == none;
+        let v = if n < c {
+            lower
+        } else if n > c {
+            higher
+        } else {
+            none
+        };
+        *st = if fresh { v } else { *st };
+        // Folded with `|`, not a search that stops: the loop stays vector code.
+        open |= *st == none;
+    }
+    open
+}
+
 /// The start's bits of one row of a strip of [`contour_columns`] from the sweep up's `state`
 /// and the words `r` (the rows' and the sweep down's distances): [`between`] of the nearest
 /// crossings of each kind, a distance over `limit` half-texels taken as none ([`FAR`]; the
@@ -2000,6 +2037,7 @@ with_isa!(finish_f32 => finish_row::<f32>, (state: &[u32], r: &mut [u32], cur: &
 with_isa!(fill_codes_isa => fill_codes, (out: &mut [u8], heights: &[f32]) -> bool);
 with_isa!(down_row_u8 => down_row::<u8>, (state: &mut [u32], prev: &[u8], cur: &[u8], d: &mut [u32]));
 with_isa!(up_row_u8 => up_row::<u8>, (state: &mut [u32], next: &[u8], cur: &[u8]));
+with_isa!(first_change_u8 => first_change_row::<u8>, (state: &mut [u32], next: &[u8], cur: &[u8], k: usize) -> bool);
 
 /// [`contour_columns`] behind [`contour_start`]'s promise (the plane's strips are disjoint).
 #[inline(always)]

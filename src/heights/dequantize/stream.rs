@@ -483,12 +483,26 @@ impl ContourStage {
 
     /// The start of rows `s0..s1` (a block): the sweep up from row `e` (REACH rows below, or the
     /// map's last), the block's rows finished on the way (`finish_row`, which caps every
-    /// distance at the reach).
+    /// distance at the reach). Below the block only the state the sweep brings to its last row
+    /// matters, and that is the nearest change of code below it ([`first_change_row`]), so the
+    /// rows are searched down from the block until every column has one (on the bench's sines,
+    /// tens of rows; a flat stretch wider than the reach takes all `REACH`), the same words as
+    /// the sweep from `e`.
     fn start_block(&mut self, s0: usize, s1: usize, e: usize) {
+        // The sweep up's state at the block's last row, from the nearest change of code below
+        // it (within row `e`): rows searched down until every column has one, not swept up
+        // from `e` (a block's rows and the `REACH` below it, 5 times over the plane).
         let mut state = vec![pack(FAR, FAR); self.w];
+        let last = s1 - 1;
+        for y in last..e {
+            let cur = self.codes.row(y);
+            if !first_change_u8(self.isa, &mut state, self.codes.row(y + 1), cur, y - last) {
+                break;
+            }
+        }
         let finish = <u8 as Code>::FINISH;
-        for y in (s0..=e).rev() {
-            if y < e {
+        for y in (s0..s1).rev() {
+            if y < last {
                 up_row_u8(
                     self.isa,
                     &mut state,
@@ -496,15 +510,13 @@ impl ContourStage {
                     self.codes.row(y),
                 );
             }
-            if y < s1 {
-                finish(
-                    self.isa,
-                    &state,
-                    self.d.rows_mut(y, y + 1),
-                    self.codes.row(y),
-                    self.limit,
-                );
-            }
+            finish(
+                self.isa,
+                &state,
+                self.d.rows_mut(y, y + 1),
+                self.codes.row(y),
+                self.limit,
+            );
         }
     }
 }
