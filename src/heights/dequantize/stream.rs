@@ -341,6 +341,11 @@ pub struct ContourStage {
     scratch: RowScratch<u8>,
     /// The next block to finish.
     next: usize,
+    /// The sweep up's state at the next block's last row, as far as the rows below it in have
+    /// found it ([`first_change_row`]): rows searched, and whether a column has no change yet.
+    entry: Vec<u32>,
+    searched: usize,
+    open: bool,
     /// The contour start's reach ([`Tuning::reach`]) and its limit in half-texels.
     reach: usize,
     limit: u16,
@@ -361,6 +366,9 @@ impl ContourStage {
             above: Vec::new(),
             scratch: RowScratch::default(),
             next: 0,
+            entry: vec![pack(FAR, FAR); width],
+            searched: 0,
+            open: true,
             reach: Tuning::default().reach,
             limit: reach_limit(Tuning::default().reach),
         }
@@ -417,11 +425,20 @@ impl ContourStage {
     /// After the next row's codes are in: its sweeps, and the blocks it finishes to `out`.
     fn pushed_row(&mut self, out: &mut impl FnMut(StartBlock)) {
         self.pushed += 1;
-        // Block `next` is final once the rows REACH below it are in.
+        // Block `next` is final once its rows are in and, below it, a change of code in every
+        // column or the rows REACH below it: the sweep up's state at its last row is then known
+        // (searched a row at a time as they arrive, so a block goes on as early as it can).
         while self.next * BLOCK < self.h {
             let (s0, s1) = (self.next * BLOCK, ((self.next + 1) * BLOCK).min(self.h));
             let e = s1.saturating_add(self.reach - 1).min(self.h - 1);
-            if self.pushed <= e {
+            let last = s1 - 1;
+            while self.open && last + self.searched < e && last + self.searched + 1 < self.pushed {
+                let (y, k) = (last + self.searched, self.searched);
+                let (cur, below) = (self.codes.row(y), self.codes.row(y + 1));
+                self.open = first_change_u8(self.isa, &mut self.entry, below, cur, k);
+                self.searched += 1;
+            }
+            if self.pushed < s1 || (self.open && last + self.searched < e) {
                 break;
             }
             self.d.add(self.next, None);
@@ -430,7 +447,9 @@ impl ContourStage {
             for a in (s0..s1).step_by(LANES) {
                 self.sweep_rows(a, (a + LANES).min(s1));
             }
-            self.start_block(s0, s1, e);
+            let entry = std::mem::replace(&mut self.entry, vec![pack(FAR, FAR); self.w]);
+            (self.searched, self.open) = (0, true);
+            self.start_block(s0, s1, entry);
             self.above.clear();
             self.above.extend_from_slice(self.codes.row(s1 - 1));
             let block = StartBlock {
@@ -481,28 +500,14 @@ impl ContourStage {
         }
     }
 
-    /// The start of rows `s0..s1` (a block): the sweep up from row `e` (REACH rows below, or the
-    /// map's last), the block's rows finished on the way (`finish_row`, which caps every
-    /// distance at the reach). Below the block only the state the sweep brings to its last row
-    /// matters, and that is the nearest change of code below it ([`first_change_row`]), so the
-    /// rows are searched down from the block until every column has one (on the bench's sines,
-    /// tens of rows; a flat stretch wider than the reach takes all `REACH`), the same words as
-    /// the sweep from `e`.
-    fn start_block(&mut self, s0: usize, s1: usize, e: usize) {
-        // The sweep up's state at the block's last row, from the nearest change of code below
-        // it (within row `e`): rows searched down until every column has one, not swept up
-        // from `e` (a block's rows and the `REACH` below it, 5 times over the plane).
-        let mut state = vec![pack(FAR, FAR); self.w];
-        let last = s1 - 1;
-        for y in last..e {
-            let cur = self.codes.row(y);
-            if !first_change_u8(self.isa, &mut state, self.codes.row(y + 1), cur, y - last) {
-                break;
-            }
-        }
+    /// The start of rows `s0..s1` (a block): the sweep up from its last row, where `state` is
+    /// the sweep's state (from the nearest change of code below each column within the reach:
+    /// [`first_change_row`], the same words as a sweep up from `REACH` rows below), the block's
+    /// rows finished on the way (`finish_row`, which caps every distance at the reach).
+    fn start_block(&mut self, s0: usize, s1: usize, mut state: Vec<u32>) {
         let finish = <u8 as Code>::FINISH;
         for y in (s0..s1).rev() {
-            if y < last {
+            if y + 1 < s1 {
                 up_row_u8(
                     self.isa,
                     &mut state,
