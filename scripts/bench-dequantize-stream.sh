@@ -49,7 +49,10 @@ for ((r = 0; r < REPEATS; r++)); do
         for b in "${bins[@]}"; do
             name=${b%%:*} bin=${b#*:} label=${c%%|*} args=${c#*|}
             read -r input mode <<<"$args"
-            out="$WORK/out_$name.png"
+            # An output of its own for each case and binary: back to back, a run replaces the
+            # previous round's output of the same run, never another case's (replacing the
+            # 14 MB output of the 8-bit `off` cost an `on` run writing the same name about 5 %).
+            out="$WORK/out_${name}_${label//[^a-z0-9]/_}.png"
             if [ -z "${BENCH_WARM:-}" ]; then
                 rm -f "$out"
                 sync
