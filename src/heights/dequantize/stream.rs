@@ -7,11 +7,12 @@
 //! [`SmoothStage`]; [`RowDequantizer`] chains them on one):
 //! - the contour stage takes the rows as they arrive, as codes; a block's row sweeps and sweep
 //!   down (which carries one word a column from the rows above) run when the block is
-//!   finished. The sweep up needs the rows below, but a texel's distances count only up to
+//!   finished. The sweep up needs the rows below, but its state at a row is decided by the
+//!   nearest change of code below it in each column, and a texel's distances count only up to
 //!   `2 REACH` half-texels (the contour start's reach): the start of a block of [`BLOCK`]
-//!   rows is final once the `REACH` rows after it have arrived, the sweep up starting afresh
-//!   there (anything farther is beyond the reach) and finishing the block's texels on its
-//!   way ([`StartBlock`]);
+//!   rows is final once a change below it has arrived in every column, or the `REACH` rows
+//!   after it (anything farther is beyond the reach), the sweep up starting at the block's
+//!   last row from that state and finishing the block's texels on its way ([`StartBlock`]);
 //! - the smoothing stage takes those blocks: its smoothing reads `m + 1` rows either side (8),
 //!   the iterations `2 n` (12), so a band of rows is smoothed, then solved, as soon as the
 //!   rows its halo reads are there.
@@ -30,12 +31,12 @@ use std::collections::VecDeque;
 use super::pages::{PageBuf, Plain};
 use super::*;
 
-/// Rows of a block: the unit the contour stage finishes and hands on. The sweep up of a block
-/// starts [`REACH`] rows below it, so it costs `1 + REACH / BLOCK` row steps a row (the rows
-/// below are swept again for the next blocks), and a block comes out `REACH` rows after its
-/// last went in. Every stage holds its planes a few blocks at a time, so the block sets the
-/// memory a run touches. Measured at 4096 x 4096, 8-bit, 2 threads, blocks of 128 rows (5
-/// sweeps up a row) against 256 (3), with the rows swept when their block is finished
+/// Rows of a block: the unit the contour stage finishes and hands on, at most `REACH` rows
+/// after its last went in (as soon as a change of code below it is in for every column:
+/// [`ContourStage`]). Every stage holds its planes a few blocks at a time, so the block sets
+/// the memory a run touches. Measured at 4096 x 4096, 8-bit, 2 threads, when a block's sweep
+/// up started `REACH` rows below it: blocks of 128 rows (5 sweeps up a row) against 256 (3;
+/// one now, whatever the block), with the rows swept when their block is finished
 /// ([`ContourStage`]): peak RSS 59 to 64 MiB against 89 to 96, CPU 0.345 against 0.436 s a run
 /// in one loop and 0.430 against 0.468 in another; the wall time back to back the same within
 /// a few percent (paired loops), after a pause 0.312 against 0.349 s and 0.266 against 0.290.
@@ -997,9 +998,10 @@ impl RowDequantizer {
 /// The buffers a streamed dequantisation holds at its peak, made (and so first touched) ahead
 /// of the stages, into their stocks: fresh memory costs its first touch, the kernel clearing
 /// every page (measured 8 to 15 % of a dequantised 4096^2 run's CPU on this machine's VM,
-/// whose guest pages are also backed by the host on that touch), and for the first
-/// `BLOCK + REACH` rows the contour stage works alone, so a thread beside it clears them on
-/// a core that would be idle. The counts (`CODES_MADE`, `WORDS_MADE`, `HEIGHTS_MADE`,
+/// whose guest pages are also backed by the host on that touch), and for its first rows (two
+/// blocks and the rows below them up to a change of code in every column, at most
+/// `BLOCK + REACH`) the contour stage works alone, so a thread beside it clears them on a
+/// core that would be idle. The counts (`CODES_MADE`, `WORDS_MADE`, `HEIGHTS_MADE`,
 /// `BANDS_MADE`) are those a 4096^2 map at 2 threads made; a run that needs more makes them
 /// as before, one that needs fewer holds no more than the counts (the map's blocks and bands).
 /// The same bits: every buffer is written before it is read. Measured when the stages held
