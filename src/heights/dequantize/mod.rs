@@ -1222,10 +1222,10 @@ fn up_row<T: Copy + PartialOrd>(state: &mut [u32], next: &[T], cur: &[T]) {
 /// still `pack(FAR, FAR)` (no change of code seen between row `r` and the row `cur` is `k` rows
 /// below it) and `next` (the row below `cur`) changes code, its state becomes the one the sweep
 /// would carry to `r`: the crossing `1` half-texel below `cur` ([`sweep_step`]) plus a texel for
-/// each of the `k` unchanged steps up to `r`, `1 + 2 k` half-texels (at most [`FAR`]), as a lower or a higher
-/// crossing. The nearest change below a row decides the sweep's state there (each change resets
-/// both distances), so once found a column's state is final. Says whether a column is still
-/// without one.
+/// each of the `k` unchanged steps up to `r`, `1 + 2 k` half-texels (at most [`FAR`]), as a
+/// lower or a higher crossing. The nearest change below a row decides the sweep's state there
+/// (each change resets both distances), so once found a column's state is final. Says whether
+/// a column is still without one.
 #[inline(always)]
 fn first_change_row<T: Copy + PartialOrd>(
     state: &mut [u32],

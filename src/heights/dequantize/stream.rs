@@ -142,7 +142,8 @@ impl<T: Plain> Recycle<T> {
 const STOCK_CAP: usize = 16;
 
 /// Blocks of codes [`Prefault`] makes (after block 0, which the contour stage makes at once):
-/// the contour stage's `BLOCK + REACH` rows and the block coming in (6), two on their way to
+/// the contour stage's `BLOCK + REACH` rows at most (fewer when a change of code below a block
+/// comes sooner) and the block coming in (6), two on their way to
 /// the smoothing stage, and the smoothing stage's window of them (3): 11 with block 0, the
 /// count a 4096 x 4096 run at 2 and 4 threads made without a prefault.
 const CODES_MADE: usize = 10;
@@ -157,9 +158,9 @@ const WORDS_MADE: usize = 6;
 /// back: 5, as counted.
 const HEIGHTS_MADE: usize = 5;
 
-/// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths in
-/// place) and those queued to the kernel ([`RowDequantizer::QUEUED_ROWS`] and two kernel
-/// bands). Counted, like the other counts, by the buffers a 4096 x 4096 run at 2 and 4
+/// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths into
+/// the smoothed plane's blocks) and those queued to the kernel
+/// ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands). Counted, like the other counts, by the buffers a 4096 x 4096 run at 2 and 4
 /// threads made without a prefault (6 to 8 bands); with blocks of 256 rows and 11 bands peak
 /// RSS was 94 to 98 MiB, with 8, 88 to 92 and the same time.
 const BANDS_MADE: usize = 7;
@@ -448,9 +449,10 @@ impl ContourStage {
             for a in (s0..s1).step_by(LANES) {
                 self.sweep_rows(a, (a + LANES).min(s1));
             }
-            let entry = std::mem::replace(&mut self.entry, vec![pack(FAR, FAR); self.w]);
-            (self.searched, self.open) = (0, true);
-            self.start_block(s0, s1, entry);
+            let mut entry = std::mem::take(&mut self.entry);
+            self.start_block(s0, s1, &mut entry);
+            entry.fill(pack(FAR, FAR));
+            (self.entry, self.searched, self.open) = (entry, 0, true);
             self.above.clear();
             self.above.extend_from_slice(self.codes.row(s1 - 1));
             let block = StartBlock {
@@ -505,20 +507,15 @@ impl ContourStage {
     /// the sweep's state (from the nearest change of code below each column within the reach:
     /// [`first_change_row`], the same words as a sweep up from `REACH` rows below), the block's
     /// rows finished on the way (`finish_row`, which caps every distance at the reach).
-    fn start_block(&mut self, s0: usize, s1: usize, mut state: Vec<u32>) {
+    fn start_block(&mut self, s0: usize, s1: usize, state: &mut [u32]) {
         let finish = <u8 as Code>::FINISH;
         for y in (s0..s1).rev() {
             if y + 1 < s1 {
-                up_row_u8(
-                    self.isa,
-                    &mut state,
-                    self.codes.row(y + 1),
-                    self.codes.row(y),
-                );
+                up_row_u8(self.isa, state, self.codes.row(y + 1), self.codes.row(y));
             }
             finish(
                 self.isa,
-                &state,
+                state,
                 self.d.rows_mut(y, y + 1),
                 self.codes.row(y),
                 self.limit,
@@ -674,8 +671,8 @@ impl SmoothStage {
             bands.push(0..m);
             self.late_smoothed = true;
         }
-        // Each band smoothed in place in the smoothed plane's rows (the halo it reads is the
-        // start's, gathered first).
+        // Each band smoothed from the start's rows into the smoothed plane's (the halo it
+        // reads is the start's, gathered first).
         let band = SmoothBand {
             w: self.w,
             h: self.h,
@@ -1064,12 +1061,11 @@ impl Prefault {
         let r = self.recycle.clone();
         let [codes_left, words_left, heights_left, bands_left] = &mut self.left;
         // About in the order the stages take them (a stage that needs one waits for it): the
-        // contour stage's codes of its first `BLOCK + REACH` rows and the words of the block it
-        // finishes first, then, a block at a time, the smoothing stage's block and band beside
-        // the contour stage's next block.
-        for _ in 0..(BLOCK + REACH) / BLOCK {
-            one(&r.codes, codes_left, block, codes);
-        }
+        // contour stage's codes of block 1 (block 0's search for changes below it reads its
+        // rows) and the words of the block it finishes first, then, a block at a time, the
+        // smoothing stage's block and band beside the contour stage's next block (and the
+        // codes of the rows below a block that a search reads, up to `REACH`).
+        one(&r.codes, codes_left, block, codes);
         one(&r.words, words_left, block, words);
         while *codes_left + *words_left + *heights_left + *bands_left > 0 {
             one(&r.heights, heights_left, block, heights);
