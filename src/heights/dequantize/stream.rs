@@ -143,9 +143,9 @@ const STOCK_CAP: usize = 16;
 
 /// Blocks of codes [`Prefault`] makes (after block 0, which the contour stage makes at once):
 /// the contour stage's `BLOCK + REACH` rows at most (fewer when a change of code below a block
-/// comes sooner) and the block coming in (6), two on their way to
-/// the smoothing stage, and the smoothing stage's window of them (3): 11 with block 0, the
-/// count a 4096 x 4096 run at 2 and 4 threads made without a prefault.
+/// comes sooner) and the block coming in (6), two on their way to the smoothing stage, and the
+/// smoothing stage's window of them (3): 11 with block 0, the count a 4096 x 4096 run at 2 and
+/// 4 threads made without a prefault.
 const CODES_MADE: usize = 10;
 
 /// Blocks of words [`Prefault`] makes: the block the contour stage finishes, two on their way
@@ -160,9 +160,10 @@ const HEIGHTS_MADE: usize = 5;
 
 /// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths into
 /// the smoothed plane's blocks) and those queued to the kernel
-/// ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands). Counted, like the other counts, by the buffers a 4096 x 4096 run at 2 and 4
-/// threads made without a prefault (6 to 8 bands); with blocks of 256 rows and 11 bands peak
-/// RSS was 94 to 98 MiB, with 8, 88 to 92 and the same time.
+/// ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands). Counted, like the other counts, by
+/// the buffers a 4096 x 4096 run at 2 and 4 threads made without a prefault (6 to 8 bands);
+/// with blocks of 256 rows and 11 bands peak RSS was 94 to 98 MiB, with 8, 88 to 92 and the
+/// same time.
 const BANDS_MADE: usize = 7;
 
 /// The buffers both stages take from and give back to.
