@@ -44,9 +44,17 @@ cases=(
     "16-bit noise, on|$WORK/h16.png on"
 )
 declare -A times mems ratios off_now
+# With OLD_BIN, the two binaries' `on` runs swap places every other round: a dequantised run
+# right after another one gains about 2 % (the memory the first just freed), which would
+# otherwise always favour the binary run second. (`off` keeps its order: its ratio pairs with
+# the built binary's `off`, run first.)
+reversed=()
+for ((i = ${#bins[@]} - 1; i >= 0; i--)); do reversed+=("${bins[i]}"); done
 for ((r = 0; r < REPEATS; r++)); do
     for c in "${cases[@]}"; do
-        for b in "${bins[@]}"; do
+        order=("${bins[@]}")
+        if [[ $c == *" on" ]] && ((r % 2 == 1)); then order=("${reversed[@]}"); fi
+        for b in "${order[@]}"; do
             name=${b%%:*} bin=${b#*:} label=${c%%|*} args=${c#*|}
             read -r input mode <<<"$args"
             # An output of its own for each case and binary: back to back, a run replaces the
