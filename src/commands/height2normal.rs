@@ -10,7 +10,7 @@ use crate::codec::{encode_normal_image, Bits, Channels, Convention, Storage};
 use crate::error::{Error, Result};
 use crate::heights::dequantize::{
     dequantize_owned, on_8bit_levels, CodeRule, ContourStage, Decision, Dequantize, LevelsSeen,
-    OffCodes, Prefault, ReadyRows, RowDequantizer, SmoothStage, StartBlock, BAND,
+    OffCodes, ReadyRows, RowDequantizer, SmoothStage, StartBlock, BAND,
 };
 use crate::heights::{
     normal_rows_png, png_bytes_per_texel, window_normal_rows_f32, window_normal_rows_png, EdgeMode,
@@ -553,13 +553,12 @@ impl<'a, R: DecodedRows> Dequantized<'a, R> {
     #[allow(clippy::type_complexity)]
     fn into_stages(
         self,
-    ) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage, Prefault), Box<Self>> {
+    ) -> std::result::Result<(Watched<'a, R>, ContourStage, SmoothStage), Box<Self>> {
         if !self.stage.streams() {
             return Err(Box::new(self));
         }
-        let prefault = self.stage.prefault();
         let (contour, smooth) = self.stage.into_stages().expect("a streamed map");
-        Ok((self.rows, contour, smooth, prefault))
+        Ok((self.rows, contour, smooth))
     }
 }
 
@@ -1380,10 +1379,7 @@ fn spawn_decode<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
     let rows = Dequantized::new(rows, dq, shift_watch);
     match rows.into_stages() {
         Err(rows) => spawn_rows(scope, *rows, (width, height), queue),
-        Ok((rows, contour, smooth, prefault)) => {
-            // The stages' buffers first touched on a thread of their own, while the contour
-            // stage reads the first rows alone ([`Prefault`]).
-            scope.spawn(move || prefault.run());
+        Ok((rows, contour, smooth)) => {
             // One block in the queue: the smoothing stage works on one while the contour stage
             // finishes the next.
             let (blocks, received) = std::sync::mpsc::sync_channel::<Result<Option<StartBlock>>>(1);

@@ -47,8 +47,8 @@ use crate::image::{Grid, HeightMap};
 mod pages;
 mod stream;
 pub use stream::{
-    CodeRule, ContourStage, OffCodes, Prefault, ReadyRows, RowDequantizer, SmoothStage, StartBlock,
-    BAND, BLOCK,
+    CodeRule, ContourStage, OffCodes, ReadyRows, RowDequantizer, SmoothStage, StartBlock, BAND,
+    BLOCK,
 };
 
 /// Whether to dequantise heights before differencing (`--dequantize`).

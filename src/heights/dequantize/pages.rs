@@ -16,6 +16,16 @@
 //! of 9 to 11, a 1 s pause after `sync` before each run). A single run after a pause is the
 //! common case of a command-line tool, and without them there is no alignment or advice to
 //! get right. `madvise(MADV_POPULATE_WRITE)` (the pages made in one call) measured no faster.
+//!
+//! Nor are the buffers made ahead on a thread of their own. A prefault thread did that for a
+//! while, announcing the buffers a 4096^2 run holds at its peak so that the stages waited for
+//! them, until a count of page faults a thread showed that it had never touched them: LLVM had
+//! folded its allocation and memset of zeros into one `calloc` (the prefault took 34 of a
+//! run's 13,000 faults, the stages the rest). Made to touch them (the pointer passed through
+//! `black_box`), it took 10,500, and the run was slower: 1.72 against 1.65 times `off` after a
+//! pause, 1.63 against 1.54 back to back (the bench's 8-bit map, paired, 11 rounds): its faults
+//! outlast the contour stage's lone first rows, and the stages waited for its buffers. So it
+//! went, and a new buffer is a `calloc` as it in effect was.
 
 use std::alloc::Layout;
 use std::ptr::NonNull;
@@ -66,8 +76,8 @@ impl<T: Plain> PageBuf<T> {
         Some(Layout::from_size_align(bytes, std::mem::align_of::<T>()).expect("a buffer's layout"))
     }
 
-    /// A buffer of `n` zeros, every page of it touched (a [`Prefault`](super::Prefault) makes
-    /// buffers so that their first touch is on its own thread).
+    /// A buffer of `n` zeros (`calloc`: fresh pages are mapped zeroed, and first touched, so
+    /// cleared by the kernel, by the stage that writes them).
     pub(super) fn zeroed(n: usize) -> PageBuf<T> {
         let Some(layout) = Self::layout(n) else {
             return PageBuf {
@@ -76,15 +86,11 @@ impl<T: Plain> PageBuf<T> {
                 cap: n,
             };
         };
-        // Not `alloc_zeroed`: `calloc` leaves fresh pages untouched, and their first touch (the
-        // kernel's clearing) would then fall on the stage that writes them.
         // SAFETY: the layout's size is not zero.
-        let raw = unsafe { std::alloc::alloc(layout) };
+        let raw = unsafe { std::alloc::alloc_zeroed(layout) };
         let Some(ptr) = NonNull::new(raw.cast::<T>()) else {
             std::alloc::handle_alloc_error(layout)
         };
-        // SAFETY: the allocation holds `layout.size()` bytes; zero bytes are `n` values of `T`.
-        unsafe { std::ptr::write_bytes(raw, 0, layout.size()) };
         PageBuf {
             ptr,
             len: n,

@@ -66,105 +66,42 @@ pub struct OffCodes {
 /// Buffers given back for reuse, shared by the stages: a block of 4096 x 128 words is 2 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
 /// fifth of a run's time): [`PageBuf`]s, reused without clearing.
-///
-/// Buffers a [`Prefault`] has announced and not yet made are waited for rather than made
-/// afresh, so a run never holds more than the larger of its own peak and those.
 #[derive(Clone, Default)]
-struct Recycle<T: Plain>(std::sync::Arc<Stock<T>>);
-
-/// A [`Recycle`]'s buffers, and how many of them a [`Prefault`] is still to make.
-#[derive(Default)]
-struct Stock<T: Plain> {
-    state: std::sync::Mutex<(Vec<PageBuf<T>>, usize)>,
-    given: std::sync::Condvar,
-}
+struct Recycle<T: Plain>(std::sync::Arc<std::sync::Mutex<Vec<PageBuf<T>>>>);
 
 impl<T: Plain> Recycle<T> {
-    fn lock(&self) -> std::sync::MutexGuard<'_, (Vec<PageBuf<T>>, usize)> {
-        self.0.state.lock().unwrap_or_else(|e| e.into_inner())
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<PageBuf<T>>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// A buffer of `n` values: a given-back one (its values are stale: every caller writes
-    /// all of them before reading any), one a prefault is making (waited for), or a new one.
+    /// all of them before reading any), or a new one.
     fn take(&self, n: usize) -> PageBuf<T> {
-        let mut state = self.lock();
-        loop {
-            match state.0.pop() {
-                Some(mut v) if v.capacity() >= n => {
-                    v.set_len(n);
-                    return v;
-                }
-                Some(_) => continue,
-                None if state.1 > 0 => {
-                    state = self.0.given.wait(state).unwrap_or_else(|e| e.into_inner());
-                }
-                None => return PageBuf::zeroed(n),
+        let mut stock = self.lock();
+        while let Some(mut v) = stock.pop() {
+            if v.capacity() >= n {
+                v.set_len(n);
+                return v;
             }
         }
+        drop(stock);
+        PageBuf::zeroed(n)
     }
 
     fn give(&self, v: PageBuf<T>) {
-        let mut state = self.lock();
+        let mut stock = self.lock();
         // A buffer is made only when the stock is empty, so the stock never holds more than
         // the most a run had in use at once: keeping them costs no memory at the peak. The
         // cap only bounds what a run that allocates oddly could keep.
-        if state.0.len() < STOCK_CAP {
-            state.0.push(v);
+        if stock.len() < STOCK_CAP {
+            stock.push(v);
         }
-        self.0.given.notify_one();
-    }
-
-    /// `k` more buffers a prefault will make ([`Recycle::made`]) or call off
-    /// ([`Recycle::called_off`]).
-    fn announce(&self, k: usize) {
-        self.lock().1 += k;
-    }
-
-    /// A buffer an announced prefault made (one fewer to come).
-    fn made(&self, v: PageBuf<T>) {
-        let mut state = self.lock();
-        if state.0.len() < STOCK_CAP {
-            state.0.push(v);
-        }
-        state.1 = state.1.saturating_sub(1);
-        self.0.given.notify_all();
-    }
-
-    /// `k` announced buffers that will not come.
-    fn called_off(&self, k: usize) {
-        let mut state = self.lock();
-        state.1 = state.1.saturating_sub(k);
-        self.0.given.notify_all();
     }
 }
 
-/// The most buffers of a kind a stock keeps (above [`Prefault`]'s counts).
+/// The most buffers of a kind a stock keeps (a 4096 x 4096 run at 2 and 4 threads makes 11
+/// blocks of codes, 6 of words, 5 of smoothed rows and 6 to 8 bands).
 const STOCK_CAP: usize = 16;
-
-/// Blocks of codes [`Prefault`] makes (after block 0, which the contour stage makes at once):
-/// the contour stage's `BLOCK + REACH` rows at most (fewer when a change of code below a block
-/// comes sooner) and the block coming in (6), two on their way to the smoothing stage, and the
-/// smoothing stage's window of them (3): 11 with block 0, the count a 4096 x 4096 run at 2 and
-/// 4 threads made without a prefault.
-const CODES_MADE: usize = 10;
-
-/// Blocks of words [`Prefault`] makes: the block the contour stage finishes, two on their way
-/// (one queued, one being sent), and the smoothing stage's start (the block it smooths and the
-/// ones above and below, for the halo): 6, as counted.
-const WORDS_MADE: usize = 6;
-
-/// Blocks of smoothed rows [`Prefault`] makes: the block the smoothing stage smooths into, the
-/// solved band's and its halo's above and below, block 0 (kept under `wrap`) and one given
-/// back: 5, as counted.
-const HEIGHTS_MADE: usize = 5;
-
-/// Bands [`Prefault`] makes: those the smoothing stage solves at once (1 or 2; it smooths into
-/// the smoothed plane's blocks) and those queued to the kernel
-/// ([`RowDequantizer::QUEUED_ROWS`] and two kernel bands). Counted, like the other counts, by
-/// the buffers a 4096 x 4096 run at 2 and 4 threads made without a prefault (6 to 8 bands);
-/// with blocks of 256 rows and 11 bands peak RSS was 94 to 98 MiB, with 8, 88 to 92 and the
-/// same time.
-const BANDS_MADE: usize = 7;
 
 /// The buffers both stages take from and give back to.
 #[derive(Clone, Default)]
@@ -856,7 +793,6 @@ fn as_f32(bits: &[u32]) -> &[f32] {
 pub struct RowDequantizer {
     contour: ContourStage,
     smooth: SmoothStage,
-    recycle: Recyclers,
     /// The rows of a map dequantised whole (too short for the bands), until the last.
     whole: Option<Vec<f32>>,
     pushed: usize,
@@ -870,7 +806,6 @@ impl RowDequantizer {
         RowDequantizer {
             contour: ContourStage::new(width, height, rule, &recycle),
             smooth: SmoothStage::new(width, height, edge, &recycle),
-            recycle,
             whole: Self::whole(width, height).then(Vec::new),
             pushed: 0,
         }
@@ -918,11 +853,6 @@ impl RowDequantizer {
         Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
     }
 
-    /// The stages' buffers made ahead ([`Prefault`]), to run on a thread of its own.
-    pub fn prefault(&self) -> Prefault {
-        Prefault::announce(self.recycle.clone(), self.contour.w, self.contour.h)
-    }
-
     /// Whether the map goes through the two stages (else it is dequantised whole at the end).
     pub fn streams(&self) -> bool {
         self.whole.is_none()
@@ -957,8 +887,7 @@ impl RowDequantizer {
         let given_back = 2 * 9 * block + 4 * band;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
         // Measured at 4096 x 4096 (8-bit): peak RSS 48 to 54 MiB at one thread, 51 to 69
-        // from 2 to 16 threads under wrap and clamp (the stages' buffers made ahead,
-        // [`Prefault`]); the whole run's estimate with this term and the queue to the kernel
+        // from 2 to 16 threads under wrap and clamp; the whole run's estimate with this term and the queue to the kernel
         // 80 MiB under wrap, 76 under clamp (with one block a plane given back, 71 and 67: a
         // run at 16 threads came within 4 % of it). At 2048 and 16384 wide, 80 to 90 %.
         contour + smoothing
@@ -990,114 +919,6 @@ impl RowDequantizer {
     /// Appends the next dequantised row to `out`, if one is ready (and says whether it did).
     pub fn pop_into(&mut self, out: &mut Vec<f32>) -> bool {
         self.smooth.pop_into(out)
-    }
-}
-
-/// The buffers a streamed dequantisation holds at its peak, made (and so first touched) ahead
-/// of the stages, into their stocks: fresh memory costs its first touch, the kernel clearing
-/// every page (measured 8 to 15 % of a dequantised 4096^2 run's CPU on this machine's VM,
-/// whose guest pages are also backed by the host on that touch), and for its first rows (two
-/// blocks and the rows below them up to a change of code in every column, at most
-/// `BLOCK + REACH`) the contour stage works alone, so a thread beside it clears them on a
-/// core that would be idle. The counts (`CODES_MADE`, `WORDS_MADE`, `HEIGHTS_MADE`,
-/// `BANDS_MADE`) are those a 4096^2 map at 2 threads made; a run that needs more makes them
-/// as before, one that needs fewer holds no more than the counts (the map's blocks and bands).
-/// The same bits: every buffer is written before it is read. Measured when the stages held
-/// about 90 MiB (blocks of 256 rows) it was worth its thread; at about 60 (blocks of 128, the
-/// rows below a block held as codes) it measures within noise of none (0.240 against 0.244 s
-/// back to back, 0.252 against 0.258 after a pause), and the peak is lower with it (59 to 61
-/// MiB against 62 to 64), so it stays.
-pub struct Prefault {
-    recycle: Recyclers,
-    w: usize,
-    /// Buffers still to make: codes and words blocks, smoothed-rows blocks, bands (announced
-    /// to the stocks, which wait for them rather than make their own).
-    left: [usize; 4],
-}
-
-impl Prefault {
-    /// The buffers of a `w` x `h` map's stages, announced to `recycle`'s stocks.
-    fn announce(recycle: Recyclers, w: usize, h: usize) -> Prefault {
-        // Codes block 0 the contour stage makes itself at once.
-        let after_first = h.div_ceil(BLOCK).saturating_sub(1);
-        let left = [
-            CODES_MADE.min(after_first),
-            WORDS_MADE.min(h.div_ceil(BLOCK)),
-            HEIGHTS_MADE.min(h.div_ceil(BLOCK)),
-            BANDS_MADE.min(h.div_ceil(BAND)),
-        ];
-        recycle.codes.announce(left[0]);
-        recycle.words.announce(left[1]);
-        recycle.heights.announce(left[2]);
-        recycle.bands.announce(left[3]);
-        Prefault { recycle, w, left }
-    }
-
-    /// Makes the buffers, those the contour stage takes first first.
-    pub fn run(mut self) {
-        self.make(&|_: &mut [u8]| {}, &|_: &mut [u32]| {}, &|_: &mut [f32]| {});
-    }
-
-    /// Makes the buffers, each passed through the fill of its kind.
-    fn make(
-        &mut self,
-        codes: &dyn Fn(&mut [u8]),
-        words: &dyn Fn(&mut [u32]),
-        heights: &dyn Fn(&mut [f32]),
-    ) {
-        fn one<T: Plain>(
-            recycle: &Recycle<T>,
-            left: &mut usize,
-            n: usize,
-            fill: &dyn Fn(&mut [T]),
-        ) {
-            if *left > 0 {
-                let mut b = PageBuf::zeroed(n);
-                fill(&mut b);
-                *left -= 1;
-                recycle.made(b);
-            }
-        }
-        let (block, band) = (BLOCK * self.w, BAND * self.w);
-        let r = self.recycle.clone();
-        let [codes_left, words_left, heights_left, bands_left] = &mut self.left;
-        // About in the order the stages take them (a stage that needs one waits for it): the
-        // contour stage's codes of block 1 (block 0's search for changes below it reads its
-        // rows) and the words of the block it finishes first, then, a block at a time, the
-        // smoothing stage's block and band beside the contour stage's next block (and the
-        // codes of the rows below a block that a search reads, up to `REACH`).
-        one(&r.codes, codes_left, block, codes);
-        one(&r.words, words_left, block, words);
-        while *codes_left + *words_left + *heights_left + *bands_left > 0 {
-            one(&r.heights, heights_left, block, heights);
-            for _ in 0..2 {
-                one(&r.bands, bands_left, band, heights);
-            }
-            one(&r.words, words_left, block, words);
-            one(&r.codes, codes_left, block, codes);
-        }
-    }
-
-    /// [`Prefault::run`] with every buffer full of [`Plain::JUNK`]: a stage that read a value
-    /// of a buffer before writing it would give other bits.
-    #[cfg(test)]
-    fn run_with_junk(mut self) {
-        fn junk<T: Plain>(b: &mut [T]) {
-            b.fill(T::JUNK);
-        }
-        self.make(&junk::<u8>, &junk::<u32>, &junk::<f32>);
-    }
-}
-
-impl Drop for Prefault {
-    /// The buffers not made (a prefault dropped before, or while, it ran) are called off, so
-    /// that no stage waits for them.
-    fn drop(&mut self) {
-        let [codes, words, heights, bands] = self.left;
-        self.recycle.codes.called_off(codes);
-        self.recycle.words.called_off(words);
-        self.recycle.heights.called_off(heights);
-        self.recycle.bands.called_off(bands);
     }
 }
 
@@ -1215,7 +1036,7 @@ mod tests {
         let dq = RowDequantizer::new(w, h, edge, CodeRule::Levels);
         let late = dq.late_rows();
         // Every buffer the stages take first from the stocks, full of junk.
-        dq.prefault().run_with_junk();
+        stock_junk(&dq, w);
         let (mut contour, mut smooth) = dq.into_stages().expect("a streamed map");
         let (send, receive) = std::sync::mpsc::sync_channel::<StartBlock>(1);
         let out = std::thread::scope(|scope| {
@@ -1250,40 +1071,45 @@ mod tests {
             .position(|(a, b)| a.to_bits() != b.to_bits())
     }
 
-    /// `f` on a thread of its own, failing (not hanging) if it takes over 10 s.
-    fn within_10_s<R: Send + 'static>(f: impl FnOnce() -> R + Send + 'static) -> R {
-        let (send, receive) = std::sync::mpsc::channel();
-        std::thread::spawn(move || send.send(f()));
-        receive
-            .recv_timeout(std::time::Duration::from_secs(10))
-            .expect("done within 10 s (a stock waiting for a buffer that never comes?)")
+    /// Buffers full of [`Plain::JUNK`] in every stock, more than a run takes first (a 4096 x
+    /// 4096 run made 11 blocks of codes, 6 of words, 5 of smoothed rows and 6 to 8 bands): a
+    /// stage that read a value of a buffer before writing it would give other bits.
+    fn stock_junk(dq: &RowDequantizer, w: usize) {
+        fn junk<T: Plain>(stock: &Recycle<T>, k: usize, n: usize) {
+            for _ in 0..k {
+                let mut b = PageBuf::zeroed(n);
+                b.fill(T::JUNK);
+                stock.give(b);
+            }
+        }
+        // The stages' stocks (the two stages share each kind's).
+        junk(&dq.contour.codes.recycle, 12, BLOCK * w);
+        junk(&dq.contour.d.recycle, 8, BLOCK * w);
+        junk(&dq.smooth.smooth.recycle, 6, BLOCK * w);
+        junk(&dq.smooth.bands, 8, BAND * w);
     }
 
     #[test]
-    fn a_stock_waits_for_announced_buffers_and_not_for_called_off_ones() {
+    fn a_stock_gives_back_its_buffers_as_they_were_left() {
         let stock = Recycle::<u32>::default();
-        stock.announce(1);
-        let taker = stock.clone();
-        let taken = std::thread::spawn(move || taker.take(10));
-        std::thread::sleep(std::time::Duration::from_millis(50));
-        let mut made = PageBuf::zeroed(10);
-        made[3] = 7;
-        stock.made(made);
+        let mut b = stock.take(10);
+        b[3] = 7;
+        stock.give(b);
+        // Too small for 11: dropped, and a new one (zeros) made.
+        assert_eq!(stock.take(11)[3], 0);
+        let mut b = stock.take(10);
+        b[3] = 7;
+        stock.give(b);
+        let again = stock.take(4);
         assert_eq!(
-            taken.join().unwrap()[3],
-            7,
-            "the announced buffer, not a new one"
+            (again.len(), again[3]),
+            (4, 7),
+            "the given-back buffer, stale"
         );
-        // Called off: a take makes its own at once.
-        stock.announce(2);
-        stock.called_off(2);
-        let s = stock.clone();
-        assert_eq!(within_10_s(move || s.take(5).len()), 5);
-        // A prefault dropped before it ran calls its buffers off.
-        let dq = RowDequantizer::new(8, 3 * BLOCK, EdgeMode::Clamp, CodeRule::Levels);
-        drop(dq.prefault());
-        let words = dq.recycle.words.clone();
-        assert_eq!(within_10_s(move || words.take(BLOCK * 8).len()), BLOCK * 8);
+        for _ in 0..STOCK_CAP + 3 {
+            stock.give(PageBuf::zeroed(1));
+        }
+        assert_eq!(stock.lock().len(), STOCK_CAP, "at most the cap kept");
     }
 
     #[test]
