@@ -690,6 +690,9 @@ impl Smoother {
     fn scratch(&self) -> SmoothScratch {
         let (n, w) = (2 * self.m_all + 1, self.w);
         SmoothScratch {
+            origin: 0,
+            next: 0,
+            stopped: None,
             ring: vec![0.0; n * w],
             ring_wide: vec![0.0; if self.wide { n * w } else { 0 }],
             sum: vec![0.0; w],
@@ -717,8 +720,16 @@ impl Smoother {
         let (w, isa, edge, m_all, wide) = (self.w, self.isa, self.edge, self.m_all, self.wide);
         let (c, c_wide) = (&self.c, &self.c_wide);
         let n = 2 * m_all + 1;
-        let slot = |v: isize| (v - win.a) as usize % n * w;
-        let mut next = win.a;
+        // The ring of the band just above, which stopped at this band's first row, already
+        // holds the rows this one reads above its own and below them up to its own `next`
+        // (the same rows smoothed along the row by the same expression: the same bits): go on
+        // from there rather than smooth those `2 m` rows along the row again.
+        if sc.stopped != Some(win.r0) {
+            (sc.origin, sc.next) = (win.a, win.a);
+        }
+        let origin = sc.origin;
+        let slot = |v: isize| (v - origin) as usize % n * w;
+        let mut next = sc.next;
         for y in win.r0..win.r1 {
             // The rows up to y + m (or the window's last) smoothed along the row: each
             // virtual row once, in order, so the ring holds y - m ..= y + m.
@@ -754,6 +765,7 @@ impl Smoother {
                 lo,
                 hi,
                 taps,
+                ..
             } = sc;
             if wide {
                 column_sum_isa(isa, ring_wide, taps, c_wide, sum_wide);
@@ -770,12 +782,19 @@ impl Smoother {
                 out,
             );
         }
+        (sc.next, sc.stopped) = (next, Some(win.r1));
     }
 }
 
 /// A thread's rows for [`smooth_start`]: the ring of rows smoothed along the row, the column
 /// sums of one row, its bounds, and the ring offsets of its taps.
 struct SmoothScratch {
+    /// The virtual row of the ring's slot 0 (modulo its rows), the next row to smooth along
+    /// the row into it, and the row after the last band smoothed with it (whose successor
+    /// goes on with the ring: [`Smoother::band`]).
+    origin: isize,
+    next: isize,
+    stopped: Option<isize>,
     ring: Vec<f32>,
     ring_wide: Vec<f32>,
     sum: Vec<f32>,
@@ -1782,6 +1801,11 @@ impl Window {
 /// rows, and a ring of `2 depth` rows of bounds (`lo`, `hi`).
 struct Rings {
     w: usize,
+    /// The virtual row of the rings' slot 0 (modulo their rows), and the row after the last
+    /// band advanced with them and its visit's first iteration (whose successor goes on with
+    /// the wavefront: [`Step::advance_band`]).
+    origin: isize,
+    stopped: Option<(isize, usize)>,
     y: Vec<f32>,
     x: Vec<f32>,
     lo: Vec<f32>,
@@ -1797,6 +1821,8 @@ impl Rings {
     fn new(w: usize, depth: usize) -> Rings {
         Rings {
             w,
+            origin: 0,
+            stopped: None,
             y: vec![0.0; depth * Y_RING * w],
             x: vec![0.0; depth * X_RING * w],
             lo: vec![0.0; 2 * depth * w],
@@ -1862,11 +1888,26 @@ impl Step<'_> {
         let y_ring = Y_RING * w;
         let x_ring = X_RING * w;
         let n_bounds = 2 * depth;
-        let slot = |v: isize, n: usize| (v - win.a) as usize % n;
         let back = 2 * depth.max(2);
+        // The rings of the band just above (this visit's), whose wavefront stopped after its
+        // last step, hold every iterate `t` of this band's rows up to `2 (depth - t)` below
+        // its first, the rows it would otherwise compute again from its halo (the same
+        // expressions on the same values: the same bits): go on with the wavefront from its
+        // next step. It reads no row above the band's of iterate 0 then (the first it reads is
+        // iterate 1's at `r0 + 2 depth - 2`, two rows up), so a band solved in place may have
+        // overwritten them. Depth 1 writes its rows back from the rings and does not go on.
+        let resume = depth >= 2 && rings.stopped == Some((win.r0, self.k0));
+        let first_step = if resume {
+            win.r0 + back as isize
+        } else {
+            rings.origin = win.a;
+            win.a
+        };
+        let origin = rings.origin;
+        let slot = |v: isize, n: usize| (v - origin) as usize % n;
         let ranges: Vec<(isize, isize)> = (0..=depth).map(|t| win.range(t)).collect();
         let last = win.r1 - 1 + back as isize;
-        for s in win.a..=last {
+        for s in first_step..=last {
             for t in 1..=depth {
                 let v = s - 2 * t as isize;
                 let (lo_t, hi_t) = ranges[t];
@@ -1978,6 +2019,7 @@ impl Step<'_> {
                 }
             }
         }
+        rings.stopped = Some((win.r1, self.k0));
         let _ = self.h;
     }
 }

@@ -691,7 +691,12 @@ impl SmoothStage {
                 isa: self.isa,
                 code_rows: CodeRows::Window,
             };
-            let mut rings = self.rings.lease(|| Rings::new(w, depth));
+            // The rings the band above stopped in, if it is done: this band goes on with
+            // its wavefront (`Step::advance_band`).
+            let mut rings = self.rings.lease_preferring(
+                |r| r.stopped == Some((a as isize, 0)),
+                || Rings::new(w, depth),
+            );
             step.advance_band(
                 &win,
                 Some(self.smooth.rows(a, b)),
@@ -724,7 +729,12 @@ impl SmoothBand<'_> {
         let mut halo = self.halos.lease(Vec::new);
         win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
         let (start, codes) = (as_f32(self.start.rows(a, b)), self.codes.rows(a, b));
-        let mut scratch = self.scratch.lease(|| self.smoother.scratch());
+        // The ring the band above stopped in, if it is done: this band goes on with it
+        // (`Smoother::band`).
+        let mut scratch = self.scratch.lease_preferring(
+            |sc| sc.stopped == Some(a as isize),
+            || self.smoother.scratch(),
+        );
         self.smoother
             .band(&mut scratch, &win, Some(start), out, &halo, |y| {
                 (Bounds::Codes(codes), (y as usize - a) * w)
@@ -935,7 +945,21 @@ impl<T> Default for Stash<T> {
 impl<T> Stash<T> {
     /// A value from the stash, or a new one from `make`; back in the stash when dropped.
     fn lease(&self, make: impl FnOnce() -> T) -> Lease<'_, T> {
-        let item = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        self.lease_preferring(|_| false, make)
+    }
+
+    /// [`Stash::lease`], taking a value for which `wanted` holds if the stash has one.
+    fn lease_preferring(
+        &self,
+        wanted: impl Fn(&T) -> bool,
+        make: impl FnOnce() -> T,
+    ) -> Lease<'_, T> {
+        let mut items = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let item = match items.iter().position(wanted) {
+            Some(i) => Some(items.swap_remove(i)),
+            None => items.pop(),
+        };
+        drop(items);
         Lease {
             stash: self,
             item: Some(item.unwrap_or_else(make)),
