@@ -34,17 +34,23 @@ use super::*;
 /// Rows of a block: the unit the contour stage finishes and hands on, at most `REACH` rows
 /// after its last went in (as soon as a change of code below it is in for every column:
 /// [`ContourStage`]). Every stage holds its planes a few blocks at a time, so the block sets
-/// the memory a run touches. Measured at 4096 x 4096, 8-bit, 2 threads, when a block's sweep
-/// up started `REACH` rows below it: blocks of 128 rows (5 sweeps up a row) against 256 (3;
-/// one now, whatever the block), with the rows swept when their block is finished
-/// ([`ContourStage`]): peak RSS 59 to 64 MiB against 89 to 96, CPU 0.345 against 0.436 s a run
-/// in one loop and 0.430 against 0.468 in another; the wall time back to back the same within
-/// a few percent (paired loops), after a pause 0.312 against 0.349 s and 0.266 against 0.290.
-pub const BLOCK: usize = 128;
+/// the memory a run touches, and every page of it is a page fault on its first touch (some
+/// 3 us each on this project's VMs: a dequantised 4096^2 run's 13,000 faults at blocks of 128
+/// rows were about a tenth of its CPU). Smaller blocks cost only what is done once a block
+/// (a band's halo rows are not computed again: a band goes on with the rings of the band
+/// above, [`Smoother::band`], [`Step::advance_band`]). Measured at 4096 x 4096, 8-bit, 2
+/// threads: blocks of 64 rows against 128, peak RSS 38 against 57 MiB, CPU 0.375 against
+/// 0.404 s, paired 1.39 against 1.50 times `off` (21 rounds); before the bands went on from
+/// the band above, 64 against 128 was 37 against 57 MiB and the same CPU (0.429 against
+/// 0.433 s: the faults saved, the halos computed twice as often). 128 against 256 (when a
+/// block's sweep up started `REACH` rows below it): 59 to 64 MiB against 89 to 96, CPU 0.345
+/// against 0.436 s. Fewer than 64 rows would not hold a band's reach (the late rows, the
+/// iterations' and the smoothing's: 40 rows).
+pub const BLOCK: usize = 64;
 
 /// Rows of a band of the streamed smoothing and iterations (a divisor of [`BLOCK`], so that a
 /// band lies in one block).
-pub const BAND: usize = 128;
+pub const BAND: usize = 64;
 
 /// How a row of heights becomes 8-bit codes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -110,7 +116,7 @@ struct Recyclers {
     words: Recycle<u32>,
     heights: Recycle<f32>,
     /// The bands' rows (kept apart from the smoothed rows' blocks: when a band was half a
-    /// block the two sizes grew into each other's buffers; both are 128 rows now).
+    /// block the two sizes grew into each other's buffers; both are 64 rows now).
     bands: Recycle<f32>,
 }
 
@@ -831,6 +837,8 @@ impl RowDequantizer {
     /// queue, 0.283 / 0.262 / 0.254 / 0.256 s with 300 / 450 / 600 / 1000 rows (`off`: 0.198
     /// s). With blocks of 128 (two blocks: 256 rows), 256 / 384 / 512 rows gave 0.228 / 0.212
     /// / 0.222 s in one loop and 0.259 / 0.251 / - in another: within the machine's noise.
+    /// With blocks of 64 (128 rows) against 256 rows, paired 1.44 / 1.47 and 1.47 / 1.46 times
+    /// `off` in two loops of 21 rounds: the same.
     pub const QUEUED_ROWS: usize = 2 * BLOCK;
 
     /// Whether a map of this size is dequantised whole: too short for the bands (its rows are
@@ -856,9 +864,10 @@ impl RowDequantizer {
     /// Whether a `width` x `height` map is better dequantised in memory than streamed: when the
     /// stages would hold more than the whole map does there, about 7 bytes a texel (its heights,
     /// codes and the bands' copies; measured peak RSS 6.4 bytes a texel at 4096 x 4096, 7.3 at
-    /// 16384 x 700), which is the case below about 2330 rows (the stages are counted at about
-    /// 16 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 2170 rows under the other
-    /// edge modes). The bytes written are the same either way.
+    /// 16384 x 700), which is the case below about 1360 rows (the stages are counted at about
+    /// 9.3 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 1280 rows under the other
+    /// edge modes). The pixels written are the same either way (the files' chunks may differ:
+    /// a streamed PNG is written band by band).
     pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
         Self::bytes(width, height, edge) > 7 * width as u64 * height as u64
     }
@@ -896,10 +905,12 @@ impl RowDequantizer {
         let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
         let given_back = 2 * 9 * block + 4 * band;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
-        // Measured at 4096 x 4096 (8-bit): peak RSS 48 to 54 MiB at one thread, 51 to 69
-        // from 2 to 16 threads under wrap and clamp; the whole run's estimate with this term and the queue to the kernel
-        // 80 MiB under wrap, 76 under clamp (with one block a plane given back, 71 and 67: a
-        // run at 16 threads came within 4 % of it). At 2048 and 16384 wide, 80 to 90 %.
+        // Measured with blocks of 64 rows at 4096 x 4096 (8-bit): peak RSS 27 to 29 MiB at
+        // one thread, 32 to 40 at 2 and 16 threads under wrap and clamp, against the whole
+        // run's estimate with this term and the queue to the kernel of 51 MiB under wrap, 49
+        // under clamp; at 2048 x 8192 20 to 29 against 32, at 16384 x 16384 86 to 133 against
+        // 170. Maps 1024 wide or less exceed it by up to 3 MiB at 2 to 16 threads (512 x
+        // 20000: 18 to 20 MiB against 17; the process's own few MiB), as the plain stream does.
         contour + smoothing
     }
 
