@@ -637,7 +637,8 @@ fn smooth_start(
         .for_each_init(
             || smoother.scratch(),
             |sc, (xb, (halo, win))| {
-                smoother.band(sc, win, None, xb, halo, |y| (bounds, win.row(y) * w));
+                let halo_row = |v: isize| &halo[win.halo_index(v) * w..][..w];
+                smoother.band(sc, win, None, xb, &halo_row, |y| (bounds, win.row(y) * w));
             },
         );
 }
@@ -704,17 +705,17 @@ impl Smoother {
     }
 
     /// Smooths the band's rows (rows `win.r0..win.r1` of the start) into `xb`: from `src`, or
-    /// in place from `xb` when it is `None`; `halo` holds the start's rows `win.a..win.r0` and
-    /// `win.r1..win.b` (virtual rows, in order), and `bounds_of(y)` the bounds of row `y` and the
-    /// index of its first texel in them.
+    /// in place from `xb` when it is `None`; `halo(v)` is the start's row `v` of the window's
+    /// other rows (`win.a..win.r0` and `win.r1..win.b`, virtual rows), and `bounds_of(y)` the
+    /// bounds of row `y` and the index of its first texel in them.
     #[allow(clippy::too_many_arguments)]
-    fn band<'b>(
+    fn band<'b, 'h>(
         &self,
         sc: &mut SmoothScratch,
         win: &Window,
         src: Option<&[f32]>,
         xb: &mut [f32],
-        halo: &[f32],
+        halo: &dyn Fn(isize) -> &'h [f32],
         bounds_of: impl Fn(isize) -> (Bounds<'b>, usize),
     ) {
         let (w, isa, edge, m_all, wide) = (self.w, self.isa, self.edge, self.m_all, self.wide);
@@ -738,7 +739,7 @@ impl Smoother {
                 let src = if (win.r0..win.r1).contains(&next) {
                     &own[(next - win.r0) as usize * w..][..w]
                 } else {
-                    &halo[win.halo_index(next) * w..][..w]
+                    halo(next)
                 };
                 let o = slot(next);
                 smooth_row_isa(isa, src, c, edge, &mut sc.ring[o..o + w]);
@@ -1698,7 +1699,12 @@ fn solve(
                 |rings, (b, ((xb, yb), halo))| {
                     let win =
                         Window::new(b * band_rows, b * band_rows + xb.len() / w, h, depth, edge);
-                    step.advance_band(&win, None, xb, yb.as_deref_mut(), halo, rings);
+                    // The halo holds `x` a row on the first visit, `x` and `y` after.
+                    let per = if first { 1 } else { 2 };
+                    let halo_row = |v: isize, y: bool| {
+                        &halo[(per * win.halo_index(v) + usize::from(y)) * w..][..w]
+                    };
+                    step.advance_band(&win, None, xb, yb.as_deref_mut(), &halo_row, rings);
                 },
             );
         k0 += depth;
@@ -1767,24 +1773,12 @@ impl Window {
     /// The band's halo: the rows `a..r0`, then `r1..b` (virtual rows, each map row given by
     /// `row`), as the bands read it ([`Window::halo_index`]).
     fn gather<'r, T: Copy + 'r>(&self, w: usize, row: impl Fn(usize) -> &'r [T]) -> Vec<T> {
-        let mut halo = Vec::new();
-        self.gather_into(w, row, &mut halo);
-        halo
-    }
-
-    /// [`Window::gather`] into `halo` (cleared first; a buffer reused band after band).
-    fn gather_into<'r, T: Copy + 'r>(
-        &self,
-        w: usize,
-        row: impl Fn(usize) -> &'r [T],
-        halo: &mut Vec<T>,
-    ) {
         let rows = ((self.b - self.a) - (self.r1 - self.r0)) as usize;
-        halo.clear();
-        halo.reserve(rows * w);
+        let mut halo = Vec::with_capacity(rows * w);
         for v in (self.a..self.r0).chain(self.r1..self.b) {
             halo.extend_from_slice(row(self.row(v)));
         }
+        halo
     }
 
     /// Where virtual row `v` (outside the band's own rows) sits in the band's halo.
@@ -1844,22 +1838,24 @@ struct Step<'a> {
     k0: usize,
     depth: usize,
     isa: Isa,
-    /// Where a row's codes sit in `bounds` when they are codes.
-    code_rows: CodeRows,
+    /// Where a row's codes sit when `bounds` are codes.
+    code_rows: CodeRows<'a>,
 }
 
-/// Where [`Step`] finds the codes of a virtual row `v` in its [`Bounds::Codes`].
+/// Where [`Step`] finds the codes of a virtual row `v` when its bounds are [`Bounds::Codes`].
 #[derive(Clone, Copy)]
-enum CodeRows {
-    /// The whole map's: row `win.row(v)`.
+enum CodeRows<'a> {
+    /// The whole map's in the bounds: row `win.row(v)`.
     Map,
-    /// The window's own: virtual rows `win.a..win.b` in order (the streamed stage's).
-    Window,
+    /// Map row `win.row(v)` from wherever the caller holds it (the streamed stage's blocks,
+    /// read in place; the bounds' slice is not read).
+    Rows(&'a (dyn Fn(usize) -> &'a [u8] + Sync)),
 }
 
 impl Step<'_> {
     /// Advances the band's rows `xb`, `yb` (rows `win.r0..win.r1`) by `depth` iterations in
-    /// place; `halo` holds iterate 0 of the window's other rows.
+    /// place; `halo(v, y)` is iterate 0 of the window's other rows `v` (its `y` after the first
+    /// visit when `y`, else its `x`).
     ///
     /// At step `s` of the wavefront, iterate `t` computes virtual row `s - 2 t`: it reads rows up
     /// to `s - 2 t + 2` of iterate `t - 1`, computed earlier in the same step. A ring slot of
@@ -1872,13 +1868,13 @@ impl Step<'_> {
     /// With `x0`, iterate 0 of the band's rows is read from it instead (a first visit, `yb`
     /// `None`), and `xb`'s rows are only written.
     #[allow(clippy::too_many_arguments)]
-    fn advance_band(
+    fn advance_band<'h>(
         &self,
         win: &Window,
         x0: Option<&[f32]>,
         xb: &mut [f32],
         mut yb: Option<&mut [f32]>,
-        halo: &[f32],
+        halo: &dyn Fn(isize, bool) -> &'h [f32],
         rings: &mut Rings,
     ) {
         let (w, depth) = (self.w, self.depth);
@@ -1926,13 +1922,10 @@ impl Step<'_> {
                 // Codes are read as they are (a byte, not 8 from the rings: the loop waits on
                 // its reads, not on the divisions of `code_interval`).
                 let bounds = match self.bounds {
-                    Bounds::Codes(c) => {
-                        let i = match self.code_rows {
-                            CodeRows::Map => win.row(v) * w,
-                            CodeRows::Window => (v - win.a) as usize * w,
-                        };
-                        RowBounds::Codes(&c[i..i + w])
-                    }
+                    Bounds::Codes(c) => RowBounds::Codes(match self.code_rows {
+                        CodeRows::Map => &c[win.row(v) * w..][..w],
+                        CodeRows::Rows(row) => row(win.row(v)),
+                    }),
                     _ => RowBounds::Held(&rings.lo[b..b + w], &rings.hi[b..b + w]),
                 };
                 let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
@@ -1947,9 +1940,8 @@ impl Step<'_> {
                     edge: self.edge,
                 };
                 if t == 1 {
-                    // Iterate 0: the band's own rows, or the halo (`y` is `x` on the first
-                    // visit; the halo holds `x` only then, `x` and `y` a row after).
-                    let per = if first { 1 } else { 2 };
+                    // Iterate 0: the band's own rows, or the halo's (`y` is `x` on the first
+                    // visit).
                     let x_own: &[f32] = x0.unwrap_or(xb);
                     let y_own: &[f32] = match &yb {
                         Some(yb) if !first => yb,
@@ -1960,16 +1952,14 @@ impl Step<'_> {
                             let i = (r - win.r0) as usize * w;
                             &y_own[i..i + w]
                         } else {
-                            let i = (per * win.halo_index(r) + per - 1) * w;
-                            &halo[i..i + w]
+                            halo(r, !first)
                         }
                     };
                     let x_row: &[f32] = if (win.r0..win.r1).contains(&v) {
                         let i = (v - win.r0) as usize * w;
                         &x_own[i..i + w]
                     } else {
-                        let i = per * win.halo_index(v) * w;
-                        &halo[i..i + w]
+                        halo(v, false)
                     };
                     let ys: [&[f32]; 5] =
                         std::array::from_fn(|j| y_row(win.neighbour(v, j as isize - 2)));

@@ -491,10 +491,6 @@ pub struct SmoothStage {
     late_done: bool,
     scratch: Stash<SmoothScratch>,
     rings: Stash<Rings>,
-    /// The bands' halos and windows of codes, reused band after band (a new buffer of
-    /// several hundred KiB each time was memory the allocator mapped and faulted afresh).
-    halos: Stash<Vec<f32>>,
-    windows: Stash<Vec<u8>>,
     /// Bands of finished rows, and the rows of the first already given out.
     ready: VecDeque<PageBuf<f32>>,
     given: usize,
@@ -535,8 +531,6 @@ impl SmoothStage {
             late_done: !wrap,
             scratch: Stash::default(),
             rings: Stash::default(),
-            halos: Stash::default(),
-            windows: Stash::default(),
             smoother,
             tuning,
             ready: VecDeque::new(),
@@ -624,7 +618,6 @@ impl SmoothStage {
             start: &self.start,
             codes: &self.codes,
             scratch: &self.scratch,
-            halos: &self.halos,
         };
         let rows = self.smooth.bands_mut(&bands);
         bands
@@ -678,24 +671,20 @@ impl SmoothStage {
             xb.copy_from_slice(self.smooth.rows(a, b));
         } else {
             let win = Window::new(a, b, h, depth, self.edge);
-            let mut halo = self.halos.lease(Vec::new);
-            win.gather_into(w, |r| self.smooth.row(r), &mut halo);
-            let mut codes = self.windows.lease(Vec::new);
-            codes.clear();
-            for v in win.a..win.b {
-                codes.extend_from_slice(self.codes.row(win.row(v)));
-            }
+            // The halo's rows and the window's codes read where they lie, in the blocks.
+            let halo = |v: isize, _y: bool| self.smooth.row(win.row(v));
+            let codes = |r: usize| self.codes.row(r);
             let step = Step {
                 w,
                 h,
                 edge: self.edge,
-                bounds: Bounds::Codes(&codes),
+                bounds: Bounds::Codes(&[]),
                 tuning: &self.tuning,
                 tau: step_size(&self.tuning),
                 k0: 0,
                 depth,
                 isa: self.isa,
-                code_rows: CodeRows::Window,
+                code_rows: CodeRows::Rows(&codes),
             };
             // The rings the band above stopped in, if it is done: this band goes on with
             // its wavefront (`Step::advance_band`).
@@ -724,7 +713,6 @@ struct SmoothBand<'s> {
     start: &'s Blocks<u32>,
     codes: &'s Blocks<u8>,
     scratch: &'s Stash<SmoothScratch>,
-    halos: &'s Stash<Vec<f32>>,
 }
 
 impl SmoothBand<'_> {
@@ -732,8 +720,8 @@ impl SmoothBand<'_> {
     fn smooth(&self, a: usize, b: usize, out: &mut [f32]) {
         let w = self.w;
         let win = self.smoother.window(a, b, self.h);
-        let mut halo = self.halos.lease(Vec::new);
-        win.gather_into(w, |r| as_f32(self.start.row(r)), &mut halo);
+        // The halo's rows read where they lie, in the blocks.
+        let halo = |v: isize| as_f32(self.start.row(win.row(v)));
         let (start, codes) = (as_f32(self.start.rows(a, b)), self.codes.rows(a, b));
         // The ring the band above stopped in, if it is done: this band goes on with it
         // (`Smoother::band`).
@@ -954,12 +942,8 @@ impl<T> Default for Stash<T> {
 }
 
 impl<T> Stash<T> {
-    /// A value from the stash, or a new one from `make`; back in the stash when dropped.
-    fn lease(&self, make: impl FnOnce() -> T) -> Lease<'_, T> {
-        self.lease_preferring(|_| false, make)
-    }
-
-    /// [`Stash::lease`], taking a value for which `wanted` holds if the stash has one.
+    /// A value from the stash (one for which `wanted` holds if it has one), or a new one from
+    /// `make`; back in the stash when dropped.
     fn lease_preferring(
         &self,
         wanted: impl Fn(&T) -> bool,
