@@ -38,7 +38,7 @@ use super::*;
 /// 3 us each on this project's VMs: a dequantised 4096^2 run's 13,000 faults at blocks of 128
 /// rows were about a tenth of its CPU). Smaller blocks cost only what is done once a block
 /// (a band's halo rows are not computed again: a band goes on with the rings of the band
-/// above, [`Smoother::band`], [`Step::advance_band`]). Measured at 4096 x 4096, 8-bit, 2
+/// above, `Smoother::band`, `Step::advance_band`). Measured at 4096 x 4096, 8-bit, 2
 /// threads: blocks of 64 rows against 128, peak RSS 38 against 57 MiB, CPU 0.375 against
 /// 0.404 s, paired 1.39 against 1.50 times `off` (21 rounds); before the bands went on from
 /// the band above, 64 against 128 was 37 against 57 MiB and the same CPU (0.429 against
