@@ -679,7 +679,7 @@ pub fn height2normal_tuned(
             {
                 not_streamed = Some(
                     "a dequantised map of this few rows is read whole (its streamed stages \
-                     would hold more, about 9.3 KiB a column)",
+                     would hold more, about 8.6 KiB a column)",
                 );
                 break;
             }

@@ -589,7 +589,8 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
 }
 
 /// Rows of a band of [`smooth_start`]: its unit of parallel work. Its halo is `2 m` rows
-/// (14), read and smoothed along the row by both bands beside it, 5 % more work at 256.
+/// (14), read and smoothed along the row by both bands beside it, 5 % more work at 256 (none
+/// for a band a thread takes right after the band above it: [`Smoother::band`]).
 const SMOOTH_BAND: usize = 256;
 
 /// Smooths the contour start `x` by the separable Savitzky-Golay filter of half-width
@@ -725,7 +726,7 @@ impl Smoother {
         // holds the rows this one reads above its own and below them up to its own `next`
         // (the same rows smoothed along the row by the same expression: the same bits): go on
         // from there rather than smooth those `2 m` rows along the row again.
-        if sc.stopped != Some(win.r0) {
+        if sc.stopped.take() != Some(win.r0) {
             (sc.origin, sc.next) = (win.a, win.a);
         }
         let origin = sc.origin;
@@ -1893,7 +1894,8 @@ impl Step<'_> {
         // next step. It reads no row above the band's of iterate 0 then (the first it reads is
         // iterate 1's at `r0 + 2 depth - 2`, two rows up), so a band solved in place may have
         // overwritten them. Depth 1 writes its rows back from the rings and does not go on.
-        let resume = depth >= 2 && rings.stopped == Some((win.r0, self.k0));
+        // (`stopped` cleared until the band is done, so rings left half-way hold no promise.)
+        let resume = depth >= 2 && rings.stopped.take() == Some((win.r0, self.k0));
         let first_step = if resume {
             win.r0 + back as isize
         } else {

@@ -69,7 +69,7 @@ pub struct OffCodes {
     pub row: usize,
 }
 
-/// Buffers given back for reuse, shared by the stages: a block of 4096 x 128 words is 2 MiB,
+/// Buffers given back for reuse, shared by the stages: a block of 4096 x 64 words is 1 MiB,
 /// which the allocator would map and unmap afresh each time (page faults and zeroing were a
 /// fifth of a run's time): [`PageBuf`]s, reused without clearing.
 #[derive(Clone, Default)]
@@ -105,8 +105,8 @@ impl<T: Plain> Recycle<T> {
     }
 }
 
-/// The most buffers of a kind a stock keeps (a 4096 x 4096 run at 2 and 4 threads makes 11
-/// blocks of codes, 6 of words, 5 of smoothed rows and 6 to 8 bands).
+/// The most buffers of a kind a stock keeps (with blocks of 64 rows a run makes 10 to 11
+/// blocks of codes, 8 to 9 of words, 7 to 8 of smoothed rows and of bands).
 const STOCK_CAP: usize = 16;
 
 /// The buffers both stages take from and give back to.
@@ -609,8 +609,8 @@ impl SmoothStage {
             bands.push(0..m);
             self.late_smoothed = true;
         }
-        // Each band smoothed from the start's rows into the smoothed plane's (the halo it
-        // reads is the start's, gathered first).
+        // Each band smoothed from the start's rows into the smoothed plane's (its halo the
+        // start's rows above and below it, read in their blocks).
         let band = SmoothBand {
             w: self.w,
             h: self.h,
@@ -852,8 +852,8 @@ impl RowDequantizer {
     /// Whether a `width` x `height` map is better dequantised in memory than streamed: when the
     /// stages would hold more than the whole map does there, about 7 bytes a texel (its heights,
     /// codes and the bands' copies; measured peak RSS 6.4 bytes a texel at 4096 x 4096, 7.3 at
-    /// 16384 x 700), which is the case below about 1360 rows (the stages are counted at about
-    /// 9.3 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 1280 rows under the other
+    /// 16384 x 700), which is the case below about 1260 rows (the stages are counted at about
+    /// 8.6 KiB a column under `wrap`, [`RowDequantizer::bytes`]; 1175 rows under the other
     /// edge modes). The pixels written are the same either way (the files' chunks may differ:
     /// a streamed PNG is written band by band).
     pub fn whole_is_smaller(width: usize, height: usize, edge: EdgeMode) -> bool {
@@ -885,19 +885,19 @@ impl RowDequantizer {
         let contour = block * ((REACH / BLOCK) as u64 + 2) + 4 * block + 2 * 5 * block;
         // The smoothing stage: three blocks of codes, start and smoothed rows (9 bytes), and
         // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
-        // halo and window of codes (24 rows more), its smoothing's rings (38 rows) and the
-        // solver's (72 rows); the rows queued (at most two bands and a block at the end), and
+        // its smoothing's rings (38 rows) and the solver's (72 rows; the halos and codes are
+        // read in place); the rows queued (at most two bands and a block at the end), and
         // the buffers given back (two blocks a plane and a band: a stock keeps what was
         // given back while the stages take afresh what they need next).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
-        let per_band = 4 * band + (4 + 1) * 24 * w + band + 4 * (38 + 72) * w;
+        let per_band = 4 * band + 4 * (38 + 72) * w;
         let given_back = 2 * 9 * block + 4 * band;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
         // Measured with blocks of 64 rows at 4096 x 4096 (8-bit): peak RSS 27 to 29 MiB at
         // one thread, 32 to 40 at 2 and 16 threads under wrap and clamp, against the whole
-        // run's estimate with this term and the queue to the kernel of 51 MiB under wrap, 49
-        // under clamp; at 2048 x 8192 20 to 29 against 32, at 16384 x 16384 86 to 133 against
-        // 170. Maps 1024 wide or less exceed it by up to 3 MiB at 2 to 16 threads (512 x
+        // run's estimate with this term and the queue to the kernel of 49 MiB under wrap, 46
+        // under clamp; at 2048 x 8192 20 to 29 against 30, at 16384 x 16384 86 to 133 against
+        // 158. Maps 1024 wide or less exceed it by up to 3 MiB at 2 to 16 threads (512 x
         // 20000: 18 to 20 MiB against 17; the process's own few MiB), as the plain stream does.
         contour + smoothing
     }
@@ -1090,9 +1090,10 @@ mod tests {
             .position(|(a, b)| a.to_bits() != b.to_bits())
     }
 
-    /// Buffers full of [`Plain::JUNK`] in every stock, more than a run takes first (a 4096 x
-    /// 4096 run made 11 blocks of codes, 6 of words, 5 of smoothed rows and 6 to 8 bands): a
-    /// stage that read a value of a buffer before writing it would give other bits.
+    /// Buffers full of [`Plain::JUNK`] in every stock, as many as it keeps ([`STOCK_CAP`]; more
+    /// than a run takes: 10 to 11 blocks of codes, 8 to 9 of words, 7 to 8 of smoothed rows
+    /// and of bands): a stage that read a value of a buffer before writing it would give
+    /// other bits.
     fn stock_junk(dq: &RowDequantizer, w: usize) {
         fn junk<T: Plain>(stock: &Recycle<T>, k: usize, n: usize) {
             for _ in 0..k {
@@ -1102,10 +1103,10 @@ mod tests {
             }
         }
         // The stages' stocks (the two stages share each kind's).
-        junk(&dq.contour.codes.recycle, 12, BLOCK * w);
-        junk(&dq.contour.d.recycle, 8, BLOCK * w);
-        junk(&dq.smooth.smooth.recycle, 6, BLOCK * w);
-        junk(&dq.smooth.bands, 8, BAND * w);
+        junk(&dq.contour.codes.recycle, STOCK_CAP, BLOCK * w);
+        junk(&dq.contour.d.recycle, STOCK_CAP, BLOCK * w);
+        junk(&dq.smooth.smooth.recycle, STOCK_CAP, BLOCK * w);
+        junk(&dq.smooth.bands, STOCK_CAP, BAND * w);
     }
 
     #[test]
