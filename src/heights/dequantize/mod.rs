@@ -59,7 +59,7 @@ pub enum Dequantize {
     /// [`shifted_codes`]); off for other 16-bit and for float inputs ([`Dequantize::decide`]).
     Auto,
     /// Never: the stencil differences the codes as they are. The default: dequantising costs
-    /// about 1.5 times the run's CPU at 4096 x 4096 (1.5 to 1.8 times its time, measured on a
+    /// 1.3 to 1.5 times the run's CPU at 4096 x 4096 (1.4 to 1.6 times its time, measured on a
     /// 2-core VM; README, "8-bit heights: dequantisation"),
     /// too much to impose on every 8-bit map of a batch; `auto` is one flag away for maps
     /// whose terraces show.
