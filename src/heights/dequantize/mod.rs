@@ -1626,12 +1626,12 @@ const DEPTH: usize = 8;
 /// rows either side (through the edge mode: redundant work on the neighbours' rows, a few per
 /// cent, none for a band that a thread takes right after the band above it: it goes on with
 /// that band's wavefront, [`Step::advance_band`]), so the band needs only iterate 0 of the rows
-/// around it, snapshotted before the bands overwrite their rows in place. Each iterate lives in a ring of 5 rows (`y`, what the stencil
-/// reads) and 3 rows (`x`), so a visit reads and writes the band's rows once per [`DEPTH`]
-/// iterations instead of once per iteration. The rows' inner loops are straight slices (vector
-/// code, compiled for AVX2 or AVX-512 when the processor has them: the same IEEE operations in
-/// the same order, never fused, so the same bits), the edge mode only on the 2 texels at either
-/// end.
+/// around it, snapshotted before the bands overwrite their rows in place. Each iterate lives in
+/// a ring of 5 rows (`y`, what the stencil reads) and 3 rows (`x`), so a visit reads and writes
+/// the band's rows once per [`DEPTH`] iterations instead of once per iteration. The rows' inner
+/// loops are straight slices (vector code, compiled for AVX2 or AVX-512 when the processor has
+/// them: the same IEEE operations in the same order, never fused, so the same bits), the edge
+/// mode only on the 2 texels at either end.
 fn solve(
     x: &mut [f32],
     w: usize,
