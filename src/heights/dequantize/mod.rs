@@ -588,6 +588,74 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
     }
 }
 
+/// [`smooth_row`] of one row by both filters of [`smooth_start`], `c` (half-width `m`) into `out`
+/// and `c_wide` (half-width `m + 1`) into `out_wide`, in one pass: each pair sum
+/// `r[i - k] + r[i + k]` is formed once for both (the same operation on the same values, so
+/// the same bits), and each filter's sum is `smooth_row`'s, `c_0 r[i]` first, then `k = 1..`
+/// in order, so the bits of two calls of `smooth_row`. Inside the row, chunks of 16 texels
+/// whose sums stay in registers across the taps: two `smooth_row`s add one tap a pass over
+/// the whole row, a load and a store of each output a tap, and their stores kept the next
+/// loads of the row waiting (a 4096-texel row: 1.6 ns a texel for the two, 0.7 in one pass,
+/// measured in isolation; -6 % of a streamed 4096^2 run's CPU).
+#[inline(always)]
+fn smooth_row_pair(
+    r: &[f32],
+    (c, c_wide): (&[f32], &[f32]),
+    edge: EdgeMode,
+    (out, out_wide): (&mut [f32], &mut [f32]),
+) {
+    const L: usize = 16;
+    let (w, m) = (r.len(), c.len() - 1);
+    debug_assert_eq!(
+        c_wide.len(),
+        m + 2,
+        "the wide filter reaches a texel farther"
+    );
+    let reach = m + 1;
+    let (out, out_wide) = (&mut out[..w], &mut out_wide[..w]);
+    // The texels whose taps all lie inside the row, in whole chunks; the rest through `edge`.
+    let inner = if w > 2 * reach {
+        reach..w - reach
+    } else {
+        0..0
+    };
+    let chunks = inner.start..inner.start + (inner.end - inner.start) / L * L;
+    for j in chunks.clone().step_by(L) {
+        let win = &r[j - reach..j + L + reach];
+        let mid = &win[reach..reach + L];
+        let mut acc: [f32; L] = std::array::from_fn(|l| c[0] * mid[l]);
+        let mut acc_wide: [f32; L] = std::array::from_fn(|l| c_wide[0] * mid[l]);
+        for k in 1..=m {
+            let (a, b) = (&win[reach - k..][..L], &win[reach + k..][..L]);
+            let (ck, cwk) = (c[k], c_wide[k]);
+            for l in 0..L {
+                let pair = a[l] + b[l];
+                acc[l] += ck * pair;
+                acc_wide[l] += cwk * pair;
+            }
+        }
+        let (a, b) = (&win[..L], &win[2 * reach..][..L]);
+        for l in 0..L {
+            acc_wide[l] += c_wide[reach] * (a[l] + b[l]);
+        }
+        out[j..j + L].copy_from_slice(&acc);
+        out_wide[j..j + L].copy_from_slice(&acc_wide);
+    }
+    for i in (0..chunks.start).chain(chunks.end..w) {
+        for (c, o) in [(c, &mut out[i]), (c_wide, &mut out_wide[i])] {
+            let mut acc = c[0] * r[i];
+            for (k, &ck) in c.iter().enumerate().skip(1) {
+                let (a, b) = (
+                    edge.resolve(i as isize - k as isize, w),
+                    edge.resolve(i as isize + k as isize, w),
+                );
+                acc += ck * (r[a] + r[b]);
+            }
+            *o = acc;
+        }
+    }
+}
+
 /// Rows of a band of [`smooth_start`]: its unit of parallel work. Its halo is `2 m` rows
 /// (14), read and smoothed along the row by both bands beside it, 5 % more work at 256 (none
 /// for a band a thread takes right after the band above it: [`Smoother::band`]).
@@ -743,9 +811,11 @@ impl Smoother {
                     halo(next)
                 };
                 let o = slot(next);
-                smooth_row_isa(isa, src, c, edge, &mut sc.ring[o..o + w]);
                 if wide {
-                    smooth_row_isa(isa, src, c_wide, edge, &mut sc.ring_wide[o..o + w]);
+                    let rings = (&mut sc.ring[o..o + w], &mut sc.ring_wide[o..o + w]);
+                    smooth_row_pair_isa(isa, src, (c, c_wide), edge, rings);
+                } else {
+                    smooth_row_isa(isa, src, c, edge, &mut sc.ring[o..o + w]);
                 }
                 next += 1;
             }
@@ -1795,6 +1865,14 @@ impl Window {
 
 /// A band's working rows for one visit: per iterate 1..=depth a ring of 5 `y` rows and 3 `x`
 /// rows, and a ring of `2 depth` rows of bounds (`lo`, `hi`).
+///
+/// The iterates' rings lie in one buffer, each starting at its own offset within a 4 KiB page
+/// ([`Rings::PHASES`]): a row of iterate `t` is written while the rows of iterate `t - 1`
+/// beside it are read ahead, and a load whose address matches a pending store's in its low 12
+/// bits waits on it (4 KiB aliasing). With rows of a whole number of pages (4096 texels) and
+/// every ring at the same offset, as when each was a `Vec` of its own, every load did: the
+/// thin-plate row took 0.42 ns a texel against 0.34 with its rows 2 KiB from the rows it reads
+/// (measured in isolation, 4096 texels).
 struct Rings {
     w: usize,
     /// The virtual row of the rings' slot 0 (modulo their rows), and the row after the last
@@ -1802,28 +1880,51 @@ struct Rings {
     /// the wavefront: [`Step::advance_band`]).
     origin: isize,
     stopped: Option<(isize, usize)>,
-    y: Vec<f32>,
-    x: Vec<f32>,
+    /// Iterate `t`'s `y` ring (`Y_RING` rows of `w`, then its `x` ring (`X_RING`), from
+    /// `rows[starts[t - 1]]`; after the last iterate's, the spare row from `starts[depth]`
+    /// (where the last iterate's `y` goes when no visit reads it).
+    rows: Vec<f32>,
+    starts: Vec<usize>,
     lo: Vec<f32>,
     hi: Vec<f32>,
-    /// Where the last iterate's `y` goes when no visit reads it.
-    spare: Vec<f32>,
 }
 
 const Y_RING: usize = 5;
 const X_RING: usize = 3;
 
 impl Rings {
+    /// Where in a 4 KiB page iterate `t`'s rings start, cycling with `t`: 1, 2 and 3 KiB, so
+    /// that an iterate's rows are 1 or 2 KiB from those of the iterate before (and the spare
+    /// and the first iterate from the bands' own rows, whose buffers start near a page's).
+    const PHASES: [usize; 3] = [1024, 2048, 3072];
+
     fn new(w: usize, depth: usize) -> Rings {
+        const PAGE: usize = 4096;
+        let mut rows: Vec<f32> = Vec::new();
+        let ring = (Y_RING + X_RING) * w;
+        // Room for the rings, the spare row and a page of slack for the phases.
+        rows.resize(depth * ring + w + (depth + 2) * PAGE / 4, 0.0);
+        let base = rows.as_ptr() as usize;
+        let mut starts = Vec::with_capacity(depth + 1);
+        let mut at = 0;
+        for t in 0..=depth {
+            // The next index whose address lies at the phase (an f32 is 4 bytes, and the
+            // phases are multiples of 4).
+            let phase = Self::PHASES[t % Self::PHASES.len()];
+            let offset = (phase + PAGE - (base + 4 * at) % PAGE) % PAGE;
+            at += offset / 4;
+            starts.push(at);
+            at += if t < depth { ring } else { w };
+        }
+        debug_assert!(at <= rows.len());
         Rings {
             w,
             origin: 0,
             stopped: None,
-            y: vec![0.0; depth * Y_RING * w],
-            x: vec![0.0; depth * X_RING * w],
+            rows,
+            starts,
             lo: vec![0.0; 2 * depth * w],
             hi: vec![0.0; 2 * depth * w],
-            spare: vec![0.0; w],
         }
     }
 }
@@ -1883,8 +1984,8 @@ impl Step<'_> {
         let first = self.k0 == 0;
         debug_assert_eq!(rings.w, w);
         debug_assert!(x0.is_none() || (first && yb.is_none()));
+        // Iterate t's `y` ring, then its `x` ring, from `rings.starts[t - 1]`.
         let y_ring = Y_RING * w;
-        let x_ring = X_RING * w;
         let n_bounds = 2 * depth;
         let back = 2 * depth.max(2);
         // The rings of the band just above (this visit's), whose wavefront stopped after its
@@ -1931,8 +2032,8 @@ impl Step<'_> {
                     }),
                     _ => RowBounds::Held(&rings.lo[b..b + w], &rings.hi[b..b + w]),
                 };
-                let (prev_y, cur_y) = rings.y.split_at_mut((t - 1) * y_ring);
-                let (prev_x, cur_x) = rings.x.split_at_mut((t - 1) * x_ring);
+                let (prev, cur) = rings.rows.split_at_mut(rings.starts[t - 1]);
+                let (cur_y, cur_x) = cur.split_at_mut(y_ring);
                 let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
                 let row = |rows, x_old| Row {
                     rows,
@@ -1974,8 +2075,7 @@ impl Step<'_> {
                     );
                     continue;
                 }
-                let py = &prev_y[(t - 2) * y_ring..];
-                let px = &prev_x[(t - 2) * x_ring..];
+                let (py, px) = prev[rings.starts[t - 2]..].split_at(y_ring);
                 let ys: [&[f32]; 5] = std::array::from_fn(|j| {
                     let i = slot(win.neighbour(v, j as isize - 2), Y_RING) * w;
                     &py[i..i + w]
@@ -1986,9 +2086,10 @@ impl Step<'_> {
                     // The last iterate goes straight to the band's row (its rows of iterate 0
                     // were last read at step v + 4 <= v + 2 depth, earlier in this step).
                     let o = (v - win.r0) as usize * w;
+                    let spare = rings.starts[depth] - rings.starts[t - 1] - y_ring;
                     let y_out = match yb.as_deref_mut() {
                         Some(yb) => &mut yb[o..o + w],
-                        None => &mut rings.spare[..],
+                        None => &mut cur_x[spare..spare + w],
                     };
                     row.advance(self.isa, self.tuning.prior, &mut xb[o..o + w], y_out);
                 } else {
@@ -2006,9 +2107,10 @@ impl Step<'_> {
             if depth == 1 && (win.r0..win.r1).contains(&v) {
                 let i = (v - win.r0) as usize * w;
                 let (iy, ix) = (slot(v, Y_RING) * w, slot(v, X_RING) * w);
-                xb[i..i + w].copy_from_slice(&rings.x[ix..ix + w]);
+                let ring = &rings.rows[rings.starts[0]..];
+                xb[i..i + w].copy_from_slice(&ring[y_ring + ix..y_ring + ix + w]);
                 if let Some(yb) = yb.as_deref_mut() {
-                    yb[i..i + w].copy_from_slice(&rings.y[iy..iy + w]);
+                    yb[i..i + w].copy_from_slice(&ring[iy..iy + w]);
                 }
             }
         }
@@ -2052,6 +2154,12 @@ macro_rules! with_isa {
 }
 
 with_isa!(smooth_row_isa => smooth_row, (r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]));
+with_isa!(smooth_row_pair_isa => smooth_row_pair, (
+    r: &[f32],
+    c: (&[f32], &[f32]),
+    edge: EdgeMode,
+    out: (&mut [f32], &mut [f32])
+));
 with_isa!(column_sum_isa => column_sum, (ring: &[f32], taps: &[usize], c: &[f32], s: &mut [f32]));
 with_isa!(smooth_column_isa => smooth_column, (
     ring: &[f32],
@@ -2664,6 +2772,32 @@ mod tests {
     }
 
     #[test]
+    fn the_paired_row_smoothing_gives_the_bits_of_two_single_ones() {
+        // Rows shorter than the taps, around whole chunks of 16 inside the reach, and longer;
+        // every half-width the tuning may take and every edge mode, on every instruction set.
+        let isa = Isa::detect();
+        for m in 1..=9 {
+            let (c, c_wide) = (savitzky_golay_weights(m), savitzky_golay_weights(m + 1));
+            for w in (1..=80).chain([2 * m + 2 + 16, 2 * m + 2 + 17, 4096, 4099]) {
+                let r: Vec<f32> = (0..w).map(|i| hash(i, m as u32) as f32 / 4e9).collect();
+                for edge in EdgeMode::ALL {
+                    let (mut a, mut b) = (vec![f32::NAN; w], vec![f32::NAN; w]);
+                    smooth_row(&r, &c, edge, &mut a);
+                    smooth_row(&r, &c_wide, edge, &mut b);
+                    for isa in [Isa::Base, isa] {
+                        let (mut pa, mut pb) = (vec![f32::NAN; w], vec![f32::NAN; w]);
+                        smooth_row_pair_isa(isa, &r, (&c, &c_wide), edge, (&mut pa, &mut pb));
+                        assert!(
+                            bits(&pa) == bits(&a) && bits(&pb) == bits(&b),
+                            "m {m}, {w} texels, {edge}, {isa:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_banded_smoothing_gives_the_bits_of_the_plain_sums() {
         // The smoothing written out texel by texel (every tap through the edge mode, the sums
         // in the order of `smooth_row` and `smooth_column`) against the bands and their ring:
@@ -2676,7 +2810,15 @@ mod tests {
             threshold > 0.0,
             "the default takes the wider smoothing where it agrees"
         );
-        for (w, h) in [(1, 1), (3, 2), (20, 5), (9, 31), (40, 530), (300, 17)] {
+        for (w, h) in [
+            (1, 1),
+            (3, 2),
+            (20, 5),
+            (9, 31),
+            (40, 530),
+            (300, 17),
+            (82, 9),
+        ] {
             let q = codes(w, h, 17);
             let start: Vec<f32> = (0..w * h)
                 .map(|i| {

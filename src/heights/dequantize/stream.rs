@@ -885,12 +885,13 @@ impl RowDequantizer {
         let contour = block * ((REACH / BLOCK) as u64 + 2) + 4 * block + 2 * 5 * block;
         // The smoothing stage: three blocks of codes, start and smoothed rows (9 bytes), and
         // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
-        // its smoothing's rings (38 rows) and the solver's (72 rows; the halos and codes are
-        // read in place); the rows queued (at most two bands and a block at the end), and
+        // its smoothing's rings (38 rows) and the solver's (72 rows, its spare row and the
+        // 4 KiB pages it lays its rings out in: `Rings`; the halos and codes are read in
+        // place); the rows queued (at most two bands and a block at the end), and
         // the buffers given back (two blocks a plane and a band: a stock keeps what was
         // given back while the stages take afresh what they need next).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
-        let per_band = 4 * band + 4 * (38 + 72) * w;
+        let per_band = 4 * band + 4 * (38 + 73) * w + 8 * 4096;
         let given_back = 2 * 9 * block + 4 * band;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
         // Measured with blocks of 64 rows at 4096 x 4096 (8-bit): peak RSS 27 to 29 MiB at
