@@ -759,12 +759,21 @@ impl Smoother {
 
     fn scratch(&self) -> SmoothScratch {
         let (n, w) = (2 * self.m_all + 1, self.w);
+        // The two rings in one buffer, at 2 and 3 KiB into a page: away from the rows they
+        // are smoothed from (the start's blocks, whose buffers begin near a page's start), so
+        // that the rows written are not 4 KiB-aliased with the rows read ahead ([`Rings`]).
+        let ring = n * w;
+        let mut rings = vec![0.0; 2 * ring + 2 * PAGE_F32];
+        let narrow = at_page_offset(&rings, 0, 2048);
+        let wide = at_page_offset(&rings, narrow + ring, 3072);
+        rings.truncate(wide + if self.wide { ring } else { 0 });
         SmoothScratch {
             origin: 0,
             next: 0,
             stopped: None,
-            ring: vec![0.0; n * w],
-            ring_wide: vec![0.0; if self.wide { n * w } else { 0 }],
+            rings,
+            narrow,
+            wide,
             sum: vec![0.0; w],
             sum_wide: vec![0.0; w],
             lo: vec![0.0; w],
@@ -811,11 +820,12 @@ impl Smoother {
                     halo(next)
                 };
                 let o = slot(next);
+                let (ring, ring_wide) = sc.rings_mut();
                 if wide {
-                    let rings = (&mut sc.ring[o..o + w], &mut sc.ring_wide[o..o + w]);
-                    smooth_row_pair_isa(isa, src, (c, c_wide), edge, rings);
+                    let rows = (&mut ring[o..o + w], &mut ring_wide[o..o + w]);
+                    smooth_row_pair_isa(isa, src, (c, c_wide), edge, rows);
                 } else {
-                    smooth_row_isa(isa, src, c, edge, &mut sc.ring[o..o + w]);
+                    smooth_row_isa(isa, src, c, edge, &mut ring[o..o + w]);
                 }
                 next += 1;
             }
@@ -829,9 +839,9 @@ impl Smoother {
             let i = (y - win.r0) as usize * w;
             let start = src.map(|s| &s[i..i + w]);
             let out = &mut xb[i..i + w];
+            let (narrow, wide_at) = (sc.narrow, sc.wide);
             let SmoothScratch {
-                ring,
-                ring_wide,
+                rings,
                 sum,
                 sum_wide,
                 lo,
@@ -839,6 +849,7 @@ impl Smoother {
                 taps,
                 ..
             } = sc;
+            let (ring, ring_wide) = (&rings[narrow..], &rings[wide_at..]);
             if wide {
                 column_sum_isa(isa, ring_wide, taps, c_wide, sum_wide);
             }
@@ -867,13 +878,35 @@ struct SmoothScratch {
     origin: isize,
     next: isize,
     stopped: Option<isize>,
-    ring: Vec<f32>,
-    ring_wide: Vec<f32>,
+    /// The ring of rows smoothed along the row by the narrow filter, from `rings[narrow]`,
+    /// and the one by the wide filter, from `rings[wide]` (none without it).
+    rings: Vec<f32>,
+    narrow: usize,
+    wide: usize,
     sum: Vec<f32>,
     sum_wide: Vec<f32>,
     lo: Vec<f32>,
     hi: Vec<f32>,
     taps: Vec<usize>,
+}
+
+impl SmoothScratch {
+    /// The two rings, to write.
+    fn rings_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        let (narrow, wide) = self.rings.split_at_mut(self.wide);
+        (&mut narrow[self.narrow..], wide)
+    }
+}
+
+/// f32s in a 4 KiB page.
+const PAGE_F32: usize = 1024;
+
+/// The first index from `at` of `buffer` whose address lies `offset` bytes into a 4 KiB page
+/// (a multiple of 4; at most a page of f32s on).
+fn at_page_offset(buffer: &[f32], at: usize, offset: usize) -> usize {
+    const PAGE: usize = 4 * PAGE_F32;
+    let address = buffer.as_ptr() as usize + 4 * at;
+    at + (offset + PAGE - address % PAGE) % PAGE / 4
 }
 
 /// `s <- c_0 r_0 + sum_k c_k (r_(2k - 1) + r_(2k))` over the ring's rows at the offsets `taps`.
@@ -1899,20 +1932,13 @@ impl Rings {
     const PHASES: [usize; 3] = [1024, 2048, 3072];
 
     fn new(w: usize, depth: usize) -> Rings {
-        const PAGE: usize = 4096;
-        let mut rows: Vec<f32> = Vec::new();
         let ring = (Y_RING + X_RING) * w;
-        // Room for the rings, the spare row and a page of slack for the phases.
-        rows.resize(depth * ring + w + (depth + 2) * PAGE / 4, 0.0);
-        let base = rows.as_ptr() as usize;
+        // Room for the rings, the spare row and up to a page before each for its phase.
+        let rows = vec![0.0; depth * ring + w + (depth + 1) * PAGE_F32];
         let mut starts = Vec::with_capacity(depth + 1);
         let mut at = 0;
         for t in 0..=depth {
-            // The next index whose address lies at the phase (an f32 is 4 bytes, and the
-            // phases are multiples of 4).
-            let phase = Self::PHASES[t % Self::PHASES.len()];
-            let offset = (phase + PAGE - (base + 4 * at) % PAGE) % PAGE;
-            at += offset / 4;
+            at = at_page_offset(&rows, at, Self::PHASES[t % Self::PHASES.len()]);
             starts.push(at);
             at += if t < depth { ring } else { w };
         }

@@ -891,7 +891,7 @@ impl RowDequantizer {
         // the buffers given back (two blocks a plane and a band: a stock keeps what was
         // given back while the stages take afresh what they need next).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
-        let per_band = 4 * band + 4 * (38 + 73) * w + 8 * 4096;
+        let per_band = 4 * band + 4 * (38 + 73) * w + 9 * 4096;
         let given_back = 2 * 9 * block + 4 * band;
         let smoothing = 3 * 9 * block + kept + 4 * per_band + 4 * (2 * band + block) + given_back;
         // Measured with blocks of 64 rows at 4096 x 4096 (8-bit): peak RSS 27 to 29 MiB at
