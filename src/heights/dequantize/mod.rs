@@ -1172,7 +1172,23 @@ const LANES: usize = 16;
 /// column) and the states of the sweep right.
 struct RowScratch<T> {
     codes: Vec<[T; LANES]>,
-    right: Vec<[u32; LANES]>,
+    right: Vec<Lanes>,
+}
+
+/// The sweep's two distances of [`LANES`] rows at one column, each kind in lanes of its own (a
+/// step works on the 16-bit distances as they are; packed into a word each, a step unpacked
+/// and packed them again).
+#[derive(Clone, Copy)]
+struct Lanes {
+    lo: [u16; LANES],
+    up: [u16; LANES],
+}
+
+impl Lanes {
+    const NONE: Lanes = Lanes {
+        lo: [FAR; LANES],
+        up: [FAR; LANES],
+    };
 }
 
 impl<T> Default for RowScratch<T> {
@@ -1209,31 +1225,29 @@ fn contour_rows<T: Copy + PartialOrd>(
     }
     let s = &mut scratch.right;
     s.clear();
-    s.resize(w, [pack(FAR, FAR); LANES]);
-    let mut state = [pack(FAR, FAR); LANES];
+    s.resize(w, Lanes::NONE);
+    let mut state = Lanes::NONE;
     for (sx, pair) in s[1..].iter_mut().zip(t.windows(2)) {
         let (p, c) = (&pair[0], &pair[1]);
         for r in 0..LANES {
-            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
-            state[r] = pack(l, u);
+            (state.lo[r], state.up[r]) = sweep_step(p[r], c[r], (state.lo[r], state.up[r]));
         }
         *sx = state;
     }
-    state = [pack(FAR, FAR); LANES];
+    state = Lanes::NONE;
     for x in (0..w - 1).rev() {
         // Whole entries in locals, so that the lanes' loop is vector code.
         let (c, p, mut out) = (t[x], t[x + 1], s[x]);
         for r in 0..LANES {
-            let (l, u) = sweep_step(p[r], c[r], unpack(state[r]));
-            state[r] = pack(l, u);
-            let (sl, su) = unpack(out[r]);
-            out[r] = pack(sl.min(l), su.min(u));
+            (state.lo[r], state.up[r]) = sweep_step(p[r], c[r], (state.lo[r], state.up[r]));
+            out.lo[r] = out.lo[r].min(state.lo[r]);
+            out.up[r] = out.up[r].min(state.up[r]);
         }
         s[x] = out;
     }
     for r in 0..LANES {
         for (o, sx) in d[r * w..(r + 1) * w].iter_mut().zip(s.iter()) {
-            o.write(sx[r]);
+            o.write(pack(sx.lo[r], sx.up[r]));
         }
     }
 }
