@@ -596,7 +596,8 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
 /// whose sums stay in registers across the taps: two `smooth_row`s add one tap a pass over
 /// the whole row, a load and a store of each output a tap, and their stores kept the next
 /// loads of the row waiting (a 4096-texel row: 1.6 ns a texel for the two, 0.7 in one pass,
-/// measured in isolation; -6 % of a streamed 4096^2 run's CPU).
+/// measured in isolation; in a streamed 4096^2 run, whose rows come from the other core's
+/// cache, 49 -> 43 ms of profile samples).
 #[inline(always)]
 fn smooth_row_pair(
     r: &[f32],
