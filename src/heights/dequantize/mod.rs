@@ -576,16 +576,24 @@ fn smooth_row(r: &[f32], c: &[f32], edge: EdgeMode, out: &mut [f32]) {
         }
     }
     for i in (0..inner.start).chain(inner.end..w) {
-        let mut acc = c[0] * r[i];
-        for (k, &ck) in c.iter().enumerate().skip(1) {
-            let (a, b) = (
-                edge.resolve(i as isize - k as isize, w),
-                edge.resolve(i as isize + k as isize, w),
-            );
-            acc += ck * (r[a] + r[b]);
-        }
-        out[i] = acc;
+        out[i] = smooth_texel(r, c, edge, i);
     }
+}
+
+/// [`smooth_row`]'s sum at texel `i`, every tap through `edge`: `c_0 r[i]` first, then
+/// `k = 1..=m` in order.
+#[inline(always)]
+fn smooth_texel(r: &[f32], c: &[f32], edge: EdgeMode, i: usize) -> f32 {
+    let w = r.len();
+    let mut acc = c[0] * r[i];
+    for (k, &ck) in c.iter().enumerate().skip(1) {
+        let (a, b) = (
+            edge.resolve(i as isize - k as isize, w),
+            edge.resolve(i as isize + k as isize, w),
+        );
+        acc += ck * (r[a] + r[b]);
+    }
+    acc
 }
 
 /// [`smooth_row`] of one row by both filters of [`smooth_start`], `c` (half-width `m`) into `out`
@@ -643,17 +651,8 @@ fn smooth_row_pair(
         out_wide[j..j + L].copy_from_slice(&acc_wide);
     }
     for i in (0..chunks.start).chain(chunks.end..w) {
-        for (c, o) in [(c, &mut out[i]), (c_wide, &mut out_wide[i])] {
-            let mut acc = c[0] * r[i];
-            for (k, &ck) in c.iter().enumerate().skip(1) {
-                let (a, b) = (
-                    edge.resolve(i as isize - k as isize, w),
-                    edge.resolve(i as isize + k as isize, w),
-                );
-                acc += ck * (r[a] + r[b]);
-            }
-            *o = acc;
-        }
+        out[i] = smooth_texel(r, c, edge, i);
+        out_wide[i] = smooth_texel(r, c_wide, edge, i);
     }
 }
 
