@@ -869,7 +869,7 @@ impl Smoother {
     }
 }
 
-/// A thread's rows for [`smooth_start`]: the ring of rows smoothed along the row, the column
+/// A thread's rows for [`smooth_start`]: the two rings of rows smoothed along the row, the column
 /// sums of one row, its bounds, and the ring offsets of its taps.
 struct SmoothScratch {
     /// The virtual row of the ring's slot 0 (modulo its rows), the next row to smooth along
@@ -905,6 +905,10 @@ const PAGE_F32: usize = 1024;
 /// (a multiple of 4; at most a page of f32s on).
 fn at_page_offset(buffer: &[f32], at: usize, offset: usize) -> usize {
     const PAGE: usize = 4 * PAGE_F32;
+    debug_assert!(
+        offset < PAGE && offset.is_multiple_of(4),
+        "an offset of an f32"
+    );
     let address = buffer.as_ptr() as usize + 4 * at;
     at + (offset + PAGE - address % PAGE) % PAGE / 4
 }
@@ -1918,7 +1922,7 @@ impl Window {
 /// beside it are read ahead, and a load whose address matches a pending store's in its low 12
 /// bits waits on it (4 KiB aliasing). With rows of a whole number of pages (4096 texels) and
 /// every ring at the same offset, as when each was a `Vec` of its own, every load did: the
-/// thin-plate row took 0.42 ns a texel against 0.34 with its rows 2 KiB from the rows it reads
+/// thin-plate row took 0.42 ns a texel against 0.34 with its rows 1 or 2 KiB from the rows it reads
 /// (measured in isolation, 4096 texels).
 struct Rings {
     w: usize,
@@ -1927,7 +1931,7 @@ struct Rings {
     /// the wavefront: [`Step::advance_band`]).
     origin: isize,
     stopped: Option<(isize, usize)>,
-    /// Iterate `t`'s `y` ring (`Y_RING` rows of `w`, then its `x` ring (`X_RING`), from
+    /// Iterate `t`'s `y` ring (`Y_RING` rows of `w`), then its `x` ring of `X_RING` rows, from
     /// `rows[starts[t - 1]]`; after the last iterate's, the spare row from `starts[depth]`
     /// (where the last iterate's `y` goes when no visit reads it).
     rows: Vec<f32>,
@@ -2814,7 +2818,7 @@ mod tests {
     #[test]
     fn the_paired_row_smoothing_gives_the_bits_of_two_single_ones() {
         // Rows shorter than the taps, around whole chunks of 16 inside the reach, and longer;
-        // every half-width the tuning may take and every edge mode, on every instruction set.
+        // half-widths 1 to 9 (the default is 7) and every edge mode, on every instruction set.
         let isa = Isa::detect();
         for m in 1..=9 {
             let (c, c_wide) = (savitzky_golay_weights(m), savitzky_golay_weights(m + 1));

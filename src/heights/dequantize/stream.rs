@@ -885,9 +885,10 @@ impl RowDequantizer {
         let contour = block * ((REACH / BLOCK) as u64 + 2) + 4 * block + 2 * 5 * block;
         // The smoothing stage: three blocks of codes, start and smoothed rows (9 bytes), and
         // block 0 of each under wrap; at most 4 bands at once (the pool's cap), each its rows,
-        // its smoothing's rings (38 rows) and the solver's (72 rows, its spare row and the
-        // 4 KiB pages it lays its rings out in: `Rings`; the halos and codes are read in
-        // place); the rows queued (at most two bands and a block at the end), and
+        // its smoothing's rings (38 rows) and the solver's (72 rows and its spare row at the
+        // default 6 iterations), and the 4 KiB pages they lay their rings out in (7 the
+        // solver's, `Rings`, and 2 the smoothing's; the halos and codes are read in place);
+        // the rows queued (at most two bands and a block at the end), and
         // the buffers given back (two blocks a plane and a band: a stock keeps what was
         // given back while the stages take afresh what they need next).
         let kept = if edge == EdgeMode::Wrap { 9 * block } else { 0 };
