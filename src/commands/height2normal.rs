@@ -267,6 +267,11 @@ enum Watch {
     /// A 16-bit input under `on`, dequantised by `round(255 h)`: redone by the shifted codes if
     /// it was widened from 8 bits by a shift ([`LevelsSeen::rule`]).
     Shift,
+    /// A 16-bit input under `auto` whose first row is on the 8-bit levels, dequantised from the
+    /// start by the codes that row gives (an 8-bit map saved as 16-bit is then read once, not
+    /// streamed plain to the end before it is known to want dequantising): redone plain if a
+    /// row is off the levels, by the other codes if the map's turn out to be the others.
+    OffLevels(CodeRule),
 }
 
 impl StreamPlan {
@@ -291,13 +296,33 @@ impl StreamPlan {
     }
 }
 
+/// The codes of an 8-bit map saved as 16-bit ([`LevelsSeen::rule`]) if the first row of the
+/// map at `path` is on the 8-bit levels, `None` if it is not (or the file cannot give a row:
+/// the pass that reads it says why).
+fn first_row_levels(
+    path: &Path,
+    channel: io::HeightChannel,
+    limits: &io::Limits,
+) -> Result<Option<CodeRule>> {
+    let Ok(mut rows) = io::HeightRows::open_or_why(path, channel, limits)? else {
+        return Ok(None);
+    };
+    let mut row = Vec::new();
+    if rows.read_row(&mut row).is_err() {
+        return Ok(None);
+    }
+    let mut seen = LevelsSeen::default();
+    seen.see(&row);
+    Ok(seen.on_levels().then(|| seen.rule()))
+}
+
 /// How a streamed pass ended.
 enum Streamed {
     /// The output is written.
     Kept,
     /// The watch found what it watched for: nothing is written, the map wants a pass
-    /// dequantised by these codes.
-    Redo(CodeRule),
+    /// dequantised by these codes (`None`: not dequantised).
+    Redo(Option<CodeRule>),
 }
 
 /// Where the streamed path decodes its height rows ([`StreamTuning::decode`]).
@@ -480,20 +505,52 @@ impl RowFeed<'_> {
     }
 }
 
-/// A reader whose rows are watched under [`Watch::Shift`]: if the map turns out widened from 8
-/// bits by a shift, the end of the file fails and `shifted` says why (the caller streams it
-/// again by the shifted codes).
+/// What a dequantised pass's reader watches its rows for ([`Watch::Shift`],
+/// [`Watch::OffLevels`]): codes that want another pass.
+struct CodeWatch {
+    /// The codes the pass dequantises by.
+    rule: CodeRule,
+    /// Whether the pass needs every code on the 8-bit levels.
+    levels: bool,
+    /// Set at the end of the file when the map wants another pass: by which codes (`None`: not
+    /// dequantised).
+    redo: std::sync::Mutex<Option<Option<CodeRule>>>,
+}
+
+impl CodeWatch {
+    fn new(rule: CodeRule, levels: bool) -> CodeWatch {
+        CodeWatch {
+            rule,
+            levels,
+            redo: std::sync::Mutex::new(None),
+        }
+    }
+
+    /// The pass the map wants instead of this one, from every row's codes, if any.
+    fn verdict(&self, seen: &LevelsSeen) -> Option<Option<CodeRule>> {
+        if self.levels && !seen.on_levels() {
+            Some(None)
+        } else if seen.rule() != self.rule {
+            Some(Some(seen.rule()))
+        } else {
+            None
+        }
+    }
+}
+
+/// A reader whose rows are watched ([`CodeWatch`]): if the map turns out to want another pass,
+/// the end of the file fails and the watch says which (the caller streams it again).
 struct Watched<'a, R> {
     rows: R,
     seen: LevelsSeen,
-    shifted: Option<&'a std::sync::atomic::AtomicBool>,
+    watch: Option<&'a CodeWatch>,
 }
 
 impl<R: DecodedRows> Watched<'_, R> {
     /// Whether [`Watched::read_codes`] gives the rows' codes: the reader's bytes, for a map
     /// not watched (the shift watch is for 16-bit maps, and reads heights).
     fn byte_codes(&self) -> bool {
-        self.shifted.is_none() && self.rows.byte_codes()
+        self.watch.is_none() && self.rows.byte_codes()
     }
 
     /// The next row's 8-bit codes, when [`Watched::byte_codes`].
@@ -503,7 +560,7 @@ impl<R: DecodedRows> Watched<'_, R> {
 
     fn read_row(&mut self, input: &mut Vec<f32>) -> Result<()> {
         self.rows.read_row(input)?;
-        if self.shifted.is_some() {
+        if self.watch.is_some() {
             self.seen.see(input);
         }
         Ok(())
@@ -511,14 +568,19 @@ impl<R: DecodedRows> Watched<'_, R> {
 
     fn finish(self) -> Result<()> {
         self.rows.finish()?;
-        match self.shifted {
-            Some(flag) if self.seen.rule() == CodeRule::Shifted => {
-                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+        let Some(watch) = self.watch else {
+            return Ok(());
+        };
+        match watch.verdict(&self.seen) {
+            Some(redo) => {
+                *watch.redo.lock().unwrap_or_else(|e| e.into_inner()) = Some(redo);
                 Err(crate::Error::InvalidOption(
-                    "the 16-bit codes are an 8-bit map widened by a shift".into(),
+                    "the 16-bit codes want another pass (off the 8-bit levels, or widened by a \
+                     shift)"
+                        .into(),
                 ))
             }
-            _ => Ok(()),
+            None => Ok(()),
         }
     }
 }
@@ -532,16 +594,12 @@ struct Dequantized<'a, R> {
 }
 
 impl<'a, R: DecodedRows> Dequantized<'a, R> {
-    fn new(
-        rows: R,
-        stage: RowDequantizer,
-        shifted: Option<&'a std::sync::atomic::AtomicBool>,
-    ) -> Self {
+    fn new(rows: R, stage: RowDequantizer, watch: Option<&'a CodeWatch>) -> Self {
         Dequantized {
             rows: Watched {
                 rows,
                 seen: LevelsSeen::default(),
-                shifted,
+                watch,
             },
             stage,
             input: Vec::new(),
@@ -622,7 +680,10 @@ pub fn height2normal_tuned(
     ) {
         // A second pass when the first finds that the map's codes want another plan (a 16-bit
         // map on the 8-bit levels under `auto`, or one widened by a shift under `on`).
-        let mut redo: Option<CodeRule> = None;
+        let mut redo: Option<Option<CodeRule>> = None;
+        // Whether a 16-bit map under `auto` may be dequantised from its first pass on
+        // ([`Watch::OffLevels`]); not once that pass would exceed the memory budget.
+        let mut speculate = true;
         // The second pass opens the file again: it must be the file the first pass read (a
         // file replaced between them would be dequantised by the first one's finding).
         let stamp = |path: &Path| {
@@ -661,19 +722,34 @@ pub fn height2normal_tuned(
             let (width, height) = (rows.width(), rows.height());
             let source = rows.info().clone();
             let plan = match redo {
-                Some(rule) => Ok(StreamPlan {
-                    dequantize: Some(rule),
+                Some(dequantize) => Ok(StreamPlan {
+                    dequantize,
                     watch: Watch::Nothing,
                 }),
                 None => StreamPlan::for_input(options.dequantize, source.bits),
             };
-            let plan = match plan {
+            let mut plan = match plan {
                 Ok(plan) => plan,
                 Err(why) => {
                     not_streamed = Some(why);
                     break;
                 }
             };
+            // A 16-bit map under `auto` whose first row is on the 8-bit levels is most likely
+            // an 8-bit map saved as 16-bit: dequantised from the start (and streamed again
+            // plain if a later row is not), where a dequantised stream can take it.
+            if plan.watch == Watch::Levels
+                && speculate
+                && !RowDequantizer::whole_is_smaller(width, height, options.edge)
+                && (options.edge != EdgeMode::Wrap || matches!(target, StreamTarget::Png(..)))
+            {
+                if let Some(rule) = first_row_levels(input, options.channel, &run.limits)? {
+                    plan = StreamPlan {
+                        dequantize: Some(rule),
+                        watch: Watch::OffLevels(rule),
+                    };
+                }
+            }
             if plan.dequantize.is_some()
                 && RowDequantizer::whole_is_smaller(width, height, options.edge)
             {
@@ -731,7 +807,14 @@ pub fn height2normal_tuned(
                     ""
                 }
             );
-            run.limits.check_memory(input, needed.into(), what)?;
+            let fits = run.limits.check_memory(input, needed.into(), what);
+            if fits.is_err() && matches!(plan.watch, Watch::OffLevels(_)) {
+                // The plain pass, which needs less, and dequantises the map only if it is on
+                // the levels throughout.
+                speculate = false;
+                continue;
+            }
+            fits?;
             let streamed = pool.install(|| {
                 stream(
                     rows,
@@ -758,7 +841,7 @@ pub fn height2normal_tuned(
                         pick: None,
                     });
                 }
-                Streamed::Redo(rule) => redo = Some(rule),
+                Streamed::Redo(dequantize) => redo = Some(dequantize),
             }
         }
     }
@@ -1200,12 +1283,16 @@ fn stream(
     let mut window = RowWindow::new(width, height, kernel).with_late_rows(late);
     let watching = plan.watch == Watch::Levels;
     let mut seen = LevelsSeen::default();
-    // Set by the dequantiser's reader when [`Watch::Shift`] finds a shifted map, and by the
-    // last band when [`Watch::Levels`] finds every code on the 8-bit levels: at the end check
-    // of the file only.
-    let shifted = std::sync::atomic::AtomicBool::new(false);
+    // Set by the last band when [`Watch::Levels`] finds every code on the 8-bit levels, and by
+    // the dequantiser's reader when [`Watch::Shift`] or [`Watch::OffLevels`] finds the map
+    // wants another pass: at the end check of the file only.
     let on_levels = std::sync::atomic::AtomicBool::new(false);
-    let shift_watch = (plan.watch == Watch::Shift).then_some(&shifted);
+    let code_watch = match plan.watch {
+        Watch::Shift => Some(CodeWatch::new(CodeRule::Levels, false)),
+        Watch::OffLevels(rule) => Some(CodeWatch::new(rule, true)),
+        Watch::Nothing | Watch::Levels => None,
+    };
+    let code_watch = code_watch.as_ref();
     if !matches!(target, StreamTarget::Png(..)) {
         let last = window.last_rows();
         if !last.is_empty() {
@@ -1228,11 +1315,9 @@ fn stream(
         let feed = if decode == DecodeStage::Inline {
             RowFeed::Inline {
                 rows: Some(match dequantizer {
-                    Some(stage) => InlineRows::Dequantized(Box::new(Dequantized::new(
-                        rows,
-                        stage,
-                        shift_watch,
-                    ))),
+                    Some(stage) => {
+                        InlineRows::Dequantized(Box::new(Dequantized::new(rows, stage, code_watch)))
+                    }
                     None => InlineRows::Plain(rows),
                 }),
                 read: 0,
@@ -1249,10 +1334,10 @@ fn stream(
                         std::sync::mpsc::sync_channel(io::PNG_QUEUED_MESSAGES);
                     scope.spawn(move || io::send_filtered_rows(inflate, height, filtered_send));
                     let rows = io::ReceivedRows::new(stage, filtered);
-                    spawn_decode(scope, rows, dequantizer, shift_watch, shape, queue)
+                    spawn_decode(scope, rows, dequantizer, code_watch, shape, queue)
                 }
                 // Read by the reader itself (the same call, another reader type).
-                Err(rows) => spawn_decode(scope, rows, dequantizer, shift_watch, shape, queue),
+                Err(rows) => spawn_decode(scope, rows, dequantizer, code_watch, shape, queue),
             }
         };
         let state = Mutex::new((feed, window, seen));
@@ -1351,12 +1436,15 @@ fn stream(
         let (_, _, seen) = state.into_inner().unwrap_or_else(|e| e.into_inner());
         match result {
             Err(_) if on_levels.load(std::sync::atomic::Ordering::Relaxed) => {
-                Ok(Streamed::Redo(seen.rule()))
+                Ok(Streamed::Redo(Some(seen.rule())))
             }
-            Err(_) if shifted.load(std::sync::atomic::Ordering::Relaxed) => {
-                Ok(Streamed::Redo(CodeRule::Shifted))
+            Err(e) => {
+                match code_watch.and_then(|w| *w.redo.lock().unwrap_or_else(|p| p.into_inner())) {
+                    Some(redo) => Ok(Streamed::Redo(redo)),
+                    None => Err(e),
+                }
             }
-            other => other.map(|()| Streamed::Kept),
+            Ok(()) => Ok(Streamed::Kept),
         }
     })
 }
@@ -1369,14 +1457,14 @@ fn spawn_decode<'scope, 'env, 'f, R: DecodedRows + Send + 'scope>(
     scope: &'scope std::thread::Scope<'scope, 'env>,
     rows: R,
     dequantizer: Option<RowDequantizer>,
-    shift_watch: Option<&'scope std::sync::atomic::AtomicBool>,
+    code_watch: Option<&'scope CodeWatch>,
     (width, height): (usize, usize),
     queue: usize,
 ) -> RowFeed<'f> {
     let Some(dq) = dequantizer else {
         return spawn_rows(scope, rows, (width, height), queue);
     };
-    let rows = Dequantized::new(rows, dq, shift_watch);
+    let rows = Dequantized::new(rows, dq, code_watch);
     match rows.into_stages() {
         Err(rows) => spawn_rows(scope, *rows, (width, height), queue),
         Ok((rows, contour, smooth)) => {

@@ -541,6 +541,89 @@ fn a_dequantised_stream_writes_the_bytes_of_the_whole_map() {
     assert_no_temporary_files(dir.path());
 }
 
+/// A 16-bit map under `auto` whose first row is on the 8-bit levels is dequantised from the
+/// start, a guess its other rows must bear out: one with a code off the levels is written as
+/// `off` writes it, and one whose first rows are on both kinds of level (zeros) and the rest an
+/// 8-bit map widened by a shift gives the bytes of that 8-bit map; streamed, on 1 and 2 threads.
+#[test]
+fn a_16bit_map_dequantised_from_its_first_row_is_checked_to_its_last() {
+    let dir = temp_dir();
+    // Tall enough to stream (as the test above).
+    let (w, h) = (37, 4200);
+    let q: Vec<u8> = (0..w * h)
+        .map(|i| (smooth(i % w, i / w) * 200.0).round() as u8 + 20)
+        .collect();
+    // One code off the levels, far down.
+    let off_levels = dir.path().join("off_levels.png");
+    let mut codes: Vec<u16> = q.iter().map(|&c| 257 * u16::from(c)).collect();
+    codes[3900 * w + 5] += 1;
+    write_png(&off_levels, w, h, Samples::U16(codes));
+    // The first rows all 0 (a multiple of 257 and of 256), the rest widened by a shift.
+    let zeros = 3 * w;
+    let q0: Vec<u8> = (0..w * h)
+        .map(|i| if i < zeros { 0 } else { q[i] })
+        .collect();
+    let (shifted, q8) = (dir.path().join("shifted.png"), dir.path().join("q8.png"));
+    write_png(
+        &shifted,
+        w,
+        h,
+        Samples::U16(q0.iter().map(|&c| 256 * u16::from(c)).collect()),
+    );
+    write_png(&q8, w, h, Samples::U8(q0));
+    for edge in [EdgeMode::Wrap, EdgeMode::Clamp] {
+        let (plain, eight) = (dir.path().join("plain.png"), dir.path().join("eight.png"));
+        height2normal(
+            &off_levels,
+            &plain,
+            &options(Dequantize::Off, edge),
+            &threads(1),
+        )
+        .unwrap();
+        let report =
+            height2normal(&q8, &eight, &options(Dequantize::Auto, edge), &threads(1)).unwrap();
+        assert!(report.dequantized.applied && report.not_streamed.is_none());
+        for t in [1, 2] {
+            let out = dir.path().join("out.png");
+            let report = height2normal(
+                &off_levels,
+                &out,
+                &options(Dequantize::Auto, edge),
+                &threads(t),
+            )
+            .unwrap();
+            assert!(
+                !report.dequantized.applied,
+                "{edge}, {t}: {:?}",
+                report.dequantized
+            );
+            assert_eq!(report.not_streamed, None);
+            assert!(
+                std::fs::read(&out).unwrap() == std::fs::read(&plain).unwrap(),
+                "{edge}, {t} threads: not the bytes of off"
+            );
+            let report = height2normal(
+                &shifted,
+                &out,
+                &options(Dequantize::Auto, edge),
+                &threads(t),
+            )
+            .unwrap();
+            assert!(
+                report.dequantized.applied,
+                "{edge}, {t}: {:?}",
+                report.dequantized
+            );
+            assert_eq!(report.not_streamed, None);
+            assert!(
+                std::fs::read(&out).unwrap() == std::fs::read(&eight).unwrap(),
+                "{edge}, {t} threads: not the bytes of the 8-bit map"
+            );
+        }
+    }
+    assert_no_temporary_files(dir.path());
+}
+
 /// Dequantised TIFF outputs stream under `clamp` and `mirror` (the same samples as the whole
 /// map's), and under `wrap` read the whole map, saying why; a 16-bit map off the 8-bit levels
 /// under `on` streams once and writes the whole map's bytes.
