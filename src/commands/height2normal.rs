@@ -1265,7 +1265,9 @@ fn png_band_rows(width: usize, height: usize, bits: Bits) -> usize {
 /// Under [`Watch::Levels`] (a 16-bit input under dequantize `auto`) every row is checked for
 /// codes off the 8-bit levels; if the map has none, the output is dropped before it is kept and
 /// the result is [`Streamed::Redo`]: the caller streams it again, dequantised. Under
-/// [`Watch::Shift`] the same if the map turns out widened by a shift.
+/// [`Watch::Shift`] the same if the map turns out widened by a shift, and under
+/// [`Watch::OffLevels`] if a row is off the levels (streamed again plain) or the map's codes are
+/// the other kind.
 fn stream(
     rows: io::HeightRows,
     kernel: &NormalOptions,
