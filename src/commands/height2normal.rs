@@ -316,6 +316,28 @@ fn first_row_levels(
     Ok(seen.on_levels().then(|| seen.rule()))
 }
 
+/// Why a dequantised stream cannot take a `width` x `height` map with `edge` beyond its border
+/// to `target` (it is then read whole), or `None` if it can.
+fn dequantized_stream_refusal(
+    (width, height): (usize, usize),
+    edge: EdgeMode,
+    target: StreamTarget,
+) -> Option<&'static str> {
+    if RowDequantizer::whole_is_smaller(width, height, edge) {
+        Some(
+            "a dequantised map of this few rows is read whole (its streamed stages would hold \
+             more, about 8.6 KiB a column)",
+        )
+    } else if edge == EdgeMode::Wrap && !matches!(target, StreamTarget::Png(..)) {
+        Some(
+            "dequantize under wrap streams to PNG only (a TIFF or OpenEXR is written top first, \
+             and the first rows' dequantised heights need the last rows)",
+        )
+    } else {
+        None
+    }
+}
+
 /// How a streamed pass ended.
 enum Streamed {
     /// The output is written.
@@ -738,11 +760,8 @@ pub fn height2normal_tuned(
             // A 16-bit map under `auto` whose first row is on the 8-bit levels is most likely
             // an 8-bit map saved as 16-bit: dequantised from the start (and streamed again
             // plain if a later row is not), where a dequantised stream can take it.
-            if plan.watch == Watch::Levels
-                && speculate
-                && !RowDequantizer::whole_is_smaller(width, height, options.edge)
-                && (options.edge != EdgeMode::Wrap || matches!(target, StreamTarget::Png(..)))
-            {
+            let refusal = dequantized_stream_refusal((width, height), options.edge, target);
+            if plan.watch == Watch::Levels && speculate && refusal.is_none() {
                 if let Some(rule) = first_row_levels(input, options.channel, &run.limits)? {
                     plan = StreamPlan {
                         dequantize: Some(rule),
@@ -750,23 +769,8 @@ pub fn height2normal_tuned(
                     };
                 }
             }
-            if plan.dequantize.is_some()
-                && RowDequantizer::whole_is_smaller(width, height, options.edge)
-            {
-                not_streamed = Some(
-                    "a dequantised map of this few rows is read whole (its streamed stages \
-                     would hold more, about 8.6 KiB a column)",
-                );
-                break;
-            }
-            if plan.dequantize.is_some()
-                && options.edge == EdgeMode::Wrap
-                && !matches!(target, StreamTarget::Png(..))
-            {
-                not_streamed = Some(
-                    "dequantize under wrap streams to PNG only (a TIFF or OpenEXR is written top \
-                     first, and the first rows' dequantised heights need the last rows)",
-                );
+            if let (Some(_), Some(why)) = (plan.dequantize, refusal) {
+                not_streamed = Some(why);
                 break;
             }
             let dequantized = match plan.dequantize {

@@ -583,42 +583,23 @@ fn a_16bit_map_dequantised_from_its_first_row_is_checked_to_its_last() {
         let report =
             height2normal(&q8, &eight, &options(Dequantize::Auto, edge), &threads(1)).unwrap();
         assert!(report.dequantized.applied && report.not_streamed.is_none());
+        // Each input, whether `auto` dequantises it, and the run whose bytes it must give.
+        let cases = [(&off_levels, false, &plain), (&shifted, true, &eight)];
         for t in [1, 2] {
-            let out = dir.path().join("out.png");
-            let report = height2normal(
-                &off_levels,
-                &out,
-                &options(Dequantize::Auto, edge),
-                &threads(t),
-            )
-            .unwrap();
-            assert!(
-                !report.dequantized.applied,
-                "{edge}, {t}: {:?}",
-                report.dequantized
-            );
-            assert_eq!(report.not_streamed, None);
-            assert!(
-                std::fs::read(&out).unwrap() == std::fs::read(&plain).unwrap(),
-                "{edge}, {t} threads: not the bytes of off"
-            );
-            let report = height2normal(
-                &shifted,
-                &out,
-                &options(Dequantize::Auto, edge),
-                &threads(t),
-            )
-            .unwrap();
-            assert!(
-                report.dequantized.applied,
-                "{edge}, {t}: {:?}",
-                report.dequantized
-            );
-            assert_eq!(report.not_streamed, None);
-            assert!(
-                std::fs::read(&out).unwrap() == std::fs::read(&eight).unwrap(),
-                "{edge}, {t} threads: not the bytes of the 8-bit map"
-            );
+            for (input, applied, expected) in cases {
+                let out = dir.path().join("out.png");
+                let report =
+                    height2normal(input, &out, &options(Dequantize::Auto, edge), &threads(t))
+                        .unwrap();
+                let name = input.display();
+                assert_eq!(report.dequantized.applied, applied, "{name}, {edge}, {t}");
+                assert_eq!(report.not_streamed, None, "{name}, {edge}, {t}");
+                assert!(
+                    std::fs::read(&out).unwrap() == std::fs::read(expected).unwrap(),
+                    "{name}, {edge}, {t} threads: not the bytes of {}",
+                    expected.display()
+                );
+            }
         }
     }
     assert_no_temporary_files(dir.path());
